@@ -1,16 +1,19 @@
 //! Environments for feint, with Gymnasium's semantics: the [`Env`] trait, its [`spaces`], the
 //! [`wrappers`] that add time limits and order checks, vector batching, the [`check_env`]
-//! invariant checker, and the environment families ([`gridworld`], and later locomotion and
-//! arcade games).
+//! invariant checker, and the environment families ([`gridworld`], [`classic`] control, [`locomotion`] on rapier, [`arcade`]
+//! pixel games).
 //!
 //! Envs know nothing of networks: an observation is a flat `Vec<f32>` laid out as the
 //! observation space's `shape` (CHW for pixel frames), an action is an [`Action`].
 #![warn(missing_docs)]
 
+pub mod arcade;
 mod check;
+pub mod classic;
 mod env;
 mod error;
 pub mod gridworld;
+pub mod locomotion;
 mod registry;
 mod render;
 mod seed;
@@ -21,7 +24,7 @@ pub mod wrappers;
 pub use check::{check_env, CheckError};
 pub use env::{Action, Env, Step};
 pub use error::EnvError;
-pub use registry::{make, ENV_IDS};
+pub use registry::{env_ids, make};
 pub use render::RgbFrame;
 pub use seed::{derive_seed, SeedStream};
 pub use spaces::{BoxSpace, Space};

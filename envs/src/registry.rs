@@ -1,16 +1,21 @@
 //! The env registry: every env id, and `make(id)` building it with its standard wrappers
-//! (order checks and the env's time limit).
+//! (order checks and the env's time limit). Each family module owns its ids and builder.
 
 use crate::gridworld::{Gridworld, GridworldEnv};
 use crate::wrappers::{OrderEnforcing, TimeLimit};
-use crate::{Env, EnvError};
+use crate::{arcade, classic, locomotion, Env, EnvError};
 
-/// Every id `make` accepts.
-pub const ENV_IDS: &[&str] = &[
+/// Gridworld ids (the lab's MDPs).
+const GRIDWORLD_IDS: &[&str] = &[
     "gridworld-prop1",
     "gridworld-prop2",
     "gridworld-assumptions",
 ];
+
+/// Every id `make` accepts, family by family.
+pub fn env_ids() -> Vec<&'static str> {
+    [GRIDWORLD_IDS, classic::IDS, locomotion::IDS, arcade::IDS].concat()
+}
 
 /// Builds env `id` with its standard wrappers.
 ///
@@ -30,8 +35,29 @@ pub fn make(id: &str) -> Result<Box<dyn Env>, EnvError> {
             limit,
         ))));
     }
-    Err(EnvError::UnknownEnv {
-        name: id.to_string(),
-        valid: ENV_IDS.join(", "),
-    })
+    classic::make(id)
+        .or_else(|| locomotion::make(id))
+        .or_else(|| arcade::make(id))
+        .ok_or_else(|| EnvError::UnknownEnv {
+            name: id.to_string(),
+            valid: env_ids().join(", "),
+        })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_id_builds_and_unknown_ids_name_the_valid_ones() {
+        for id in env_ids() {
+            let env = make(id).unwrap_or_else(|e| panic!("{id}: {e}"));
+            assert_eq!(env.id(), id);
+        }
+        let err = make("hoper").err().unwrap().to_string();
+        assert!(
+            err.contains("unknown env `hoper`") && err.contains("gridworld-prop1"),
+            "{err}"
+        );
+    }
 }

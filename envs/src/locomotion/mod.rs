@@ -1,0 +1,12 @@
+//! Locomotion analogues of Hopper, Walker2d, HalfCheetah and Ant on rapier (work in progress).
+
+use crate::Env;
+
+/// Env ids this module provides.
+pub const IDS: &[&str] = &[];
+
+/// Builds locomotion env `id` with its wrappers, or `None` if `id` is not one of [`IDS`].
+pub fn make(id: &str) -> Option<Box<dyn Env>> {
+    let _ = id;
+    None
+}

@@ -1,0 +1,27 @@
+//! The benchmark suite behind `cargo run --release --bin bench -- <suite>`: one line per
+//! measurement, `key=value` pairs, so results can be grepped and compared with the reference
+//! figures in `SPEC.md`. Timings are wall-clock on one thread.
+
+mod envs;
+
+pub use envs::bench_envs;
+
+/// The suites `bench` knows, for `--help` and errors.
+pub const SUITES: &[&str] = &["envs"];
+
+/// Runs suite `name`, printing its lines to stdout.
+///
+/// # Errors
+/// An unknown suite name, listing the valid ones.
+pub fn run(name: &str, filter: Option<&str>) -> Result<(), String> {
+    match name {
+        "envs" => {
+            bench_envs(filter);
+            Ok(())
+        }
+        other => Err(format!(
+            "unknown bench suite `{other}`; valid: {}",
+            SUITES.join(", ")
+        )),
+    }
+}
