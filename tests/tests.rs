@@ -1,1 +1,5 @@
+//! feint's integration tests: one binary, one module per concern.
 
+mod agents;
+mod arcade;
+mod locomotion;

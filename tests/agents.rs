@@ -1,0 +1,1 @@
+//! Cross-crate tests for agents (filled in by its issue).

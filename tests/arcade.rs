@@ -1,0 +1,1 @@
+//! Cross-crate tests for arcade (filled in by its issue).

@@ -1,0 +1,1 @@
+//! Cross-crate tests for locomotion (filled in by its issue).
