@@ -1,1 +1,20 @@
-//! placeholder
+//! Attacks for feint: the [`ThreatModel`] (an ε-ball around the clean observation), the
+//! [`Adversary`] trait every attack implements, the trivial adversaries, the one evaluation
+//! loop [`evaluate`], and the exact function-space analysis of the gridworld lab
+//! ([`function_space`]).
+//!
+//! Attacks see the victim only through [`feint_agents::Policy`].
+#![warn(missing_docs)]
+
+mod adversary;
+mod error;
+mod evaluate;
+pub mod function_space;
+mod random;
+mod threat_model;
+
+pub use adversary::{Adversary, NoAttack, Perturbation};
+pub use error::AttackError;
+pub use evaluate::{evaluate, evaluate_observed, EpisodeStats, StepRecord};
+pub use random::Random;
+pub use threat_model::{Norm, ThreatModel};

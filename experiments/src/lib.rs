@@ -3,3 +3,6 @@
 #![warn(missing_docs)]
 
 pub mod bench;
+pub mod cli;
+pub mod gridworld_lab;
+pub mod plot;

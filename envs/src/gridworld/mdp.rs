@@ -147,44 +147,40 @@ impl Gridworld {
     /// The Prop. 2 counter-example (the paper's Fig. 4).
     ///
     /// ```text
-    /// . # G # .
-    /// S . g R .
-    /// . . . . .
-    /// . . R . .
+    /// . . . . G .
+    /// . R g R # #
+    /// . # S . . .
     /// ```
     ///
-    /// Grey hangs above `s_g` between the two obstacles, so every worst-case policy reaches
-    /// `s_g` and moves *up*. The victim moves right at `s_g` (red is next to it); the cell
-    /// below `s_g` moves down (to the second red), so the one untargeted attack
-    /// (`|Φ_u| = 1`, as in the paper's proof) turns `s_g`'s action into *down*. A
-    /// strategically-timed attack can only choose, at each state, between the clean action
-    /// and that one: at `s_g` between `{right, down}` — never up, never grey.
+    /// Two reds flank `s_g`; the victim walks up from `S` to `s_g` and moves right. Grey is
+    /// only reachable from `s_g` by going *up* first, so every worst-case policy reaches `s_g`
+    /// and moves up. The one untargeted attack (`|Φ_u| = 1`, as in the paper's proof; here the
+    /// MAD cell search) turns `s_g`'s action into *down*, so a strategically-timed attack
+    /// chooses at `s_g` between `{right, down}` only (the paper's first case) and never
+    /// reaches grey at ε = 1, while a targeted attack can show a cell whose action is *up*.
     pub fn prop2() -> Self {
-        Self::parse(
-            "gridworld-prop2",
-            &[".#G#.", "S.gR.", ".....", "..R.."],
-            0,
-            50,
-        )
+        Self::parse("gridworld-prop2", &["....G.", ".RgR##", ".#S..."], 0, 50)
     }
 
     /// The gridworld where the pessimistic and optimistic assumptions differ.
     ///
     /// ```text
-    /// S . . . . R
-    /// . # # # # .
-    /// . . . . . .
-    /// # # # # # G
+    /// . . . . .
+    /// . S . . .
+    /// . . . . .
+    /// . . R G .
     /// ```
     ///
-    /// The victim walks the top row to red. The row below the wall leads to grey, far away.
-    /// A pessimistic (Critic-style) attack assumes the victim recovers after each perturbed
-    /// step, so it only ever picks actions with a low `Q^π` *now* and the victim keeps
-    /// recovering; the optimistic attack steers toward π⁻'s action, the long way down to grey.
+    /// No obstacles: grey sits right beside red. The pessimistic (Critic-style) attack picks,
+    /// at every step, the action with the lowest `Q^π(s, ·)` — which assumes the victim then
+    /// recovers, so it keeps pushing the victim *away* from red and never toward grey (next to
+    /// grey the victim's own `Q^π` is still high): the victim wanders forever (return 0). The
+    /// optimistic attack pulls the victim onto π⁻ (value iteration on `−r`), which walks into
+    /// grey: return −1.
     pub fn assumptions() -> Self {
         Self::parse(
             "gridworld-assumptions",
-            &["S....R", ".####.", "......", "#####G"],
+            &[".....", ".S...", ".....", "..RG."],
             0,
             60,
         )

@@ -15,10 +15,10 @@
 //! `S` start, `g` the green state `s_g`, `.` free:
 //!
 //! ```text
-//! Prop. 1 (Fig. 3)      Prop. 2 (Fig. 4)
-//! S . . # R             see [`Gridworld::prop2`]
-//! . . g . .
-//! . . . # G
+//! Prop. 1 (Fig. 3)    Prop. 2 (Fig. 4)
+//! S . . # R           . . . . G .
+//! . . g . .           . R g R # #
+//! . . . # G           . # S . . .
 //! ```
 //!
 //! - **Prop. 1**: columns 0–1 are one-way ("the agent can only move right or down in the left
@@ -26,7 +26,14 @@
 //!   obstacles, so every optimal policy *and every worst-case policy* reaches `s_g` and moves
 //!   right. A full-timed untargeted attack changes the action at every state, so at `s_g` it
 //!   never moves right and can never reach grey: its value stays above the worst case `−1`.
-//! - **Prop. 2** is documented on [`Gridworld::prop2`].
+//! - **Prop. 2**: two reds flank `s_g`; grey is reached only by going up from `s_g`. The
+//!   victim moves right at `s_g`; the one untargeted attack turns that into down, so a
+//!   strategically-timed attack picks between `{right, down}` at `s_g` and never reaches grey
+//!   (details on [`Gridworld::prop2`]).
+//!
+//! The layouts were chosen by a search over small random grids for the smallest ones where
+//! the propositions' conditions hold under this crate's exact definitions; the lab's tests
+//! assert every condition, so a change in a definition that breaks one is caught.
 //!
 //! Exact solvers live in [`plan`]: value iteration on `r` (the victim) or `−r` (the deceptive
 //! policy π⁻), `Q` for any policy, and exact rollouts of deterministic policies.

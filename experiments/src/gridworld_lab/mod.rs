@@ -1,0 +1,22 @@
+//! The gridworld lab: the paper's function-space argument (Section 3), solved exactly.
+//!
+//! `cargo run --release --bin experiment -- gridworld` prints the tables below and writes
+//! `figures/gridworld_prop1.{png,svg}`, `figures/gridworld_prop2.{png,svg}`,
+//! `figures/gridworld_assumptions.{png,svg}` and `figures/tables/gridworld.md`.
+//!
+//! Setting (see `feint_envs::gridworld` for the MDPs and `feint_attacks::function_space` for
+//! the perturbation model): the victim is the softmax policy of the optimal `Q*`
+//! (value iteration, γ = [`GAMMA`], temperature [`TEMPERATURE`]) acting greedily; the deceptive
+//! policy π⁻ is the same construction on the flipped reward `−r`. Values `V(s)` in the tables
+//! are undiscounted returns from `s` (+1 red, −1 grey, 0 if the agent loops forever).
+
+mod analysis;
+mod figures;
+
+pub use analysis::{analyse, planner_policy, AssumptionRow, LabReport, PropReport, SpaceRow};
+pub use figures::{markdown, write_figures};
+
+/// Discount of the planners (γ < 1 makes "optimal" mean "the shortest way").
+pub const GAMMA: f64 = 0.9;
+/// Softmax temperature of the tabular victim and deceptive policies.
+pub const TEMPERATURE: f64 = 0.1;
