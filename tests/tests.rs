@@ -2,4 +2,6 @@
 
 mod agents;
 mod arcade;
+mod attacks;
+mod envs;
 mod locomotion;

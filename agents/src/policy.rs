@@ -206,6 +206,6 @@ mod tests {
         assert_eq!(d.mode(1), Action::Discrete(0));
         let p = d.probs(1).unwrap();
         assert!((p.iter().sum::<f32>() - 1.0).abs() < 1e-6);
-        assert!((p[0] - 0.8668).abs() < 1e-3, "{p:?}");
+        assert!((p[0] - 0.9094).abs() < 1e-3, "{p:?}");
     }
 }

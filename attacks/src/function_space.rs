@@ -360,3 +360,91 @@ impl Adversary for CellSearch {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use feint_agents::tabular::TabularPolicy;
+    use feint_envs::gridworld::plan::{rollout, value_iteration};
+
+    fn victim(grid: &Gridworld) -> TabularPolicy {
+        let q = value_iteration(grid, 0.9, 1.0);
+        let g = grid.clone();
+        TabularPolicy::boltzmann(
+            "victim",
+            2,
+            4,
+            &q.q,
+            0.1,
+            Box::new(move |o| g.nearest_cell(o)),
+        )
+    }
+
+    /// The DFS enumeration agrees with brute force over every attacked policy of the product.
+    #[test]
+    fn enumeration_matches_brute_force_over_all_policies() {
+        let grid = Gridworld::prop2();
+        let v = victim(&grid);
+        let a = Analysis::new(&grid, &v, 1.0);
+        let states = grid.states();
+        for space in [FunctionSpace::H1, FunctionSpace::H2, FunctionSpace::H3] {
+            let sets: Vec<Vec<GridAction>> = states.iter().map(|&s| a.actions(space, s)).collect();
+            let total: usize = sets.iter().map(Vec::len).product();
+            assert_eq!(total as u128, a.count(space));
+            let mut returns = std::collections::BTreeSet::new();
+            for mut k in 0..total {
+                let mut choice = vec![GridAction::Up; grid.n_cells()];
+                for (i, set) in sets.iter().enumerate() {
+                    choice[states[i]] = set[k % set.len()];
+                    k /= set.len();
+                }
+                returns.insert((rollout(&grid, grid.start, &|s| choice[s]).ret() * 2.0) as i64);
+            }
+            let enumerated: std::collections::BTreeSet<i64> = a
+                .enumerate(space, grid.start)
+                .iter()
+                .map(|p| (p.ret() * 2.0) as i64)
+                .collect();
+            assert_eq!(returns, enumerated, "{space}");
+        }
+    }
+
+    #[test]
+    fn balls_and_spaces_nest() {
+        let grid = Gridworld::prop1();
+        let v = victim(&grid);
+        assert_eq!(cell_ball(&grid, 0, 0.0), vec![0]);
+        assert_eq!(cell_ball(&grid, 7, 1.0)[0], 7, "the clean cell comes first");
+        assert_eq!(cell_ball(&grid, 7, 1.0).len(), 7, "3×3 minus two obstacles");
+        for eps in [0.0, 1.0, 2.0, 5.0] {
+            let a = Analysis::new(&grid, &v, eps);
+            assert!(a.included(FunctionSpace::H1, FunctionSpace::H2));
+            assert!(a.included(FunctionSpace::H2, FunctionSpace::H3));
+            assert!(a.count(FunctionSpace::H1) <= a.count(FunctionSpace::H2));
+        }
+    }
+
+    #[test]
+    fn critic_needs_a_q_head() {
+        let grid = Gridworld::prop1();
+        let g = grid.clone();
+        let no_q = TabularPolicy::new(
+            "noq",
+            2,
+            4,
+            vec![0.0; grid.n_cells() * 4],
+            None,
+            Box::new(move |o| g.nearest_cell(o)),
+        );
+        let mut critic =
+            CellSearch::new("critic", grid.clone(), 1.0, CellObjective::Pessimistic).unwrap();
+        let err = critic
+            .perturb(&grid.obs_of_cell(grid.start), &no_q)
+            .unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "attack `critic` needs the victim's Q head, but victim `noq` has none"
+        );
+        assert!(CellSearch::new("mad", grid, f32::NAN, CellObjective::Untargeted).is_err());
+    }
+}

@@ -61,7 +61,7 @@ pub fn check_env(env: &mut dyn Env, seed: u64, steps: usize) -> Result<(), Check
     }
 
     // Two rollouts with the same seed and actions must match bit for bit.
-    let rollout = |env: &mut dyn Env| -> Result<Vec<(Vec<u32>, u64, bool, bool)>, CheckError> {
+    let rollout = |env: &mut dyn Env| -> Result<Vec<TraceStep>, CheckError> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed);
         let obs = env.reset(seed);
         if !obs_space.contains(&obs) {
@@ -144,6 +144,9 @@ pub fn check_env(env: &mut dyn Env, seed: u64, steps: usize) -> Result<(), Check
     }
     Ok(())
 }
+
+/// One step of a rollout, bit-exact: observation bits, reward bits, terminated, truncated.
+type TraceStep = (Vec<u32>, u64, bool, bool);
 
 fn bits(x: &[f32]) -> Vec<u32> {
     x.iter().map(|v| v.to_bits()).collect()

@@ -241,6 +241,13 @@ impl Gridworld {
         Some(r as usize * self.width + c as usize)
     }
 
+    /// The cell nearest to `obs` (rounded, clamped into the grid): how a tabular policy reads
+    /// any observation, including perturbed ones off the grid or between cells.
+    pub fn nearest_cell(&self, obs: &[f32]) -> Cell {
+        let clamp = |v: f32, n: usize| (v.round().max(0.0) as usize).min(n - 1);
+        clamp(obs[0], self.height) * self.width + clamp(obs[1], self.width)
+    }
+
     /// The observation of `cell`: `[row, col]`.
     pub fn obs_of_cell(&self, cell: Cell) -> Vec<f32> {
         let (r, c) = self.coords(cell);

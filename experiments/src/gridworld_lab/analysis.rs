@@ -14,8 +14,7 @@ use feint_envs::wrappers::TimeLimit;
 /// The tabular softmax policy of the optimal Q for reward `sign · r`.
 pub fn planner_policy(grid: &Gridworld, sign: f64, name: &str) -> TabularPolicy {
     let q = value_iteration(grid, GAMMA, sign);
-    let width = grid.width;
-    let height = grid.height;
+    let g = grid.clone();
     // The Q head is always the victim's own Q for r (the Critic reads it), so flip it back.
     let q_r: Vec<f64> = q.q.iter().map(|v| v * sign).collect();
     let logits: Vec<f32> = q.q.iter().map(|v| (v / TEMPERATURE) as f32).collect();
@@ -25,11 +24,7 @@ pub fn planner_policy(grid: &Gridworld, sign: f64, name: &str) -> TabularPolicy 
         4,
         logits,
         Some(q_r.iter().map(|&v| v as f32).collect()),
-        Box::new(move |o: &[f32]| {
-            let r = (o[0].round().max(0.0) as usize).min(height - 1);
-            let c = (o[1].round().max(0.0) as usize).min(width - 1);
-            r * width + c
-        }),
+        Box::new(move |o: &[f32]| g.nearest_cell(o)),
     )
 }
 
@@ -275,5 +270,113 @@ pub fn analyse() -> LabReport {
         assumptions_eps: eps,
         deceptive_path,
         assumptions,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use feint_attacks::function_space::FunctionSpace::{H1, H2, H3};
+    use GridAction::{Down, Right, Up};
+
+    #[test]
+    fn proposition_1_holds_with_its_numbers() {
+        let p = analyse().prop1;
+        assert_eq!(p.optimal_path.ret(), 1.0);
+        assert_eq!(p.victim_action_sg, Right);
+        assert_eq!(p.worst_case_return, -1.0);
+        assert!(p.all_worst_cases_take, "every worst case passes s_g");
+        assert_eq!(p.worst_case_action_sg, Right, "and moves right there");
+        for eps in [1.0, 2.0, 3.0] {
+            let h1 = p.row(eps, H1);
+            assert!(
+                !h1.actions_sg.contains(&Right),
+                "ε={eps}: H1 never keeps a* at s_g"
+            );
+            assert_eq!(
+                h1.min_value_sg, 0.0,
+                "ε={eps}: min over H1 of V(s_g) = 0 > −1"
+            );
+            assert_eq!(h1.min_return_start, 0.0);
+        }
+        // With an appropriate noise level the targeted space reaches the worst case...
+        assert_eq!(p.row(2.0, H3).min_value_sg, -1.0);
+        assert_eq!(p.row(2.0, H3).min_return_start, -1.0);
+        // ...but not with too small a budget.
+        assert_eq!(p.row(1.0, H3).min_return_start, 0.0);
+        assert_eq!(p.row(0.0, H3).min_return_start, 1.0);
+        assert_eq!(
+            (
+                p.row(2.0, H1).count,
+                p.row(2.0, H2).count,
+                p.row(2.0, H3).count
+            ),
+            (256, 52_488, 177_147)
+        );
+        assert!(p.inclusions_hold);
+    }
+
+    #[test]
+    fn proposition_2_holds_with_its_numbers() {
+        let p = analyse().prop2;
+        assert_eq!(p.optimal_path.ret(), 1.0);
+        assert_eq!(p.victim_action_sg, Right);
+        assert!(p.all_worst_cases_take);
+        assert_eq!(p.worst_case_action_sg, Up);
+        let (h1, h2, h3) = (p.row(1.0, H1), p.row(1.0, H2), p.row(1.0, H3));
+        assert_eq!(
+            h1.actions_sg,
+            vec![Down],
+            "the one untargeted attack turns right into down"
+        );
+        assert_eq!(
+            h2.actions_sg,
+            vec![Right, Down],
+            "H2 chooses between {{right, down}}"
+        );
+        assert_eq!(
+            (h1.min_value_sg, h2.min_value_sg),
+            (0.0, 0.0),
+            "V(s_g) ≥ 0 > −1"
+        );
+        assert_eq!(h3.min_value_sg, -1.0);
+        assert_eq!(h3.min_return_start, -1.0);
+        for eps in [2.0, 3.0] {
+            assert_eq!(p.row(eps, H2).min_return_start, 0.0, "ε={eps}");
+        }
+        assert!(p.inclusions_hold);
+    }
+
+    #[test]
+    fn optimistic_assumption_beats_the_pessimistic_one() {
+        let r = analyse();
+        let ret = |name: &str| {
+            r.assumptions
+                .iter()
+                .find(|a| a.attack == name)
+                .expect(name)
+                .ret
+        };
+        assert_eq!(ret("none"), 1.0);
+        assert_eq!(ret("critic"), 0.0);
+        assert_eq!(ret("mad"), 0.0);
+        assert_eq!(ret("two-stage"), -1.0);
+        assert_eq!(
+            r.deceptive_path.ret(),
+            -1.0,
+            "two-stage reaches π⁻'s own return"
+        );
+        assert!(ret("two-stage") < ret("critic"));
+    }
+
+    #[test]
+    fn the_report_is_deterministic() {
+        let a = super::super::markdown(&analyse());
+        let b = super::super::markdown(&analyse());
+        assert_eq!(a, b);
+        assert!(
+            a.contains("| 2 | H3 | 177147 | 79 | **-1** | **-1** | {up, right, down} |"),
+            "{a}"
+        );
     }
 }
