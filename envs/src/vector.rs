@@ -149,3 +149,49 @@ impl VecEnv {
         Ok(out)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::make;
+
+    #[test]
+    fn auto_reset_reports_final_obs_and_episode_totals() {
+        let envs: Vec<Box<dyn Env>> = vec![
+            make("gridworld-prop1").unwrap(),
+            make("gridworld-prop1").unwrap(),
+        ];
+        let mut v = VecEnv::new(envs, 0);
+        let first = v.reset();
+        assert_eq!(first, vec![vec![0.0, 0.0]; 2]);
+        // Slot 0 walks the optimal path (right, right, down, right, right, up); slot 1 bumps up.
+        let plan = [1, 1, 2, 1, 1, 0];
+        for (t, &a) in plan.iter().enumerate() {
+            let out = v.step(&[Action::Discrete(a), Action::Discrete(0)]).unwrap();
+            assert!(out[1].episode.is_none());
+            if t < 5 {
+                assert!(out[0].final_obs.is_none());
+            } else {
+                assert!(out[0].terminated && !out[0].truncated);
+                assert_eq!(
+                    out[0].final_obs.as_deref(),
+                    Some(&[0.0, 4.0][..]),
+                    "the red cell"
+                );
+                assert_eq!(out[0].obs, vec![0.0, 0.0], "already reset");
+                assert_eq!(out[0].episode, Some(EpisodeRecord { ret: 1.0, len: 6 }));
+            }
+        }
+        // Slot 1 is truncated by the 50-step limit, then reset.
+        let mut truncated_at = None;
+        for t in 6..60 {
+            let out = v.step(&[Action::Discrete(0), Action::Discrete(0)]).unwrap();
+            if out[1].truncated {
+                truncated_at = Some(t + 1);
+                assert_eq!(out[1].episode, Some(EpisodeRecord { ret: 0.0, len: 50 }));
+                break;
+            }
+        }
+        assert_eq!(truncated_at, Some(50));
+    }
+}

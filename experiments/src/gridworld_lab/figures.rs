@@ -172,8 +172,9 @@ fn prop_figure(p: &PropReport, name: &str) -> GridFigure {
     }
     GridFigure {
         title: format!(
-            "{name}: H1{} cannot reach the worst case (−1); H3 can (ε = {eps} cells, ℓ∞)",
-            if name.contains('2') { " and H2" } else { "" }
+            "{name}: H1{} cannot reach the worst case (−1); H3 can (ε = {eps} cell{}, ℓ∞)",
+            if name.contains('2') { " and H2" } else { "" },
+            if eps == 1.0 { "" } else { "s" }
         ),
         panels,
         columns: 3,
