@@ -2,6 +2,7 @@
 //! for the gridworld lab, and (behind this crate only) dfdx networks and their trainers.
 #![warn(missing_docs)]
 
+pub mod linear;
 mod policy;
 pub mod tabular;
 

@@ -10,11 +10,15 @@ mod adversary;
 mod error;
 mod evaluate;
 pub mod function_space;
+mod objective;
+mod optimizer;
 mod random;
 mod threat_model;
 
 pub use adversary::{Adversary, NoAttack, Perturbation};
 pub use error::AttackError;
 pub use evaluate::{evaluate, evaluate_observed, EpisodeStats, StepRecord};
+pub use objective::Objective;
+pub use optimizer::{optimize, Optimized, Optimizer};
 pub use random::Random;
 pub use threat_model::{Norm, ThreatModel};
