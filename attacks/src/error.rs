@@ -32,6 +32,14 @@ pub enum AttackError {
         /// The victim's name.
         victim: String,
     },
+    /// The attack does not apply to this victim.
+    #[error("attack `{attack}` cannot run here: {detail}")]
+    Unsupported {
+        /// The attack's name.
+        attack: String,
+        /// Why, and what to use instead.
+        detail: String,
+    },
     /// The victim failed (e.g. it has no input gradient).
     #[error(transparent)]
     Policy(#[from] PolicyError),

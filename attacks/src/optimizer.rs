@@ -117,7 +117,7 @@ pub fn optimize(
         }
         threat.project(clean, &mut x);
     }
-    let mut eval = |x: &[f32]| -> Result<(f64, Vec<f32>), AttackError> {
+    let eval = |x: &[f32]| -> Result<(f64, Vec<f32>), AttackError> {
         let mut loss = 0.0;
         let (_, g) = victim.gradient(x, 1, &mut |out| {
             let (l, g) = objective.eval(out);
