@@ -1,1 +1,135 @@
-//! Cross-crate tests for agents (filled in by its issue).
+//! Cross-crate tests for agents: checkpoints round-trip and refuse the wrong env, algo or a
+//! truncated file; an interrupted run resumed from its checkpoint ends where the uninterrupted
+//! one does; `flip_reward` learns the opposite of the victim.
+
+use feint_agents::checkpoint::{self, load_policy, META_FILE, WEIGHTS_FILE};
+use feint_agents::run::{self, make_trainer, resume_trainer, TrainOptions};
+use feint_agents::{Algo, CheckpointError, Policy};
+use std::path::PathBuf;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("feint-agents-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+const PROBE: [f32; 8] = [0.01, -0.2, 0.03, 0.4, -0.05, 0.1, 0.02, -0.3];
+
+#[test]
+fn checkpoint_round_trips_and_rejects_wrong_env_algo_and_truncation() {
+    let dir = tmp("roundtrip");
+    let mut t = make_trainer(Algo::Ppo, "cartpole", 1024, 3, false).unwrap();
+    t.iterate().unwrap();
+    t.save(&dir, None).unwrap();
+    let before = t.policy().forward(&PROBE, 2);
+    let p = load_policy(&dir, "cartpole", Algo::Ppo).unwrap();
+    assert_eq!(p.forward(&PROBE, 2), before, "bit-identical after reload");
+    assert_eq!(p.name(), "ppo:cartpole");
+
+    let e = load_policy(&dir, "pendulum", Algo::Ppo).err().unwrap();
+    assert!(matches!(e, CheckpointError::WrongEnv { .. }), "{e}");
+    let msg = e.to_string();
+    assert!(
+        msg.contains("`cartpole`") && msg.contains("`pendulum`"),
+        "{msg}"
+    );
+    let e = load_policy(&dir, "cartpole", Algo::Dqn).err().unwrap();
+    assert!(
+        matches!(e, CheckpointError::WrongAlgo { .. }) && e.to_string().contains("`dqn`"),
+        "{e}"
+    );
+
+    // A truncated weights file is a Corrupt error naming the file.
+    let w = dir.join(WEIGHTS_FILE);
+    let bytes = std::fs::read(&w).unwrap();
+    std::fs::write(&w, &bytes[..bytes.len() / 2]).unwrap();
+    let e = load_policy(&dir, "cartpole", Algo::Ppo).err().unwrap();
+    assert!(
+        matches!(e, CheckpointError::Corrupt { .. }) && e.to_string().contains(WEIGHTS_FILE),
+        "{e}"
+    );
+    // So is truncated metadata.
+    let m = dir.join(META_FILE);
+    let text = std::fs::read_to_string(&m).unwrap();
+    std::fs::write(&m, &text[..text.len() / 2]).unwrap();
+    let e = checkpoint::load(&dir).err().unwrap();
+    assert!(
+        matches!(e, CheckpointError::Corrupt { .. }) && e.to_string().contains(META_FILE),
+        "{e}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn resumed_runs_end_where_uninterrupted_runs_do() {
+    for (algo, env, iters) in [
+        (Algo::Ppo, "cartpole", 4),
+        (Algo::Ppo, "pendulum", 2),
+        (Algo::A2c, "cartpole", 40),
+        (Algo::Dqn, "cartpole", 8),
+    ] {
+        let steps = 1_000_000;
+        let mut full = make_trainer(algo, env, steps, 7, false).unwrap();
+        for _ in 0..2 * iters {
+            full.iterate().unwrap();
+        }
+        let dir = tmp(&format!("resume-{algo}-{env}"));
+        let mut first = make_trainer(algo, env, steps, 7, false).unwrap();
+        for _ in 0..iters {
+            first.iterate().unwrap();
+        }
+        first.save(&dir, None).unwrap();
+        drop(first);
+        let mut second = resume_trainer(&dir).unwrap();
+        for _ in 0..iters {
+            second.iterate().unwrap();
+        }
+        assert_eq!(second.global_step(), full.global_step());
+        let obs_dim = full.policy().obs_dim();
+        let probe = &PROBE[..2 * obs_dim.min(4)];
+        let b = probe.len() / obs_dim;
+        assert_eq!(
+            second.policy().forward(probe, b),
+            full.policy().forward(probe, b),
+            "{algo} on {env}: resumed run differs"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+#[test]
+fn cli_train_writes_curve_and_eval_reads_checkpoint() {
+    let dir = tmp("cli");
+    let opts = TrainOptions {
+        eval_episodes: 3,
+        ..TrainOptions::new("cartpole", Algo::Ppo, 2048, 1, &dir)
+    };
+    let s = run::train(&opts).unwrap();
+    assert_eq!(s.global_step, 2048);
+    let curve = std::fs::read_to_string(dir.join(run::CURVE_FILE)).unwrap();
+    assert!(curve.starts_with("global_step,metric,value\n"));
+    for key in [
+        "charts/episodic_return",
+        "charts/SPS",
+        "losses/value_loss",
+        "losses/approx_kl",
+    ] {
+        assert!(curve.contains(key), "{key} missing");
+    }
+    let e = run::eval(&dir, 3, 1).unwrap();
+    assert_eq!(Some(e), s.eval, "same seed, same deterministic episodes");
+    // Resuming a finished run trains nothing more and keeps the result.
+    let again = run::train(&TrainOptions {
+        resume: true,
+        ..opts.clone()
+    })
+    .unwrap();
+    assert_eq!(again.eval, s.eval);
+    let wrong = run::train(&TrainOptions {
+        resume: true,
+        env: "pendulum".into(),
+        ..opts
+    });
+    assert!(wrong.unwrap_err().to_string().contains("`pendulum`"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,8 +1,28 @@
 //! Agents for feint: the [`Policy`] trait that attacks see victims through, tabular policies
-//! for the gridworld lab, and (behind this crate only) dfdx networks and their trainers.
+//! for the gridworld lab, and (behind this crate only) dfdx networks and their trainers:
+//! [`ppo`], with checkpoints ([`checkpoint`]) and the CLI's training driver ([`run`]).
+//!
+//! Load a trained victim as a `Box<dyn Policy>` with
+//! [`checkpoint::load_policy`]`(dir, "cartpole", Algo::Ppo)`; train one programmatically with
+//! [`ppo::Ppo::new`] and [`Trainer::iterate`], or [`run::train`] for the whole CLI run.
 #![warn(missing_docs)]
 
+pub mod a2c;
+pub mod checkpoint;
+pub mod dqn;
+mod error;
+mod net_policy;
+pub mod nn;
+mod normalize;
 mod policy;
+pub mod ppo;
+mod rollout;
+pub mod run;
 pub mod tabular;
+mod trainer;
 
+pub use error::{AgentError, CheckpointError};
+pub use net_policy::NetPolicy;
+pub use normalize::{ObsNormalizer, RewardScaler, RunningMeanStd};
 pub use policy::{DistBatch, Heads, OutputGrad, Policy, PolicyError, PolicyOutput};
+pub use trainer::{evaluate_policy, Algo, EvalStats, IterLog, Trainer};

@@ -3,11 +3,13 @@
 //! figures in `SPEC.md`. Timings are wall-clock on one thread.
 
 mod envs;
+mod train;
+mod games;
 
 pub use envs::bench_envs;
 
 /// The suites `bench` knows, for `--help` and errors.
-pub const SUITES: &[&str] = &["envs"];
+pub const SUITES: &[&str] = &["envs", "games-baselines", "train"];
 
 /// Runs suite `name`, printing its lines to stdout.
 ///
@@ -17,6 +19,14 @@ pub fn run(name: &str, filter: Option<&str>) -> Result<(), String> {
     match name {
         "envs" => {
             bench_envs(filter);
+            Ok(())
+        }
+        "train" => {
+            train::bench_train(filter);
+            Ok(())
+        }
+        "games-baselines" => {
+            games::bench_games_baselines(filter);
             Ok(())
         }
         other => Err(format!(

@@ -1,0 +1,260 @@
+//! Checkpoints: a directory with `weights.safetensors` (the network) and `meta.json`
+//! ([`CheckpointMeta`]: algo, env, network shape, normaliser stats, seed, steps, evaluation
+//! return mean ± std, crate version), plus `train_state.json` (and DQN's extra files) to
+//! resume training from.
+//!
+//! [`load_policy`] checks the env and algo asked for against the metadata and reports any
+//! mismatch, missing file or truncated file as a [`CheckpointError`] naming it.
+
+use crate::net_policy::{ActKind, Net, NetPolicy};
+use crate::nn::{self, ActorCriticNet, Dev, QNet, ACT_MAX, HIDDEN, OBS_MAX};
+use crate::normalize::ObsNormalizer;
+use crate::trainer::{Algo, EvalStats};
+use crate::{CheckpointError, Policy};
+use feint_envs::{BoxSpace, Space};
+use rand::SeedableRng;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// The metadata file's format version.
+pub const FORMAT: u32 = 1;
+/// File names inside a checkpoint directory.
+pub const META_FILE: &str = "meta.json";
+/// The network weights.
+pub const WEIGHTS_FILE: &str = "weights.safetensors";
+/// The trainer state `--resume` reads.
+pub const STATE_FILE: &str = "train_state.json";
+
+/// An action space as stored in metadata.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SpaceMeta {
+    /// `Discrete(n)`.
+    Discrete {
+        /// Number of actions.
+        n: usize,
+    },
+    /// A box.
+    Box {
+        /// Lower bounds.
+        low: Vec<f32>,
+        /// Upper bounds.
+        high: Vec<f32>,
+    },
+}
+
+impl SpaceMeta {
+    /// The stored form of `s`.
+    pub fn of(s: &Space) -> Self {
+        match s {
+            Space::Discrete(n) => SpaceMeta::Discrete { n: *n },
+            Space::Box(b) => SpaceMeta::Box {
+                low: b.low.clone(),
+                high: b.high.clone(),
+            },
+        }
+    }
+    /// The space.
+    pub fn space(&self) -> Space {
+        match self {
+            SpaceMeta::Discrete { n } => Space::Discrete(*n),
+            SpaceMeta::Box { low, high } => Space::Box(BoxSpace::new(low.clone(), high.clone())),
+        }
+    }
+}
+
+/// The network's shape, as stored in metadata.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NetworkMeta {
+    /// `actor-critic-mlp` or `q-mlp`.
+    pub kind: String,
+    /// Hidden layer widths.
+    pub hidden: Vec<usize>,
+    /// Hidden activation.
+    pub activation: String,
+    /// Padded input width (observations are zero-padded to it).
+    pub input: usize,
+    /// Padded output width.
+    pub output: usize,
+}
+
+impl NetworkMeta {
+    pub(crate) fn mlp(algo: Algo) -> Self {
+        Self {
+            kind: if algo == Algo::Dqn {
+                "q-mlp"
+            } else {
+                "actor-critic-mlp"
+            }
+            .into(),
+            hidden: vec![HIDDEN, HIDDEN],
+            activation: "tanh".into(),
+            input: OBS_MAX,
+            output: ACT_MAX,
+        }
+    }
+}
+
+/// Everything `meta.json` holds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CheckpointMeta {
+    /// [`FORMAT`].
+    pub format: u32,
+    /// The algorithm.
+    pub algo: Algo,
+    /// The env id.
+    pub env: String,
+    /// Floats per observation.
+    pub obs_dim: usize,
+    /// The action space.
+    pub action_space: SpaceMeta,
+    /// The network.
+    pub network: NetworkMeta,
+    /// The frozen observation normaliser.
+    pub obs_norm: ObsNormalizer,
+    /// The run's seed.
+    pub seed: u64,
+    /// Env steps trained.
+    pub steps: u64,
+    /// Trained on the negated reward (a deceptive policy).
+    pub flip_reward: bool,
+    /// Deterministic evaluation at save time, if run.
+    pub eval: Option<EvalStats>,
+    /// `feint-agents` version that wrote it.
+    pub crate_version: String,
+    /// The trainer config, as JSON.
+    pub config: serde_json::Value,
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
+    move |source| CheckpointError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Writes `meta.json` and the weights of `net` into `dir` (created if missing).
+pub(crate) fn write(dir: &Path, meta: &CheckpointMeta, net: &Net) -> Result<(), CheckpointError> {
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    let w = dir.join(WEIGHTS_FILE);
+    let tmp = w.with_extension("tmp");
+    let r = match net {
+        Net::ActorCritic(n) => nn::save_weights(n, &tmp),
+        Net::Q(n) => nn::save_weights(n, &tmp),
+    };
+    r.map_err(|detail| CheckpointError::Corrupt {
+        path: w.clone(),
+        detail,
+    })?;
+    std::fs::rename(&tmp, &w).map_err(io(&w))?;
+    let m = dir.join(META_FILE);
+    let text = serde_json::to_string_pretty(meta).expect("metadata serialises");
+    write_atomic(&m, text.as_bytes()).map_err(io(&m))
+}
+
+/// Writes via a temporary file and a rename, so an interrupted write leaves the old file.
+pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes)?;
+    std::fs::rename(&tmp, path)
+}
+
+/// Reads and parses `dir/meta.json`.
+///
+/// # Errors
+/// [`CheckpointError::Io`] if missing, [`CheckpointError::Corrupt`] if it does not parse.
+pub fn read_meta(dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
+    let m = dir.join(META_FILE);
+    let text = std::fs::read_to_string(&m).map_err(io(&m))?;
+    let meta: CheckpointMeta =
+        serde_json::from_str(&text).map_err(|e| CheckpointError::Corrupt {
+            path: m.clone(),
+            detail: e.to_string(),
+        })?;
+    let bad = |detail: String| CheckpointError::Incompatible {
+        path: dir.to_path_buf(),
+        detail,
+    };
+    if meta.format != FORMAT {
+        return Err(bad(format!(
+            "metadata format {} but this build reads {FORMAT}",
+            meta.format
+        )));
+    }
+    let want = NetworkMeta::mlp(meta.algo);
+    if meta.network != want {
+        return Err(bad(format!(
+            "network {:?} but this build has {want:?}",
+            meta.network
+        )));
+    }
+    Ok(meta)
+}
+
+/// Loads the policy in checkpoint `dir`, whatever its env and algo.
+///
+/// # Errors
+/// A [`CheckpointError`] naming the missing, truncated or incompatible file.
+pub fn load(dir: &Path) -> Result<(CheckpointMeta, NetPolicy), CheckpointError> {
+    let meta = read_meta(dir)?;
+    let dev = Dev::default();
+    // Fresh nets of the right shape; their init is overwritten by the weights.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let w: PathBuf = dir.join(WEIGHTS_FILE);
+    let corrupt = |detail: String| CheckpointError::Corrupt {
+        path: w.clone(),
+        detail,
+    };
+    if !w.exists() {
+        return Err(CheckpointError::Io {
+            path: w.clone(),
+            source: std::io::Error::new(std::io::ErrorKind::NotFound, "no weights file"),
+        });
+    }
+    let net = if meta.algo == Algo::Dqn {
+        let mut n = QNet::new(&dev, &mut rng);
+        nn::load_weights(&mut n, &w).map_err(corrupt)?;
+        Net::Q(n)
+    } else {
+        let mut n = ActorCriticNet::new(&dev, &mut rng);
+        nn::load_weights(&mut n, &w).map_err(corrupt)?;
+        Net::ActorCritic(n)
+    };
+    let space = meta.action_space.space();
+    let mut norm = meta.obs_norm.clone();
+    norm.frozen = true;
+    let policy = NetPolicy {
+        name: format!("{}:{}", meta.algo, meta.env),
+        obs_dim: meta.obs_dim,
+        kind: ActKind::of(&space),
+        space,
+        norm,
+        net,
+        dev,
+    };
+    Ok((meta, policy))
+}
+
+/// Loads the policy in checkpoint `dir`, checking it was trained on `env` by `algo`.
+///
+/// # Errors
+/// [`CheckpointError::WrongEnv`] / [`CheckpointError::WrongAlgo`] naming both values, or
+/// any error of [`load`].
+pub fn load_policy(dir: &Path, env: &str, algo: Algo) -> Result<Box<dyn Policy>, CheckpointError> {
+    let meta = read_meta(dir)?;
+    if meta.env != env {
+        return Err(CheckpointError::WrongEnv {
+            path: dir.to_path_buf(),
+            expected: env.to_string(),
+            found: meta.env,
+        });
+    }
+    if meta.algo != algo {
+        return Err(CheckpointError::WrongAlgo {
+            path: dir.to_path_buf(),
+            expected: algo.to_string(),
+            found: meta.algo.to_string(),
+        });
+    }
+    Ok(Box::new(load(dir)?.1))
+}

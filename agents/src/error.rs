@@ -1,0 +1,92 @@
+//! The agents crate's error types.
+
+use std::path::PathBuf;
+use thiserror::Error;
+
+/// Errors of training and evaluation.
+#[derive(Debug, Error)]
+#[non_exhaustive]
+pub enum AgentError {
+    /// The env could not be built or rejected an action.
+    #[error(transparent)]
+    Env(#[from] feint_envs::EnvError),
+    /// A checkpoint could not be read or written.
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    /// The algorithm cannot train on this env.
+    #[error("{algo} cannot train on env `{env}`: {reason}")]
+    Unsupported {
+        /// The algorithm.
+        algo: String,
+        /// The env id.
+        env: String,
+        /// Why (e.g. DQN needs discrete actions).
+        reason: String,
+    },
+    /// A configuration value is out of range.
+    #[error("invalid config: field `{field}` {reason}")]
+    Config {
+        /// The field.
+        field: &'static str,
+        /// What is wrong and the valid range.
+        reason: String,
+    },
+    /// A file could not be written or read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+}
+
+/// Errors loading or saving a checkpoint; each names the file and the mismatch.
+#[derive(Debug, Error)]
+#[non_exhaustive]
+pub enum CheckpointError {
+    /// A file of the checkpoint is missing or unreadable.
+    #[error("checkpoint {path}: cannot read: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// A file is truncated or not what it should be.
+    #[error("checkpoint {path}: corrupt or truncated: {detail}")]
+    Corrupt {
+        /// The file.
+        path: PathBuf,
+        /// What the parser said.
+        detail: String,
+    },
+    /// The checkpoint was trained on another env.
+    #[error("checkpoint {path} was trained on env `{found}`, but env `{expected}` was asked for")]
+    WrongEnv {
+        /// The checkpoint directory.
+        path: PathBuf,
+        /// The env asked for.
+        expected: String,
+        /// The env in the metadata.
+        found: String,
+    },
+    /// The checkpoint was trained by another algorithm.
+    #[error("checkpoint {path} was trained by `{found}`, but `{expected}` was asked for")]
+    WrongAlgo {
+        /// The checkpoint directory.
+        path: PathBuf,
+        /// The algorithm asked for.
+        expected: String,
+        /// The algorithm in the metadata.
+        found: String,
+    },
+    /// The network or spaces in the metadata do not match what this build can load.
+    #[error("checkpoint {path}: {detail}")]
+    Incompatible {
+        /// The checkpoint directory.
+        path: PathBuf,
+        /// The mismatch.
+        detail: String,
+    },
+}

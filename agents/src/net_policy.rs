@@ -1,0 +1,432 @@
+//! [`NetPolicy`]: a trained dfdx network behind the [`Policy`] trait, with its frozen
+//! observation normaliser, so attacks see raw observations and gradients with respect to them.
+
+use crate::nn::{self, ActorCriticNet, Dev, QNet, ACT_MAX, OBS_MAX};
+use crate::normalize::ObsNormalizer;
+use crate::policy::{DistBatch, Heads, OutputGrad, Policy, PolicyError, PolicyOutput};
+use dfdx::prelude::*;
+use feint_envs::Space;
+
+/// How the network's outputs map to an action distribution.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum ActKind {
+    /// The first `n` outputs are logits.
+    Categorical(usize),
+    /// The first `dim` outputs are means; `log_std[..dim]` the log-stds.
+    Gaussian(usize),
+}
+
+impl ActKind {
+    pub(crate) fn of(space: &Space) -> Self {
+        match space {
+            Space::Discrete(n) => ActKind::Categorical(*n),
+            Space::Box(b) => ActKind::Gaussian(b.len()),
+        }
+    }
+    /// Number of used outputs.
+    pub(crate) fn width(self) -> usize {
+        match self {
+            ActKind::Categorical(n) | ActKind::Gaussian(n) => n,
+        }
+    }
+}
+
+/// The network inside a [`NetPolicy`].
+#[derive(Debug, Clone)]
+pub(crate) enum Net {
+    /// PPO / A2C.
+    ActorCritic(ActorCriticNet),
+    /// DQN.
+    Q(QNet),
+}
+
+/// A dfdx policy: PPO or A2C actor-critic (distribution + `V`), or a DQN Q-network (the
+/// distribution's logits are the Q-values, plus the `Q` head).
+pub struct NetPolicy {
+    pub(crate) name: String,
+    pub(crate) obs_dim: usize,
+    pub(crate) space: Space,
+    pub(crate) kind: ActKind,
+    pub(crate) norm: ObsNormalizer,
+    pub(crate) net: Net,
+    pub(crate) dev: Dev,
+}
+
+impl std::fmt::Debug for NetPolicy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("NetPolicy")
+            .field("name", &self.name)
+            .field("obs_dim", &self.obs_dim)
+            .field("space", &self.space)
+            .finish()
+    }
+}
+
+/// Normalises `batch` raw rows of width `obs_dim` and zero-pads them to [`OBS_MAX`].
+pub(crate) fn pad_rows(
+    norm: &ObsNormalizer,
+    obs: &[f32],
+    obs_dim: usize,
+    batch: usize,
+) -> Vec<f32> {
+    let mut out = vec![0.0f32; batch * OBS_MAX];
+    for b in 0..batch {
+        let row = &mut out[b * OBS_MAX..b * OBS_MAX + obs_dim];
+        row.copy_from_slice(&obs[b * obs_dim..(b + 1) * obs_dim]);
+        norm.normalize_into(row);
+    }
+    out
+}
+
+/// Keeps the first `w` of every `ACT_MAX`-wide row.
+pub(crate) fn unpad(x: &[f32], batch: usize, w: usize) -> Vec<f32> {
+    let mut out = Vec::with_capacity(batch * w);
+    for b in 0..batch {
+        out.extend_from_slice(&x[b * ACT_MAX..b * ACT_MAX + w]);
+    }
+    out
+}
+
+/// Spreads `batch × w` values into `ACT_MAX`-wide rows (zeros elsewhere).
+pub(crate) fn repad(x: &[f32], batch: usize, w: usize) -> Vec<f32> {
+    let mut out = vec![0.0f32; batch * ACT_MAX];
+    for b in 0..batch {
+        out[b * ACT_MAX..b * ACT_MAX + w].copy_from_slice(&x[b * w..(b + 1) * w]);
+    }
+    out
+}
+
+impl NetPolicy {
+    fn check(&self, obs: &[f32], batch: usize) -> Result<(), PolicyError> {
+        if obs.len() != batch * self.obs_dim {
+            return Err(PolicyError::BadBatch {
+                policy: self.name.clone(),
+                batch,
+                obs_dim: self.obs_dim,
+                found: obs.len(),
+            });
+        }
+        Ok(())
+    }
+
+    /// The frozen observation normaliser.
+    pub fn normalizer(&self) -> &ObsNormalizer {
+        &self.norm
+    }
+
+    /// Outputs for already normalised, padded rows.
+    pub(crate) fn forward_padded(&self, padded: Vec<f32>, batch: usize) -> PolicyOutput {
+        let x = nn::obs_tensor(&self.dev, padded, batch);
+        let w = self.kind.width();
+        match &self.net {
+            Net::ActorCritic(ac) => {
+                let out = unpad(&nn::mlp_forward(&ac.actor, x.clone()), batch, w);
+                let value = nn::mlp_forward(&ac.critic, x);
+                PolicyOutput {
+                    dist: self.dist_of(out, Some(ac), batch),
+                    value: Some(value),
+                    q: None,
+                }
+            }
+            Net::Q(qn) => {
+                let q = unpad(&nn::mlp_forward(&qn.q, x), batch, w);
+                PolicyOutput {
+                    dist: DistBatch::Categorical {
+                        logits: q.clone(),
+                        n: w,
+                    },
+                    value: None,
+                    q: Some(q),
+                }
+            }
+        }
+    }
+
+    fn dist_of(&self, out: Vec<f32>, ac: Option<&ActorCriticNet>, batch: usize) -> DistBatch {
+        match self.kind {
+            ActKind::Categorical(n) => DistBatch::Categorical { logits: out, n },
+            ActKind::Gaussian(dim) => {
+                let ls = ac
+                    .expect("gaussian policies are actor-critics")
+                    .log_std
+                    .as_vec();
+                let log_std = (0..batch).flat_map(|_| ls[..dim].iter().copied()).collect();
+                DistBatch::Gaussian {
+                    mean: out,
+                    log_std,
+                    dim,
+                }
+            }
+        }
+    }
+}
+
+impl Policy for NetPolicy {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+    fn action_space(&self) -> &Space {
+        &self.space
+    }
+    fn heads(&self) -> Heads {
+        match self.net {
+            Net::ActorCritic(_) => Heads {
+                value: true,
+                q: false,
+            },
+            Net::Q(_) => Heads {
+                value: false,
+                q: true,
+            },
+        }
+    }
+    fn obs_scale(&self) -> Option<Vec<f32>> {
+        self.norm.scale()
+    }
+
+    /// # Panics
+    /// If `obs.len() != batch * obs_dim()` (use [`Policy::gradient`] for a checked call).
+    fn forward(&self, obs: &[f32], batch: usize) -> PolicyOutput {
+        if let Err(e) = self.check(obs, batch) {
+            panic!("{e}");
+        }
+        self.forward_padded(pad_rows(&self.norm, obs, self.obs_dim, batch), batch)
+    }
+
+    fn gradient(
+        &self,
+        obs: &[f32],
+        batch: usize,
+        loss_grad: &mut dyn FnMut(&PolicyOutput) -> OutputGrad,
+    ) -> Result<(PolicyOutput, Vec<f32>), PolicyError> {
+        self.check(obs, batch)?;
+        let padded = pad_rows(&self.norm, obs, self.obs_dim, batch);
+        let x = nn::obs_tensor(&self.dev, padded, batch);
+        let w = self.kind.width();
+        let shape = (batch, Const::<ACT_MAX>);
+        // Forward with a leaky tape on the input (alloc_grads would drop its gradient).
+        let (out, grads) = match &self.net {
+            Net::ActorCritic(ac) => {
+                // Two leaky tapes on the same input; their sum merges them.
+                let head = ac.actor.forward(x.leaky_trace());
+                let value_t = ac.critic.forward(x.leaky_trace());
+                let out = PolicyOutput {
+                    dist: self.dist_of(unpad(&head.as_vec(), batch, w), Some(ac), batch),
+                    value: Some(value_t.as_vec()),
+                    q: None,
+                };
+                let g = loss_grad(&out);
+                let gd = match &g.dist {
+                    Some(DistBatch::Categorical { logits, .. }) => repad(logits, batch, w),
+                    // log-std is state-independent: its gradient does not reach the obs.
+                    Some(DistBatch::Gaussian { mean, .. }) => repad(mean, batch, w),
+                    None => vec![0.0; batch * ACT_MAX],
+                };
+                let gv = g.value.clone().unwrap_or_else(|| vec![0.0; batch]);
+                let gd = self.dev.tensor_from_vec(gd, shape);
+                let gv = self.dev.tensor_from_vec(gv, (batch, Const::<1>));
+                let s = (head * gd).sum::<(), _>() + (value_t * gv).sum::<(), _>();
+                (out, s.backward())
+            }
+            Net::Q(qn) => {
+                let q_t = qn.q.forward(x.leaky_trace());
+                let q = unpad(&q_t.as_vec(), batch, w);
+                let out = PolicyOutput {
+                    dist: DistBatch::Categorical {
+                        logits: q.clone(),
+                        n: w,
+                    },
+                    value: None,
+                    q: Some(q),
+                };
+                let g = loss_grad(&out);
+                let mut gq = vec![0.0f32; batch * w];
+                if let Some(DistBatch::Categorical { logits, .. }) = &g.dist {
+                    gq.iter_mut().zip(logits).for_each(|(a, b)| *a += b);
+                }
+                if let Some(gqv) = &g.q {
+                    gq.iter_mut().zip(gqv).for_each(|(a, b)| *a += b);
+                }
+                let gq = self.dev.tensor_from_vec(repad(&gq, batch, w), shape);
+                let s = (q_t * gq).sum::<(), _>();
+                (out, s.backward())
+            }
+        };
+        let gx = grads.get(&x).as_vec();
+        let mut gobs = Vec::with_capacity(batch * self.obs_dim);
+        for b in 0..batch {
+            let mut row = gx[b * OBS_MAX..b * OBS_MAX + self.obs_dim].to_vec();
+            self.norm
+                .backward(&obs[b * self.obs_dim..(b + 1) * self.obs_dim], &mut row);
+            gobs.extend(row);
+        }
+        Ok((out, gobs))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::mlp_layers;
+    use feint_envs::BoxSpace;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// An f64 reference forward of one MLP on raw `obs` (normalised and padded as the policy
+    /// does, but in f64 with no clipping inside the tested region).
+    #[allow(clippy::needless_range_loop)]
+    fn mlp64(
+        layers: &[(usize, usize, Vec<f32>, Vec<f32>)],
+        norm: &ObsNormalizer,
+        obs: &[f64],
+    ) -> Vec<f64> {
+        let mut x = vec![0.0f64; OBS_MAX];
+        for (j, &v) in obs.iter().enumerate() {
+            let z = (v - norm.rms.mean[j]) / (norm.rms.var[j] + 1e-8).sqrt();
+            x[j] = z.clamp(-f64::from(norm.clip), f64::from(norm.clip));
+        }
+        for (k, (rows, cols, w, b)) in layers.iter().enumerate() {
+            let mut y = vec![0.0f64; *rows];
+            for r in 0..*rows {
+                let mut s = f64::from(b[r]);
+                for c in 0..*cols {
+                    s += f64::from(w[r * cols + c]) * x[c];
+                }
+                y[r] = if k + 1 < layers.len() { s.tanh() } else { s };
+            }
+            x = y;
+        }
+        x
+    }
+
+    fn policy(space: Space, obs_dim: usize, q: bool) -> NetPolicy {
+        let dev = Dev::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut norm = ObsNormalizer::new(obs_dim, true);
+        let rows: Vec<Vec<f32>> = (0..50)
+            .map(|_| {
+                (0..obs_dim)
+                    .map(|j| rng.gen_range(-1.0..1.0) * (j + 1) as f32 + j as f32)
+                    .collect()
+            })
+            .collect();
+        norm.observe(&rows);
+        norm.frozen = true;
+        let net = if q {
+            Net::Q(QNet::new(&dev, &mut rng))
+        } else {
+            let mut ac = ActorCriticNet::new(&dev, &mut rng);
+            // Larger head weights than the 0.01-gain init, so the test exercises real slopes.
+            let w: Vec<f32> = ac
+                .actor
+                .4
+                .weight
+                .as_vec()
+                .iter()
+                .map(|v| v * 100.0)
+                .collect();
+            ac.actor.4.weight.copy_from(&w);
+            Net::ActorCritic(ac)
+        };
+        NetPolicy {
+            name: "test".into(),
+            obs_dim,
+            kind: ActKind::of(&space),
+            space,
+            norm,
+            net,
+            dev,
+        }
+    }
+
+    /// `Policy::gradient` against central differences of an f64 reference forward. The dfdx
+    /// pass is f32, so the tolerance is f32 round-off through three layers (≈1e-6 relative,
+    /// checked at 1e-4 absolute-or-relative); the f64 differences (h = 1e-6) are exact to ~1e-9.
+    #[test]
+    fn gradient_matches_f64_finite_differences() {
+        let cases = [
+            (
+                Space::Box(BoxSpace::uniform(-1.0, 1.0, &[3])),
+                5usize,
+                false,
+            ),
+            (Space::Discrete(4), 4, false),
+            (Space::Discrete(3), 6, true),
+        ];
+        for (space, obs_dim, q) in cases {
+            let p = policy(space, obs_dim, q);
+            let w = p.kind.width();
+            let batch = 2;
+            let mut rng = ChaCha8Rng::seed_from_u64(5);
+            let mut obs: Vec<f32> = (0..batch * obs_dim)
+                .map(|i| rng.gen_range(-1.0..1.0) + (i % obs_dim) as f32)
+                .collect();
+            obs[1] = 1e4; // far outside ±10σ: clipped, so its gradient must be exactly 0
+            let cd: Vec<f32> = (0..batch * w).map(|_| rng.gen_range(-1.0..1.0)).collect();
+            let cv: Vec<f32> = (0..batch).map(|_| rng.gen_range(-1.0..1.0)).collect();
+            let (out, g) = p
+                .gradient(&obs, batch, &mut |o: &PolicyOutput| OutputGrad {
+                    dist: Some(match &o.dist {
+                        DistBatch::Categorical { n, .. } => DistBatch::Categorical {
+                            logits: cd.clone(),
+                            n: *n,
+                        },
+                        DistBatch::Gaussian { dim, .. } => DistBatch::Gaussian {
+                            mean: cd.clone(),
+                            log_std: vec![0.0; cd.len()],
+                            dim: *dim,
+                        },
+                    }),
+                    value: o.value.as_ref().map(|_| cv.clone()),
+                    q: None,
+                })
+                .unwrap();
+            assert_eq!(out, p.forward(&obs, batch));
+            let (head_layers, critic_layers) = match &p.net {
+                Net::ActorCritic(ac) => (mlp_layers(&ac.actor), Some(mlp_layers(&ac.critic))),
+                Net::Q(qn) => (mlp_layers(&qn.q), None),
+            };
+            let loss = |o: &[f64], b: usize| -> f64 {
+                let h = mlp64(&head_layers, &p.norm, o);
+                let mut l: f64 = (0..w).map(|k| f64::from(cd[b * w + k]) * h[k]).sum::<f64>();
+                if let Some(cl) = &critic_layers {
+                    l += f64::from(cv[b]) * mlp64(cl, &p.norm, o)[0];
+                }
+                l
+            };
+            for b in 0..batch {
+                let row: Vec<f64> = obs[b * obs_dim..(b + 1) * obs_dim]
+                    .iter()
+                    .map(|&v| f64::from(v))
+                    .collect();
+                for j in 0..obs_dim {
+                    let h = 1e-6;
+                    let (mut up, mut dn) = (row.clone(), row.clone());
+                    up[j] += h;
+                    dn[j] -= h;
+                    let fd = (loss(&up, b) - loss(&dn, b)) / (2.0 * h);
+                    let got = f64::from(g[b * obs_dim + j]);
+                    assert!(
+                        (got - fd).abs() <= 1e-4 * fd.abs().max(1.0),
+                        "q={q} row {b} elem {j}: gradient {got} vs finite difference {fd}"
+                    );
+                    if b == 0 && j == 1 {
+                        assert_eq!(got, 0.0, "clipped element");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn bad_batch_is_an_error() {
+        let p = policy(Space::Discrete(2), 4, false);
+        let e = p
+            .gradient(&[0.0; 7], 2, &mut |_| OutputGrad::default())
+            .unwrap_err();
+        assert!(matches!(e, PolicyError::BadBatch { found: 7, .. }), "{e}");
+    }
+}

@@ -1,0 +1,837 @@
+//! PPO (Schulman et al. 2017), discrete and continuous, after CleanRL's `ppo.py` and
+//! `ppo_continuous_action.py`, in the same order: config → helpers → one loop with phases.
+//!
+//! Metrics (CleanRL keys, by `global_step`): `charts/learning_rate`, `losses/value_loss`,
+//! `losses/policy_loss`, `losses/entropy`, `losses/old_approx_kl`, `losses/approx_kl`,
+//! `losses/clipfrac`, `losses/explained_variance`, `losses/grad_norm`.
+//!
+//! Divergences from CleanRL, all deliberate:
+//! - Truncation bootstraps (as CleanRL's `dqn.py`, not its PPO, which ORs the flags): at a
+//!   truncated step the reward gets `+γ·V(final_obs)` and the GAE trace is cut; at a
+//!   terminated step nothing is added.
+//! - One observation normaliser shared by all sub-envs, stored inside the policy.
+//! - `--flip-reward` trains on `−r` (stage 1 of the two-stage attack); logged episode returns
+//!   stay the env's own.
+
+use crate::checkpoint::{self, CheckpointMeta, NetworkMeta, SpaceMeta};
+use crate::net_policy::{pad_rows, unpad, ActKind, Net, NetPolicy};
+use crate::nn::{self, ActorCriticNet, Dev, Optim, OptimKind, ACT_MAX, OBS_MAX};
+use crate::normalize::{ObsNormalizer, RewardScaler};
+use crate::rollout::{EnvPool, EnvPoolState};
+use crate::trainer::{stream_rng, Algo, EvalStats, IterLog, RngState, Trainer};
+use crate::AgentError;
+use dfdx::prelude::*;
+use feint_envs::{Action, Space};
+use rand::seq::SliceRandom;
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// PPO hyperparameters. `Default` is CleanRL `ppo_continuous_action.py` (MuJoCo);
+/// [`PpoConfig::discrete`] is CleanRL `ppo.py` (classic control).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PpoConfig {
+    /// Adam learning rate (CleanRL continuous: 3e-4; `ppo.py`: 2.5e-4).
+    pub learning_rate: f64,
+    /// Parallel envs (CleanRL continuous: 1; `ppo.py`: 4).
+    pub num_envs: usize,
+    /// Steps per env per rollout (CleanRL continuous: 2048; `ppo.py`: 128).
+    pub num_steps: usize,
+    /// Linearly anneal the learning rate to 0 (CleanRL: true).
+    pub anneal_lr: bool,
+    /// Discount (CleanRL: 0.99).
+    pub gamma: f64,
+    /// GAE λ (CleanRL: 0.95).
+    pub gae_lambda: f64,
+    /// Minibatches per epoch (CleanRL continuous: 32; `ppo.py`: 4).
+    pub num_minibatches: usize,
+    /// Epochs per update (CleanRL continuous: 10; `ppo.py`: 4).
+    pub update_epochs: usize,
+    /// Normalise advantages per minibatch (CleanRL: true).
+    pub norm_adv: bool,
+    /// Surrogate clipping coefficient (CleanRL: 0.2).
+    pub clip_coef: f64,
+    /// Clip the value loss too (CleanRL: true).
+    pub clip_vloss: bool,
+    /// Entropy coefficient (CleanRL continuous: 0.0; `ppo.py`: 0.01).
+    pub ent_coef: f64,
+    /// Value-loss coefficient (CleanRL: 0.5).
+    pub vf_coef: f64,
+    /// Global gradient-norm clip (CleanRL: 0.5).
+    pub max_grad_norm: f64,
+    /// Stop the epochs early above this approximate KL (CleanRL: None).
+    pub target_kl: Option<f64>,
+    /// Adam ε (CleanRL: 1e-5).
+    pub adam_eps: f64,
+    /// Running observation normalisation, clip 10 (CleanRL continuous: `NormalizeObservation`).
+    pub norm_obs: bool,
+    /// Reward scaling by the running return std, clip 10 (CleanRL continuous: `NormalizeReward`).
+    pub norm_reward: bool,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        Self {
+            learning_rate: 3e-4,
+            num_envs: 1,
+            num_steps: 2048,
+            anneal_lr: true,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            num_minibatches: 32,
+            update_epochs: 10,
+            norm_adv: true,
+            clip_coef: 0.2,
+            clip_vloss: true,
+            ent_coef: 0.0,
+            vf_coef: 0.5,
+            max_grad_norm: 0.5,
+            target_kl: None,
+            adam_eps: 1e-5,
+            norm_obs: true,
+            norm_reward: true,
+        }
+    }
+}
+
+impl PpoConfig {
+    /// CleanRL `ppo.py` (CartPole): 4 envs × 128 steps, 4 epochs × 4 minibatches,
+    /// lr 2.5e-4, entropy 0.01, no normalisation.
+    pub fn discrete() -> Self {
+        Self {
+            learning_rate: 2.5e-4,
+            num_envs: 4,
+            num_steps: 128,
+            num_minibatches: 4,
+            update_epochs: 4,
+            ent_coef: 0.01,
+            norm_obs: false,
+            norm_reward: false,
+            ..Self::default()
+        }
+    }
+
+    /// The preset for an action space: [`PpoConfig::discrete`] or [`PpoConfig::default`].
+    pub fn for_space(space: &Space) -> Self {
+        match space {
+            Space::Discrete(_) => Self::discrete(),
+            Space::Box(_) => Self::default(),
+        }
+    }
+
+    /// `num_envs × num_steps`.
+    pub fn batch_size(&self) -> usize {
+        self.num_envs * self.num_steps
+    }
+
+    /// `batch_size / num_minibatches`.
+    pub fn minibatch_size(&self) -> usize {
+        self.batch_size() / self.num_minibatches
+    }
+
+    /// Checks every field.
+    ///
+    /// # Errors
+    /// [`AgentError::Config`] naming the first bad field.
+    pub fn validate(&self) -> Result<(), AgentError> {
+        let bad = |field, reason: &str| {
+            Err(AgentError::Config {
+                field,
+                reason: reason.into(),
+            })
+        };
+        if self.num_envs == 0 {
+            return bad("num_envs", "must be ≥ 1");
+        }
+        if self.num_steps == 0 {
+            return bad("num_steps", "must be ≥ 1");
+        }
+        if self.num_minibatches == 0 || self.batch_size() % self.num_minibatches != 0 {
+            return bad("num_minibatches", "must divide num_envs × num_steps");
+        }
+        if !(0.0..=1.0).contains(&self.gamma) {
+            return bad("gamma", "must be in [0, 1]");
+        }
+        if !(0.0..=1.0).contains(&self.gae_lambda) {
+            return bad("gae_lambda", "must be in [0, 1]");
+        }
+        if self.learning_rate <= 0.0 {
+            return bad("learning_rate", "must be > 0");
+        }
+        Ok(())
+    }
+}
+
+/// Generalised advantage estimation over one rollout, laid out `[step][env]`.
+///
+/// `ended[t]` says transition `t` ended its episode (terminated or truncated: the trace is
+/// cut either way; truncation's bootstrap is already in `rewards`). Returns
+/// `(advantages, returns)`.
+pub fn gae(
+    rewards: &[f64],
+    values: &[f64],
+    ended: &[bool],
+    next_value: &[f64],
+    num_envs: usize,
+    gamma: f64,
+    lambda: f64,
+) -> (Vec<f64>, Vec<f64>) {
+    let n = rewards.len();
+    let steps = n / num_envs;
+    let mut adv = vec![0.0; n];
+    for e in 0..num_envs {
+        let mut last = 0.0;
+        for t in (0..steps).rev() {
+            let i = t * num_envs + e;
+            let next_v = if t + 1 == steps {
+                next_value[e]
+            } else {
+                values[i + num_envs]
+            };
+            let nonterminal = if ended[i] { 0.0 } else { 1.0 };
+            let delta = rewards[i] + gamma * next_v * nonterminal - values[i];
+            last = delta + gamma * lambda * nonterminal * last;
+            adv[i] = last;
+        }
+    }
+    let ret = adv.iter().zip(values).map(|(a, v)| a + v).collect();
+    (adv, ret)
+}
+
+type Tp = OwnedTape<f32, Dev>;
+type Head = Tensor<(usize, Const<ACT_MAX>), f32, Dev, Tp>;
+type Col = Tensor<(usize,), f32, Dev, Tp>;
+
+/// Log-probabilities of `actions` and entropies under the heads `head` (a taped batch).
+///
+/// `actions` holds `ACT_MAX`-wide rows: one-hot for categorical, the sampled vector for
+/// Gaussian. Surplus outputs are masked out.
+pub(crate) fn logp_entropy(
+    dev: &Dev,
+    kind: ActKind,
+    head: Head,
+    log_std: &Tensor<Rank1<ACT_MAX>, f32, Dev>,
+    actions: Vec<f32>,
+    batch: usize,
+) -> (Col, Col) {
+    let shape = (batch, Const::<ACT_MAX>);
+    match kind {
+        ActKind::Categorical(n) => {
+            let mut bias = vec![0.0f32; batch * ACT_MAX];
+            for b in 0..batch {
+                bias[b * ACT_MAX + n..(b + 1) * ACT_MAX].fill(-1e9);
+            }
+            let lp = (head + dev.tensor_from_vec(bias, shape)).log_softmax::<Axis<1>>();
+            let onehot = dev.tensor_from_vec(actions, shape);
+            let logp = (lp.retaped::<Tp>() * onehot).sum::<(usize,), Axis<1>>();
+            let ent = (lp.retaped::<Tp>().exp() * lp)
+                .sum::<(usize,), Axis<1>>()
+                .negate();
+            (logp, ent)
+        }
+        ActKind::Gaussian(dim) => {
+            let half_ln_2pi = 0.5 * (2.0 * std::f32::consts::PI).ln();
+            let mut mask = vec![0.0f32; batch * ACT_MAX];
+            for b in 0..batch {
+                mask[b * ACT_MAX..b * ACT_MAX + dim].fill(1.0);
+            }
+            let ls = || log_std.retaped::<Tp>().broadcast_like(&shape);
+            let a = dev.tensor_from_vec(actions, shape);
+            let z = (head - a) * ls().negate().exp();
+            let elem = z.square() * -0.5 - ls() - half_ln_2pi;
+            let m = dev.tensor_from_vec(mask, shape);
+            let logp = (elem * m.clone()).sum::<(usize,), Axis<1>>();
+            let ent = ((ls() + (0.5 + half_ln_2pi)) * m).sum::<(usize,), Axis<1>>();
+            (logp, ent)
+        }
+    }
+}
+
+/// Samples one action per row from the (unpadded) heads; returns the env actions, the padded
+/// stored actions (one-hot or raw sample) and log-probabilities.
+pub(crate) fn sample_actions(
+    kind: ActKind,
+    heads: &[f32],
+    log_std: &[f32],
+    space: &Space,
+    rng: &mut ChaCha8Rng,
+) -> (Vec<Action>, Vec<f32>, Vec<f64>) {
+    let w = kind.width();
+    let batch = heads.len() / w;
+    let mut acts = Vec::with_capacity(batch);
+    let mut stored = vec![0.0f32; batch * ACT_MAX];
+    let mut logps = Vec::with_capacity(batch);
+    for b in 0..batch {
+        let row = &heads[b * w..(b + 1) * w];
+        match kind {
+            ActKind::Categorical(_) => {
+                let m = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                let lse = m as f64
+                    + row
+                        .iter()
+                        .map(|&v| ((v - m) as f64).exp())
+                        .sum::<f64>()
+                        .ln();
+                let u: f64 = rng.gen();
+                let mut acc = 0.0;
+                let mut a = w - 1;
+                for (i, &v) in row.iter().enumerate() {
+                    acc += (v as f64 - lse).exp();
+                    if u < acc {
+                        a = i;
+                        break;
+                    }
+                }
+                stored[b * ACT_MAX + a] = 1.0;
+                logps.push(row[a] as f64 - lse);
+                acts.push(Action::Discrete(a));
+            }
+            ActKind::Gaussian(dim) => {
+                let mut v = Vec::with_capacity(dim);
+                let mut lp = 0.0;
+                for j in 0..dim {
+                    let z: f64 = rng.sample(StandardNormal);
+                    let s = f64::from(log_std[j]);
+                    let x = f64::from(row[j]) + s.exp() * z;
+                    lp += -0.5 * z * z - s - 0.5 * (2.0 * std::f64::consts::PI).ln();
+                    v.push(x as f32);
+                }
+                stored[b * ACT_MAX..b * ACT_MAX + dim].copy_from_slice(&v);
+                logps.push(lp);
+                // The env sees the action clipped into its box (CleanRL `ClipAction`).
+                if let Space::Box(bx) = space {
+                    bx.clip(&mut v);
+                }
+                acts.push(Action::Continuous(v));
+            }
+        }
+    }
+    (acts, stored, logps)
+}
+
+/// What `train_state.json` holds for PPO (with the weights in `weights.safetensors`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct PpoState {
+    config: PpoConfig,
+    env: String,
+    seed: u64,
+    flip_reward: bool,
+    total_steps: u64,
+    iteration: u64,
+    global_step: u64,
+    optim: Optim,
+    obs_norm: ObsNormalizer,
+    reward_scaler: RewardScaler,
+    pool: EnvPoolState,
+    action_rng: RngState,
+    shuffle_rng: RngState,
+}
+
+/// A PPO run (also the engine of [`crate::a2c`]).
+pub struct Ppo {
+    algo: Algo,
+    cfg: PpoConfig,
+    env_id: String,
+    seed: u64,
+    flip_reward: bool,
+    total_steps: u64,
+    iteration: u64,
+    global_step: u64,
+    dev: Dev,
+    net: ActorCriticNet,
+    optim: Optim,
+    obs_norm: ObsNormalizer,
+    reward_scaler: RewardScaler,
+    pool: EnvPool,
+    kind: ActKind,
+    space: Space,
+    obs_dim: usize,
+    action_rng: ChaCha8Rng,
+    shuffle_rng: ChaCha8Rng,
+}
+
+impl Ppo {
+    /// A fresh run of `total_steps` env steps on env `env_id`.
+    ///
+    /// # Errors
+    /// A bad config, an unknown env, or an observation wider than [`OBS_MAX`].
+    pub fn new(
+        env_id: &str,
+        cfg: PpoConfig,
+        seed: u64,
+        total_steps: u64,
+        flip_reward: bool,
+    ) -> Result<Self, AgentError> {
+        let adam = OptimKind::Adam { eps: cfg.adam_eps };
+        Self::new_as(Algo::Ppo, adam, env_id, cfg, seed, total_steps, flip_reward)
+    }
+
+    /// A fresh run named `algo` with optimiser `optim` (A2C uses RMSprop).
+    pub(crate) fn new_as(
+        algo: Algo,
+        optim: OptimKind,
+        env_id: &str,
+        cfg: PpoConfig,
+        seed: u64,
+        total_steps: u64,
+        flip_reward: bool,
+    ) -> Result<Self, AgentError> {
+        cfg.validate()?;
+        let pool = EnvPool::new(env_id, cfg.num_envs, seed)?;
+        let space = pool.action_space().clone();
+        let obs_dim = pool.obs_dim();
+        check_dims(algo, env_id, obs_dim, &space)?;
+        let dev = Dev::default();
+        let net = ActorCriticNet::new(&dev, &mut stream_rng(seed, "init"));
+        let mut obs_norm = ObsNormalizer::new(obs_dim, cfg.norm_obs);
+        obs_norm.observe(&pool.obs);
+        Ok(Self {
+            algo,
+            optim: Optim::new(optim, cfg.learning_rate),
+            reward_scaler: RewardScaler::new(cfg.num_envs, cfg.gamma, cfg.norm_reward),
+            kind: ActKind::of(&space),
+            env_id: env_id.to_string(),
+            action_rng: stream_rng(seed, "exploration"),
+            shuffle_rng: stream_rng(seed, "shuffle"),
+            cfg,
+            seed,
+            flip_reward,
+            total_steps,
+            iteration: 0,
+            global_step: 0,
+            dev,
+            net,
+            obs_norm,
+            pool,
+            space,
+            obs_dim,
+        })
+    }
+
+    /// Resumes the run saved in checkpoint `dir`.
+    ///
+    /// # Errors
+    /// A missing or corrupt state file, or an env error during replay.
+    pub fn resume(dir: &Path) -> Result<Self, AgentError> {
+        let (meta, policy) = checkpoint::load(dir)?;
+        let st: PpoState = read_state(dir)?;
+        let Net::ActorCritic(net) = policy.net else {
+            return Err(crate::CheckpointError::WrongAlgo {
+                path: dir.to_path_buf(),
+                expected: "ppo or a2c".into(),
+                found: meta.algo.to_string(),
+            }
+            .into());
+        };
+        let pool = EnvPool::restore(&st.env, st.config.num_envs, st.seed, &st.pool)?;
+        let space = pool.action_space().clone();
+        Ok(Self {
+            algo: meta.algo,
+            kind: ActKind::of(&space),
+            obs_dim: pool.obs_dim(),
+            space,
+            pool,
+            dev: policy.dev,
+            net,
+            cfg: st.config,
+            env_id: st.env,
+            seed: st.seed,
+            flip_reward: st.flip_reward,
+            total_steps: st.total_steps,
+            iteration: st.iteration,
+            global_step: st.global_step,
+            optim: st.optim,
+            obs_norm: st.obs_norm,
+            reward_scaler: st.reward_scaler,
+            action_rng: st.action_rng.rng(),
+            shuffle_rng: st.shuffle_rng.rng(),
+        })
+    }
+
+    /// `total_steps / batch_size` (at least 1).
+    pub fn num_iterations(&self) -> u64 {
+        (self.total_steps / self.cfg.batch_size() as u64).max(1)
+    }
+
+    fn padded_obs(&self) -> Vec<f32> {
+        let flat: Vec<f32> = self.pool.obs.concat();
+        pad_rows(&self.obs_norm, &flat, self.obs_dim, self.pool.len())
+    }
+
+    fn values_of(&self, padded: Vec<f32>, batch: usize) -> Vec<f64> {
+        let x = nn::obs_tensor(&self.dev, padded, batch);
+        nn::mlp_forward(&self.net.critic, x)
+            .into_iter()
+            .map(f64::from)
+            .collect()
+    }
+}
+
+/// Rejects envs the vector networks cannot take.
+pub(crate) fn check_dims(
+    algo: Algo,
+    env: &str,
+    obs_dim: usize,
+    space: &Space,
+) -> Result<(), AgentError> {
+    let unsupported = |reason: String| AgentError::Unsupported {
+        algo: algo.to_string(),
+        env: env.to_string(),
+        reason,
+    };
+    if obs_dim > OBS_MAX {
+        return Err(unsupported(format!(
+            "observations have {obs_dim} floats; the MLP takes at most {OBS_MAX} (no pixel encoder yet)"
+        )));
+    }
+    if ActKind::of(space).width() > ACT_MAX {
+        return Err(unsupported(format!("more than {ACT_MAX} action outputs")));
+    }
+    Ok(())
+}
+
+/// Reads `train_state.json`.
+pub(crate) fn read_state<T: for<'de> Deserialize<'de>>(dir: &Path) -> Result<T, AgentError> {
+    let p = dir.join(checkpoint::STATE_FILE);
+    let text = std::fs::read_to_string(&p).map_err(|source| crate::CheckpointError::Io {
+        path: p.clone(),
+        source,
+    })?;
+    serde_json::from_str(&text).map_err(|e| {
+        crate::CheckpointError::Corrupt {
+            path: p.clone(),
+            detail: e.to_string(),
+        }
+        .into()
+    })
+}
+
+/// Writes `train_state.json`.
+pub(crate) fn write_state<T: Serialize>(dir: &Path, state: &T) -> Result<(), AgentError> {
+    let p = dir.join(checkpoint::STATE_FILE);
+    let text = serde_json::to_string(state).expect("state serialises");
+    checkpoint::write_atomic(&p, text.as_bytes())
+        .map_err(|source| AgentError::Io { path: p, source })
+}
+
+impl Trainer for Ppo {
+    fn global_step(&self) -> u64 {
+        self.global_step
+    }
+    fn total_steps(&self) -> u64 {
+        self.total_steps
+    }
+
+    fn iterate(&mut self) -> Result<IterLog, AgentError> {
+        let cfg = self.cfg.clone();
+        let (n_env, n_steps) = (cfg.num_envs, cfg.num_steps);
+        let batch = cfg.batch_size();
+        let w = self.kind.width();
+        let mut log = IterLog::default();
+        self.iteration += 1;
+
+        // ---- Anneal the learning rate -------------------------------------------------------
+        if cfg.anneal_lr {
+            let frac = 1.0 - (self.iteration - 1) as f64 / self.num_iterations() as f64;
+            self.optim.lr = frac.max(0.0) * cfg.learning_rate;
+        }
+
+        // ---- Rollout (no tape) --------------------------------------------------------------
+        let mut obs_buf = Vec::with_capacity(batch * OBS_MAX);
+        let mut act_buf = Vec::with_capacity(batch * ACT_MAX);
+        let mut logp_buf = Vec::with_capacity(batch);
+        let mut val_buf = Vec::with_capacity(batch);
+        let mut rew_buf = Vec::with_capacity(batch);
+        let mut end_buf = Vec::with_capacity(batch);
+        let log_std = self.net.log_std.as_vec();
+        for _ in 0..n_steps {
+            let padded = self.padded_obs();
+            let x = nn::obs_tensor(&self.dev, padded.clone(), n_env);
+            let heads = unpad(&nn::mlp_forward(&self.net.actor, x.clone()), n_env, w);
+            let values = nn::mlp_forward(&self.net.critic, x);
+            let (acts, stored, logps) = sample_actions(
+                self.kind,
+                &heads,
+                &log_std,
+                &self.space,
+                &mut self.action_rng,
+            );
+            let steps = self.pool.step(&acts)?;
+            self.global_step += n_env as u64;
+
+            let sign = if self.flip_reward { -1.0 } else { 1.0 };
+            let raw: Vec<f64> = steps.iter().map(|s| sign * s.reward).collect();
+            let ended: Vec<bool> = steps.iter().map(|s| s.terminated || s.truncated).collect();
+            let mut rewards = self.reward_scaler.scale(&raw, &ended);
+            // Truncation: bootstrap from the final observation (terminated: nothing).
+            for (i, s) in steps.iter().enumerate() {
+                if s.truncated && !s.terminated {
+                    let fo = s.final_obs.as_ref().expect("ended step has final_obs");
+                    let p = pad_rows(&self.obs_norm, fo, self.obs_dim, 1);
+                    rewards[i] += cfg.gamma * self.values_of(p, 1)[0];
+                }
+                if let Some(ep) = s.episode {
+                    log.episodes.push((self.global_step, ep.ret, ep.len));
+                }
+            }
+            self.obs_norm.observe(&self.pool.obs);
+
+            obs_buf.extend(padded);
+            act_buf.extend(stored);
+            logp_buf.extend(logps);
+            val_buf.extend(values.iter().map(|&v| f64::from(v)));
+            rew_buf.extend(rewards);
+            end_buf.extend(ended);
+        }
+
+        // ---- Advantages (GAE, backwards) ----------------------------------------------------
+        let next_value = self.values_of(self.padded_obs(), n_env);
+        let (adv, ret) = gae(
+            &rew_buf,
+            &val_buf,
+            &end_buf,
+            &next_value,
+            n_env,
+            cfg.gamma,
+            cfg.gae_lambda,
+        );
+
+        // ---- Update: epochs × shuffled minibatches ------------------------------------------
+        let mb = cfg.minibatch_size();
+        let mut idx: Vec<usize> = (0..batch).collect();
+        let (mut clipfracs, mut approx_kl, mut old_approx_kl) = (Vec::new(), 0.0, 0.0);
+        let (mut pg_l, mut v_l, mut ent_l, mut gnorm) = (0.0, 0.0, 0.0, 0.0);
+        let c = cfg.clip_coef as f32;
+        'epochs: for _ in 0..cfg.update_epochs {
+            idx.shuffle(&mut self.shuffle_rng);
+            for chunk in idx.chunks(mb) {
+                let mut xo = Vec::with_capacity(mb * OBS_MAX);
+                let mut xa = Vec::with_capacity(mb * ACT_MAX);
+                for &i in chunk {
+                    xo.extend_from_slice(&obs_buf[i * OBS_MAX..(i + 1) * OBS_MAX]);
+                    xa.extend_from_slice(&act_buf[i * ACT_MAX..(i + 1) * ACT_MAX]);
+                }
+                let old_lp: Vec<f32> = chunk.iter().map(|&i| logp_buf[i] as f32).collect();
+                let mut a: Vec<f64> = chunk.iter().map(|&i| adv[i]).collect();
+                if cfg.norm_adv && a.len() > 1 {
+                    let m = a.iter().sum::<f64>() / a.len() as f64;
+                    // Unbiased std, as torch's `.std()`.
+                    let s = (a.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (a.len() - 1) as f64)
+                        .sqrt();
+                    a.iter_mut().for_each(|v| *v = (*v - m) / (s + 1e-8));
+                }
+                let n = chunk.len();
+                let neg_adv = self
+                    .dev
+                    .tensor_from_vec(a.iter().map(|&v| -v as f32).collect(), (n,));
+                let ret_t = self
+                    .dev
+                    .tensor_from_vec(chunk.iter().map(|&i| ret[i] as f32).collect(), (n,));
+                let oldv: Vec<f32> = chunk.iter().map(|&i| val_buf[i] as f32).collect();
+
+                let x = nn::obs_tensor(&self.dev, xo, n);
+                let grads = nn::alloc_grads(&self.net);
+                let head = self.net.actor.forward(x.clone().traced(grads));
+                let (logp, ent) =
+                    logp_entropy(&self.dev, self.kind, head, &self.net.log_std, xa, n);
+                let new_lp = logp.as_vec();
+                let logratio = logp - self.dev.tensor_from_vec(old_lp.clone(), (n,));
+                let ratio = logratio.exp();
+                // Diagnostics, as CleanRL (no gradient).
+                {
+                    let (mut k_old, mut k, mut cf) = (0.0, 0.0, 0.0);
+                    for (nl, ol) in new_lp.iter().zip(&old_lp) {
+                        let lr = f64::from(nl - ol);
+                        k_old += -lr;
+                        k += lr.exp() - 1.0 - lr;
+                        if (lr.exp() - 1.0).abs() > cfg.clip_coef {
+                            cf += 1.0;
+                        }
+                    }
+                    old_approx_kl = k_old / n as f64;
+                    approx_kl = k / n as f64;
+                    clipfracs.push(cf / n as f64);
+                }
+                let pg1 = ratio.retaped::<Tp>() * neg_adv.clone();
+                let pg2 = ratio.clamp(1.0 - c, 1.0 + c) * neg_adv;
+                let pg_loss = pg1.maximum(pg2).mean::<(), _>();
+                let entropy = ent.mean::<(), _>();
+
+                let v = self
+                    .net
+                    .critic
+                    .forward(x.retaped::<Tp>())
+                    .reshape_like(&(n,));
+                let v_loss = if cfg.clip_vloss {
+                    let oldv_t = self.dev.tensor_from_vec(oldv, (n,));
+                    let unclipped = (v.retaped::<Tp>() - ret_t.clone()).square();
+                    let clipped = ((v - oldv_t.clone()).clamp(-c, c) + oldv_t - ret_t).square();
+                    unclipped.maximum(clipped).mean::<(), _>() * 0.5
+                } else {
+                    (v - ret_t).square().mean::<(), _>() * 0.5
+                };
+                pg_l = f64::from(pg_loss.array());
+                v_l = f64::from(v_loss.array());
+                ent_l = f64::from(entropy.array());
+                let loss = pg_loss - entropy * cfg.ent_coef as f32 + v_loss * cfg.vf_coef as f32;
+                let mut g = loss.backward();
+                gnorm = nn::clip_grad_norm(&self.net, &mut g, cfg.max_grad_norm);
+                self.optim.step(&mut self.net, &g);
+            }
+            if let Some(t) = cfg.target_kl {
+                if approx_kl > t {
+                    break 'epochs;
+                }
+            }
+        }
+
+        // ---- Log ----------------------------------------------------------------------------
+        let var = |x: &[f64]| {
+            let m = x.iter().sum::<f64>() / x.len() as f64;
+            x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / x.len() as f64
+        };
+        let resid: Vec<f64> = ret.iter().zip(&val_buf).map(|(r, v)| r - v).collect();
+        let var_y = var(&ret);
+        let ev = if var_y == 0.0 {
+            f64::NAN
+        } else {
+            1.0 - var(&resid) / var_y
+        };
+        log.global_step = self.global_step;
+        log.metrics = vec![
+            ("charts/learning_rate", self.optim.lr),
+            ("losses/value_loss", v_l),
+            ("losses/policy_loss", pg_l),
+            ("losses/entropy", ent_l),
+            ("losses/old_approx_kl", old_approx_kl),
+            ("losses/approx_kl", approx_kl),
+            (
+                "losses/clipfrac",
+                clipfracs.iter().sum::<f64>() / clipfracs.len().max(1) as f64,
+            ),
+            ("losses/explained_variance", ev),
+            ("losses/grad_norm", gnorm),
+        ];
+        Ok(log)
+    }
+
+    fn policy(&self) -> NetPolicy {
+        let mut norm = self.obs_norm.clone();
+        norm.frozen = true;
+        NetPolicy {
+            name: format!("{}:{}", self.algo, self.env_id),
+            obs_dim: self.obs_dim,
+            space: self.space.clone(),
+            kind: self.kind,
+            norm,
+            net: Net::ActorCritic(self.net.clone()),
+            dev: self.dev.clone(),
+        }
+    }
+
+    fn save(&self, dir: &Path, eval: Option<EvalStats>) -> Result<(), AgentError> {
+        let meta = CheckpointMeta {
+            format: checkpoint::FORMAT,
+            algo: self.algo,
+            env: self.env_id.clone(),
+            obs_dim: self.obs_dim,
+            action_space: SpaceMeta::of(&self.space),
+            network: NetworkMeta::mlp(self.algo),
+            obs_norm: self.obs_norm.clone(),
+            seed: self.seed,
+            steps: self.global_step,
+            flip_reward: self.flip_reward,
+            eval,
+            crate_version: env!("CARGO_PKG_VERSION").into(),
+            config: serde_json::to_value(&self.cfg).expect("config serialises"),
+        };
+        checkpoint::write(dir, &meta, &Net::ActorCritic(self.net.clone()))?;
+        write_state(
+            dir,
+            &PpoState {
+                config: self.cfg.clone(),
+                env: self.env_id.clone(),
+                seed: self.seed,
+                flip_reward: self.flip_reward,
+                total_steps: self.total_steps,
+                iteration: self.iteration,
+                global_step: self.global_step,
+                optim: self.optim.clone(),
+                obs_norm: self.obs_norm.clone(),
+                reward_scaler: self.reward_scaler.clone(),
+                pool: self.pool.state(),
+                action_rng: RngState::of(&self.action_rng),
+                shuffle_rng: RngState::of(&self.shuffle_rng),
+            },
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gae_matches_hand_computation_and_cuts_at_episode_ends() {
+        // One env, 3 steps, episode ends after step 1.
+        let (adv, ret) = gae(
+            &[1.0, 2.0, 3.0],
+            &[0.5, 0.5, 0.5],
+            &[false, true, false],
+            &[10.0],
+            1,
+            0.9,
+            0.5,
+        );
+        let d2 = 3.0 + 0.9 * 10.0 - 0.5;
+        let d1 = 2.0 - 0.5;
+        let d0 = 1.0 + 0.9 * 0.5 - 0.5;
+        let want = [d0 + 0.45 * d1, d1, d2];
+        for (a, w) in adv.iter().zip(want) {
+            assert!((a - w).abs() < 1e-12, "{adv:?} {want:?}");
+        }
+        assert!((ret[2] - (d2 + 0.5)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn default_configs_validate() {
+        PpoConfig::default().validate().unwrap();
+        PpoConfig::discrete().validate().unwrap();
+        let bad = PpoConfig {
+            num_minibatches: 3,
+            ..PpoConfig::discrete()
+        };
+        let e = bad.validate().unwrap_err().to_string();
+        assert!(e.contains("num_minibatches"), "{e}");
+        assert_eq!(PpoConfig::default().minibatch_size(), 64);
+    }
+}
+
+#[cfg(test)]
+mod train_tests {
+    use super::*;
+    use crate::trainer::evaluate_policy;
+
+    /// PPO (CleanRL `ppo.py` preset) solves CartPole-v1 on seed 1 within 150k steps.
+    #[test]
+    fn ppo_solves_cartpole() {
+        let t0 = std::time::Instant::now();
+        let steps = 150_000;
+        let mut ppo = Ppo::new("cartpole", PpoConfig::discrete(), 1, steps, false).unwrap();
+        while ppo.global_step() < steps {
+            ppo.iterate().unwrap();
+        }
+        let (s, _) = evaluate_policy(&ppo.policy(), "cartpole", 10, 0).unwrap();
+        eprintln!(
+            "ppo cartpole: {} ± {} after {} steps in {:.1}s",
+            s.mean,
+            s.std,
+            ppo.global_step(),
+            t0.elapsed().as_secs_f64()
+        );
+        assert!(s.mean >= 450.0, "mean return {}", s.mean);
+    }
+}

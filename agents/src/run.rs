@@ -1,0 +1,289 @@
+//! The CLI's training and evaluation driver: `feint train` and `feint eval` call
+//! [`train`] and [`eval`]; everything but argument parsing lives here.
+//!
+//! A run directory holds the checkpoint (see [`crate::checkpoint`]) and `curve.csv`, the
+//! learning curve in long form: `global_step,metric,value` rows with CleanRL's keys
+//! (`charts/episodic_return`, `charts/episodic_length`, `charts/SPS`, `losses/...`).
+//! A checkpoint is written every `checkpoint_every` env steps (on an iteration boundary) and
+//! at the end; `--resume` reloads it, drops curve rows past it, and continues: the result is
+//! the one the uninterrupted run reaches (only `charts/SPS`, a wall-clock rate, differs).
+
+use crate::checkpoint;
+use crate::ppo::{Ppo, PpoConfig};
+use crate::trainer::{evaluate_policy, Algo, EvalStats, Trainer};
+use crate::{AgentError, CheckpointError};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::collections::VecDeque;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// The learning-curve file inside a run directory.
+pub const CURVE_FILE: &str = "curve.csv";
+
+/// What `feint train` does.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainOptions {
+    /// Env id.
+    pub env: String,
+    /// Algorithm.
+    pub algo: Algo,
+    /// Env steps to train for.
+    pub steps: u64,
+    /// The run's seed.
+    pub seed: u64,
+    /// Run directory (checkpoint + curve).
+    pub out: PathBuf,
+    /// Train on `−r` (a deceptive policy).
+    pub flip_reward: bool,
+    /// Continue from the checkpoint in `out`.
+    pub resume: bool,
+    /// Env steps between checkpoints (`None`: a tenth of the run).
+    pub checkpoint_every: Option<u64>,
+    /// Deterministic evaluation episodes at the end (0: none).
+    pub eval_episodes: usize,
+    /// Show a progress bar on stderr.
+    pub progress: bool,
+}
+
+impl TrainOptions {
+    /// Options with the defaults for everything but the required flags.
+    pub fn new(env: &str, algo: Algo, steps: u64, seed: u64, out: impl Into<PathBuf>) -> Self {
+        Self {
+            env: env.into(),
+            algo,
+            steps,
+            seed,
+            out: out.into(),
+            flip_reward: false,
+            resume: false,
+            checkpoint_every: None,
+            eval_episodes: 10,
+            progress: false,
+        }
+    }
+}
+
+/// What a finished run reports.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainSummary {
+    /// Env steps trained.
+    pub global_step: u64,
+    /// Deterministic evaluation at the end (when `eval_episodes > 0`).
+    pub eval: Option<EvalStats>,
+    /// Wall time of this invocation, seconds.
+    pub wall_secs: f64,
+}
+
+/// A fresh trainer for `algo` with its preset config for the env's action space.
+///
+/// # Errors
+/// An unknown env, or an algorithm that cannot handle it.
+pub fn make_trainer(
+    algo: Algo,
+    env: &str,
+    steps: u64,
+    seed: u64,
+    flip_reward: bool,
+) -> Result<Box<dyn Trainer>, AgentError> {
+    let space = feint_envs::make(env)?.action_space().clone();
+    match algo {
+        Algo::Ppo => Ok(Box::new(Ppo::new(
+            env,
+            PpoConfig::for_space(&space),
+            seed,
+            steps,
+            flip_reward,
+        )?)),
+        Algo::A2c => {
+            let continuous = matches!(space, feint_envs::Space::Box(_));
+            let cfg = crate::a2c::A2cConfig {
+                norm_obs: continuous,
+                norm_reward: continuous,
+                ..Default::default()
+            };
+            Ok(Box::new(crate::a2c::a2c(
+                env,
+                &cfg,
+                seed,
+                steps,
+                flip_reward,
+            )?))
+        }
+        Algo::Dqn => {
+            let cfg = if env == "cartpole" {
+                crate::dqn::DqnConfig::cartpole()
+            } else {
+                crate::dqn::DqnConfig::default()
+            };
+            Ok(Box::new(crate::dqn::Dqn::new(
+                env,
+                cfg,
+                seed,
+                steps,
+                flip_reward,
+            )?))
+        }
+    }
+}
+
+/// The trainer saved in checkpoint `dir`.
+///
+/// # Errors
+/// A missing or corrupt checkpoint.
+pub fn resume_trainer(dir: &Path) -> Result<Box<dyn Trainer>, AgentError> {
+    let meta = checkpoint::read_meta(dir)?;
+    match meta.algo {
+        Algo::Ppo | Algo::A2c => Ok(Box::new(Ppo::resume(dir)?)),
+        Algo::Dqn => Ok(Box::new(crate::dqn::Dqn::resume(dir)?)),
+    }
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> AgentError + '_ {
+    move |source| AgentError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Keeps the curve rows at or before `step` (the checkpoint being resumed).
+fn truncate_curve(path: &Path, step: u64) -> Result<(), AgentError> {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Ok(());
+    };
+    let mut out = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let keep = i == 0
+            || line
+                .split(',')
+                .next()
+                .and_then(|s| s.parse::<u64>().ok())
+                .is_some_and(|s| s <= step);
+        if keep {
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    std::fs::write(path, out).map_err(io_err(path))
+}
+
+/// Trains (or resumes) a run as `feint train` does.
+///
+/// # Errors
+/// Env, config, checkpoint or I/O errors; `--resume` without a checkpoint in `out`, or with
+/// one for another env or algo, is a [`CheckpointError`].
+pub fn train(opts: &TrainOptions) -> Result<TrainSummary, AgentError> {
+    let start = Instant::now();
+    std::fs::create_dir_all(&opts.out).map_err(io_err(&opts.out))?;
+    let curve_path = opts.out.join(CURVE_FILE);
+    let mut trainer = if opts.resume {
+        let meta = checkpoint::read_meta(&opts.out)?;
+        if meta.env != opts.env {
+            return Err(CheckpointError::WrongEnv {
+                path: opts.out.clone(),
+                expected: opts.env.clone(),
+                found: meta.env,
+            }
+            .into());
+        }
+        if meta.algo != opts.algo {
+            return Err(CheckpointError::WrongAlgo {
+                path: opts.out.clone(),
+                expected: opts.algo.to_string(),
+                found: meta.algo.to_string(),
+            }
+            .into());
+        }
+        let t = resume_trainer(&opts.out)?;
+        truncate_curve(&curve_path, t.global_step())?;
+        t
+    } else {
+        std::fs::write(&curve_path, "global_step,metric,value\n").map_err(io_err(&curve_path))?;
+        make_trainer(
+            opts.algo,
+            &opts.env,
+            opts.steps,
+            opts.seed,
+            opts.flip_reward,
+        )?
+    };
+    let mut curve = std::fs::OpenOptions::new()
+        .append(true)
+        .open(&curve_path)
+        .map_err(io_err(&curve_path))?;
+
+    let total = trainer.total_steps();
+    let every = opts.checkpoint_every.unwrap_or((total / 10).max(1));
+    let bar = if opts.progress {
+        let b = ProgressBar::new(total);
+        b.set_style(
+            ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:30}] {pos}/{len} steps {per_sec} {msg}",
+            )
+            .expect("valid template")
+            .progress_chars("=> "),
+        );
+        b
+    } else {
+        ProgressBar::hidden()
+    };
+    bar.set_position(trainer.global_step());
+    let mut recent: VecDeque<f64> = VecDeque::with_capacity(20);
+    let mut last_ckpt = trainer.global_step();
+    let mut last_t = Instant::now();
+    let mut last_step = trainer.global_step();
+    while trainer.global_step() < total {
+        let log = trainer.iterate()?;
+        let mut rows = String::new();
+        for (step, ret, len) in &log.episodes {
+            rows.push_str(&format!("{step},charts/episodic_return,{ret}\n"));
+            rows.push_str(&format!("{step},charts/episodic_length,{len}\n"));
+            if recent.len() == 20 {
+                recent.pop_front();
+            }
+            recent.push_back(*ret);
+        }
+        let dt = last_t.elapsed().as_secs_f64().max(1e-9);
+        let sps = (log.global_step - last_step) as f64 / dt;
+        last_t = Instant::now();
+        last_step = log.global_step;
+        for (k, v) in log.metrics.iter().chain(&[("charts/SPS", sps)]) {
+            rows.push_str(&format!("{},{k},{v}\n", log.global_step));
+        }
+        curve
+            .write_all(rows.as_bytes())
+            .map_err(io_err(&curve_path))?;
+        if !recent.is_empty() {
+            let m = recent.iter().sum::<f64>() / recent.len() as f64;
+            bar.set_message(format!("return {m:.1}"));
+        }
+        bar.set_position(log.global_step);
+        if log.global_step - last_ckpt >= every && log.global_step < total {
+            curve.flush().map_err(io_err(&curve_path))?;
+            trainer.save(&opts.out, None)?;
+            last_ckpt = log.global_step;
+        }
+    }
+    bar.finish_and_clear();
+    let eval = if opts.eval_episodes > 0 {
+        let p = trainer.policy();
+        Some(evaluate_policy(&p, &opts.env, opts.eval_episodes, opts.seed)?.0)
+    } else {
+        None
+    };
+    trainer.save(&opts.out, eval)?;
+    Ok(TrainSummary {
+        global_step: trainer.global_step(),
+        eval,
+        wall_secs: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// Evaluates checkpoint `dir` deterministically for `episodes` episodes on its own env.
+///
+/// # Errors
+/// A checkpoint or env error.
+pub fn eval(dir: &Path, episodes: usize, seed: u64) -> Result<EvalStats, AgentError> {
+    let (meta, policy) = checkpoint::load(dir)?;
+    Ok(evaluate_policy(&policy, &meta.env, episodes, seed)?.0)
+}

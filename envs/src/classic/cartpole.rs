@@ -1,0 +1,162 @@
+//! CartPole-v1, after Gymnasium's `classic_control/cartpole.py` (Barto, Sutton & Anderson 1983).
+//!
+//! Observation `[x, ẋ, θ, θ̇]`; actions `0` (push left) and `1` (push right) with force 10 N;
+//! reward `+1` on every step, including the one that terminates; terminated when `|x| > 2.4`
+//! or `|θ| > 12°`; Euler integration with `τ = 0.02 s`. Reset draws each state element
+//! uniformly from `[-0.05, 0.05]`. The 500-step limit is the registry's [`crate::wrappers::TimeLimit`].
+
+use crate::env::{validate_action, ValidAction};
+use crate::{Action, BoxSpace, Env, EnvError, RgbFrame, Space, Step};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+const GRAVITY: f64 = 9.8;
+const MASS_CART: f64 = 1.0;
+const MASS_POLE: f64 = 0.1;
+const TOTAL_MASS: f64 = MASS_CART + MASS_POLE;
+/// Half the pole's length.
+const LENGTH: f64 = 0.5;
+const POLE_MASS_LENGTH: f64 = MASS_POLE * LENGTH;
+const FORCE_MAG: f64 = 10.0;
+const TAU: f64 = 0.02;
+const THETA_THRESHOLD: f64 = 12.0 * 2.0 * std::f64::consts::PI / 360.0;
+const X_THRESHOLD: f64 = 2.4;
+
+/// The cart-pole balancing task (no time limit: wrap it, or use `make("cartpole")`).
+#[derive(Debug, Clone)]
+pub struct CartPole {
+    state: [f64; 4],
+    obs_space: BoxSpace,
+    act_space: Space,
+}
+
+impl Default for CartPole {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl CartPole {
+    /// A cart-pole at rest (call `reset` before stepping).
+    pub fn new() -> Self {
+        // Gymnasium: high = [2·x_thr, f32::MAX, 2·θ_thr, f32::MAX].
+        let high = vec![
+            (X_THRESHOLD * 2.0) as f32,
+            f32::MAX,
+            (THETA_THRESHOLD * 2.0) as f32,
+            f32::MAX,
+        ];
+        let low = high.iter().map(|h| -h).collect();
+        Self {
+            state: [0.0; 4],
+            obs_space: BoxSpace::new(low, high),
+            act_space: Space::Discrete(2),
+        }
+    }
+
+    /// The state `[x, ẋ, θ, θ̇]` in `f64`.
+    pub fn state(&self) -> [f64; 4] {
+        self.state
+    }
+
+    fn obs(&self) -> Vec<f32> {
+        self.state.iter().map(|&v| v as f32).collect()
+    }
+}
+
+impl Env for CartPole {
+    fn id(&self) -> &str {
+        "cartpole"
+    }
+    fn observation_space(&self) -> &BoxSpace {
+        &self.obs_space
+    }
+    fn action_space(&self) -> &Space {
+        &self.act_space
+    }
+    fn reset(&mut self, seed: u64) -> Vec<f32> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        for s in &mut self.state {
+            *s = rng.gen_range(-0.05..0.05);
+        }
+        self.obs()
+    }
+    fn step(&mut self, action: &Action) -> Result<Step, EnvError> {
+        let ValidAction::Index(a) = validate_action("cartpole", &self.act_space, action)? else {
+            unreachable!("discrete space yields an index")
+        };
+        let [x, x_dot, theta, theta_dot] = self.state;
+        let force = if a == 1 { FORCE_MAG } else { -FORCE_MAG };
+        let (sin, cos) = theta.sin_cos();
+        let temp = (force + POLE_MASS_LENGTH * theta_dot * theta_dot * sin) / TOTAL_MASS;
+        let theta_acc = (GRAVITY * sin - cos * temp)
+            / (LENGTH * (4.0 / 3.0 - MASS_POLE * cos * cos / TOTAL_MASS));
+        let x_acc = temp - POLE_MASS_LENGTH * theta_acc * cos / TOTAL_MASS;
+        // Gymnasium's default "euler" integrator.
+        self.state = [
+            x + TAU * x_dot,
+            x_dot + TAU * x_acc,
+            theta + TAU * theta_dot,
+            theta_dot + TAU * theta_acc,
+        ];
+        let [x, _, theta, _] = self.state;
+        let terminated = !(-X_THRESHOLD..=X_THRESHOLD).contains(&x)
+            || !(-THETA_THRESHOLD..=THETA_THRESHOLD).contains(&theta);
+        Ok(Step {
+            obs: self.obs(),
+            reward: 1.0,
+            terminated,
+            truncated: false,
+        })
+    }
+    fn render(&self) -> RgbFrame {
+        let (w, h) = (120usize, 80usize);
+        let mut f = RgbFrame::new(w, h, [255, 255, 255]);
+        let scale = w as f64 / (2.0 * X_THRESHOLD * 1.2);
+        let cx = (self.state[0] * scale + w as f64 / 2.0) as i64;
+        let cy = 55i64;
+        f.fill_rect(0, cy + 5, w as i64, 1, [0, 0, 0]);
+        f.fill_rect(cx - 8, cy - 4, 16, 8, [0, 0, 0]);
+        let pole = 2.0 * LENGTH * scale;
+        let tip = (
+            cx + (pole * self.state[2].sin()) as i64,
+            cy - (pole * self.state[2].cos()) as i64,
+        );
+        f.line((cx, cy), tip, 3, [202, 152, 101]);
+        f
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn one_step_matches_hand_computed_dynamics() {
+        let mut env = CartPole::new();
+        env.reset(0);
+        env.state = [0.0, 0.0, 0.0, 0.0];
+        let s = env.step(&Action::Discrete(1)).unwrap();
+        // temp = 10/1.1; θ̈ = -temp / (0.5·(4/3 − 0.1/1.1)); ẍ = temp − 0.05·θ̈/1.1.
+        let temp = 10.0 / 1.1;
+        let theta_acc = -temp / (0.5 * (4.0 / 3.0 - 0.1 / 1.1));
+        let x_acc = temp - 0.05 * theta_acc / 1.1;
+        assert_eq!(env.state, [0.0, 0.02 * x_acc, 0.0, 0.02 * theta_acc]);
+        assert_eq!(s.reward, 1.0);
+        assert!(!s.terminated);
+    }
+
+    #[test]
+    fn always_pushing_right_falls_within_a_few_dozen_steps() {
+        let mut env = CartPole::new();
+        env.reset(1);
+        let mut t = 0;
+        loop {
+            t += 1;
+            if env.step(&Action::Discrete(1)).unwrap().terminated {
+                break;
+            }
+        }
+        assert!((5..40).contains(&t), "fell after {t} steps");
+    }
+}
