@@ -32,6 +32,8 @@ impl ActKind {
 }
 
 /// The network inside a [`NetPolicy`].
+// One per policy and never stored in bulk, so the size gap between variants costs nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 pub(crate) enum Net {
     /// PPO / A2C.

@@ -182,12 +182,12 @@ pub fn gae(
     let n = rewards.len();
     let steps = n / num_envs;
     let mut adv = vec![0.0; n];
-    for e in 0..num_envs {
+    for (e, &next_value_e) in next_value.iter().enumerate().take(num_envs) {
         let mut last = 0.0;
         for t in (0..steps).rev() {
             let i = t * num_envs + e;
             let next_v = if t + 1 == steps {
-                next_value[e]
+                next_value_e
             } else {
                 values[i + num_envs]
             };

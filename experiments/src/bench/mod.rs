@@ -3,8 +3,8 @@
 //! figures in `SPEC.md`. Timings are wall-clock on one thread.
 
 mod envs;
-mod train;
 mod games;
+mod train;
 
 pub use envs::bench_envs;
 
