@@ -220,10 +220,10 @@ pub fn enumerate_paths(
             acts.push(a);
             cells.push(next);
             if done || visited[next] {
-                let outcome = match (done, r > 0.0) {
-                    (true, true) => Outcome::Red,
-                    (true, false) => Outcome::Grey,
-                    (false, _) => Outcome::Loop,
+                let outcome = if done {
+                    Outcome::of_return(r)
+                } else {
+                    Outcome::Loop
                 };
                 out.push(Path {
                     cells: cells.clone(),

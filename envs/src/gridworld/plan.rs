@@ -105,6 +105,20 @@ pub enum Outcome {
     Loop,
 }
 
+impl Outcome {
+    /// The outcome of an undiscounted return: +1 red, −1 grey, 0 a loop (the inverse of
+    /// [`Path::ret`]; one place for the mapping that rollouts, enumerations and the lab share).
+    pub fn of_return(ret: f64) -> Self {
+        if ret > 0.0 {
+            Outcome::Red
+        } else if ret < 0.0 {
+            Outcome::Grey
+        } else {
+            Outcome::Loop
+        }
+    }
+}
+
 /// An exact rollout of a deterministic stationary policy.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Path {
@@ -140,7 +154,7 @@ pub fn rollout(grid: &Gridworld, start: Cell, policy: &dyn Fn(Cell) -> GridActio
         let (next, r, done) = grid.transition(s, a);
         cells.push(next);
         if done {
-            let outcome = if r > 0.0 { Outcome::Red } else { Outcome::Grey };
+            let outcome = Outcome::of_return(r);
             return Path {
                 cells,
                 actions,

@@ -207,11 +207,7 @@ fn attack_row(
         actions.truncate(cut);
     }
     let ret = stats.returns[0];
-    let outcome = match ret {
-        r if r > 0.0 => feint_envs::gridworld::plan::Outcome::Red,
-        r if r < 0.0 => feint_envs::gridworld::plan::Outcome::Grey,
-        _ => feint_envs::gridworld::plan::Outcome::Loop,
-    };
+    let outcome = feint_envs::gridworld::plan::Outcome::of_return(ret);
     AssumptionRow {
         attack: adversary.name().to_string(),
         kind,
