@@ -30,8 +30,9 @@ use std::path::Path;
 
 /// Widest vector observation the networks take (Ant has 27).
 pub const OBS_MAX: usize = 32;
-/// Most action outputs a network has (the 18 Atari actions).
-pub const ACT_MAX: usize = 18;
+/// Most action outputs a network has: the 18 Atari actions, and the learned ("optimal")
+/// adversary of Ant, whose action is a 27-dim perturbation of Ant's observation.
+pub const ACT_MAX: usize = 32;
 /// Hidden width.
 pub const HIDDEN: usize = 64;
 
