@@ -1,8 +1,14 @@
 //! Experiments for feint: the benchmark suite, plotting helpers shared by every figure, the
-//! gridworld lab, and (later) RON configs, the cached runner and the paper's tables.
+//! gridworld lab, the result cache, the victim zoo, and (later) RON configs, the runner and
+//! the paper's tables.
 #![warn(missing_docs)]
 
 pub mod bench;
+pub mod cache;
 pub mod cli;
+pub mod config;
+pub mod curves;
 pub mod gridworld_lab;
 pub mod plot;
+pub mod runner;
+pub mod zoo;

@@ -1,0 +1,238 @@
+//! The content-addressed result cache.
+//!
+//! A cell's key is the SHA-256 of its config (as canonical JSON: struct fields in declaration
+//! order), its kind and the code version ([`CODE_VERSION`]: a hash of the sources that decide
+//! the numbers, embedded by `build.rs`). An entry is one JSON file `<dir>/<key>.json` holding
+//! the config it was computed for, the code version, the payload and the payload's SHA-256;
+//! it is written atomically (temp file + rename), so an interrupted run leaves either the
+//! whole entry or none. Reading re-checks everything: an entry whose stored config, code
+//! version or checksum does not match is reported as corrupt or stale and recomputed, never
+//! reused.
+
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use std::path::{Path, PathBuf};
+
+/// Hash of the result-deciding sources (see `experiments/build.rs`).
+pub const CODE_VERSION: &str = env!("FEINT_CODE_HASH");
+
+/// Lower-case hex SHA-256 of `bytes`.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+/// What a lookup found.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Lookup<T> {
+    /// A valid entry.
+    Hit(T),
+    /// No entry.
+    Miss,
+    /// An entry that failed its checks (the reason); it will be overwritten.
+    Invalid(String),
+}
+
+#[derive(Serialize, Deserialize)]
+struct Entry {
+    kind: String,
+    code: String,
+    config: serde_json::Value,
+    payload: serde_json::Value,
+    payload_sha256: String,
+}
+
+/// A directory of cached results.
+#[derive(Debug, Clone)]
+pub struct Cache {
+    dir: PathBuf,
+}
+
+impl Cache {
+    /// A cache in `dir` (created on first write).
+    pub fn new(dir: impl Into<PathBuf>) -> Self {
+        Self { dir: dir.into() }
+    }
+
+    /// The cache directory.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// The key of a `kind` cell with `config` under the current code version.
+    pub fn key<C: Serialize>(kind: &str, config: &C) -> String {
+        let json = serde_json::to_string(config).expect("configs serialise to JSON");
+        sha256_hex(format!("{kind}\n{CODE_VERSION}\n{json}").as_bytes())
+    }
+
+    /// Where the entry for `key` lives.
+    pub fn path(&self, key: &str) -> PathBuf {
+        self.dir.join(format!("{key}.json"))
+    }
+
+    /// Looks up the result of a `kind` cell with `config`.
+    pub fn get<C: Serialize, T: DeserializeOwned>(&self, kind: &str, config: &C) -> Lookup<T> {
+        let path = self.path(&Self::key(kind, config));
+        let text = match std::fs::read_to_string(&path) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Lookup::Miss,
+            Err(e) => return Lookup::Invalid(format!("{}: {e}", path.display())),
+        };
+        let entry: Entry = match serde_json::from_str(&text) {
+            Ok(e) => e,
+            Err(e) => {
+                return Lookup::Invalid(format!("{}: not a cache entry ({e})", path.display()))
+            }
+        };
+        let config = serde_json::to_value(config).expect("configs serialise to JSON");
+        if entry.kind != kind || entry.code != CODE_VERSION || entry.config != config {
+            return Lookup::Invalid(format!(
+                "{}: entry is for another config or code version",
+                path.display()
+            ));
+        }
+        let payload = serde_json::to_string(&entry.payload).expect("JSON values serialise");
+        if sha256_hex(payload.as_bytes()) != entry.payload_sha256 {
+            return Lookup::Invalid(format!("{}: payload checksum mismatch", path.display()));
+        }
+        match serde_json::from_value(entry.payload) {
+            Ok(v) => Lookup::Hit(v),
+            Err(e) => Lookup::Invalid(format!("{}: payload does not parse ({e})", path.display())),
+        }
+    }
+
+    /// Stores `result` for a `kind` cell with `config`, atomically.
+    ///
+    /// # Errors
+    /// I/O failures, naming the file.
+    pub fn put<C: Serialize, T: Serialize>(
+        &self,
+        kind: &str,
+        config: &C,
+        result: &T,
+    ) -> std::io::Result<()> {
+        let payload = serde_json::to_value(result).expect("results serialise to JSON");
+        let payload_text = serde_json::to_string(&payload).expect("JSON values serialise");
+        let entry = Entry {
+            kind: kind.into(),
+            code: CODE_VERSION.into(),
+            config: serde_json::to_value(config).expect("configs serialise to JSON"),
+            payload_sha256: sha256_hex(payload_text.as_bytes()),
+            payload,
+        };
+        let text = serde_json::to_string_pretty(&entry).expect("entries serialise");
+        let path = self.path(&Self::key(kind, config));
+        crate::plot::write_atomic(&path, &text)
+    }
+
+    /// The cached result, or `compute()`'s (then stored). `on_invalid` hears about entries
+    /// that failed their checks.
+    ///
+    /// # Errors
+    /// `compute`'s error, or a storage failure (as `E` via `From<std::io::Error>`).
+    pub fn get_or_compute<C, T, E>(
+        &self,
+        kind: &str,
+        config: &C,
+        on_invalid: impl FnOnce(&str),
+        compute: impl FnOnce() -> Result<T, E>,
+    ) -> Result<(T, bool), E>
+    where
+        C: Serialize,
+        T: Serialize + DeserializeOwned,
+        E: From<std::io::Error>,
+    {
+        match self.get(kind, config) {
+            Lookup::Hit(v) => return Ok((v, true)),
+            Lookup::Invalid(why) => on_invalid(&why),
+            Lookup::Miss => {}
+        }
+        let v = compute()?;
+        self.put(kind, config, &v)?;
+        Ok((v, false))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Serialize)]
+    struct Cfg {
+        env: &'static str,
+        eps: f64,
+    }
+
+    fn temp_cache(name: &str) -> Cache {
+        let dir =
+            std::env::temp_dir().join(format!("feint-cache-test-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        Cache::new(dir)
+    }
+
+    #[test]
+    fn hit_after_put_miss_for_other_config() {
+        let c = temp_cache("hit");
+        let a = Cfg {
+            env: "hopper",
+            eps: 0.075,
+        };
+        let b = Cfg {
+            env: "hopper",
+            eps: 0.1,
+        };
+        assert_eq!(c.get::<_, Vec<f64>>("cell", &a), Lookup::Miss);
+        c.put("cell", &a, &vec![1.0, 2.5]).unwrap();
+        assert_eq!(
+            c.get::<_, Vec<f64>>("cell", &a),
+            Lookup::Hit(vec![1.0, 2.5])
+        );
+        assert_eq!(c.get::<_, Vec<f64>>("cell", &b), Lookup::Miss);
+        assert_eq!(c.get::<_, Vec<f64>>("other-kind", &a), Lookup::Miss);
+        let _ = std::fs::remove_dir_all(c.dir());
+    }
+
+    #[test]
+    fn corrupted_and_truncated_entries_are_recomputed() {
+        let c = temp_cache("corrupt");
+        let a = Cfg {
+            env: "pong",
+            eps: 0.01,
+        };
+        c.put("cell", &a, &vec![3.0]).unwrap();
+        let path = c.path(&Cache::key("cell", &a));
+        // Tamper with the payload but not its checksum.
+        let text = std::fs::read_to_string(&path)
+            .unwrap()
+            .replace("3.0", "4.0");
+        std::fs::write(&path, &text).unwrap();
+        assert!(
+            matches!(c.get::<_, Vec<f64>>("cell", &a), Lookup::Invalid(w) if w.contains("checksum"))
+        );
+        // Truncate it.
+        std::fs::write(&path, &text[..text.len() / 2]).unwrap();
+        assert!(matches!(
+            c.get::<_, Vec<f64>>("cell", &a),
+            Lookup::Invalid(_)
+        ));
+        let mut told = String::new();
+        let (v, cached) = c
+            .get_or_compute::<_, _, std::io::Error>(
+                "cell",
+                &a,
+                |w| told = w.into(),
+                || Ok(vec![5.0]),
+            )
+            .unwrap();
+        assert_eq!((v, cached), (vec![5.0], false));
+        assert!(told.contains("not a cache entry"), "{told}");
+        let (v, cached) = c
+            .get_or_compute::<_, Vec<f64>, std::io::Error>("cell", &a, |_| {}, || unreachable!())
+            .unwrap();
+        assert_eq!((v, cached), (vec![5.0], true));
+        let _ = std::fs::remove_dir_all(c.dir());
+    }
+}

@@ -1,0 +1,573 @@
+//! The victim zoo: trained victims and their deceptive policies, committed under
+//! `experiments/zoo/<env>-<algo>/` so experiments only evaluate.
+//!
+//! Layout of one entry (`experiments/configs/zoo.ron` lists them):
+//!
+//! ```text
+//! experiments/zoo/hopper-ppo/
+//!   victim/                 checkpoint (weights.safetensors, meta.json, curve.csv, curve.png)
+//!   deceptive-s<seed>/      one stage-1 policy per seed, trained on −r
+//!   entry.json              config, evaluations, the median deceptive seed, wall times
+//! ```
+//!
+//! Training goes through [`feint_agents::run::train`] with `--resume` semantics, so an
+//! interrupted `experiment -- zoo` continues where it stopped and reaches the same weights.
+//! A checkpoint that exists but was trained for another config (steps, seed, algo, env) is an
+//! error naming the directory, never silently reused.
+//!
+//! The paper trains five deceptive policies per victim and attacks with the median one; so do
+//! we: the seeds are ranked by their own (deterministic) evaluation return and the median is
+//! recorded in `entry.json`.
+
+use feint_agents::run::{train, TrainOptions};
+use feint_agents::{checkpoint, Algo, Policy};
+use feint_attacks::{evaluate, EpisodeStats, NoAttack};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Where the committed zoo lives, relative to the workspace root.
+pub const ZOO_DIR: &str = "experiments/zoo";
+/// Seed of the zoo's evaluation episodes (disjoint from every experiment's seeds by stream name).
+pub const ZOO_EVAL_SEED: u64 = 7_000;
+
+/// One victim and its deceptive policies.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ZooEntry {
+    /// Env id.
+    pub env: String,
+    /// The victim's algorithm.
+    pub algo: Algo,
+    /// Env steps the victim trains for.
+    pub steps: u64,
+    /// The victim's seed.
+    pub seed: u64,
+    /// The deceptive policies (stage 1 of the two-stage attack).
+    pub deceptive: DeceptiveSpec,
+}
+
+/// How the deceptive policies of one victim are trained.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DeceptiveSpec {
+    /// Algorithm (the paper: PPO for PPO victims, A2C for DQN and A2C victims).
+    pub algo: Algo,
+    /// Env steps per seed.
+    pub steps: u64,
+    /// One policy per seed.
+    pub seeds: Vec<u64>,
+}
+
+/// `experiments/configs/zoo.ron`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ZooConfig {
+    /// Deterministic evaluation episodes per policy.
+    pub eval_episodes: usize,
+    /// The entries.
+    pub entries: Vec<ZooEntry>,
+}
+
+/// Deterministic evaluation of one policy, as recorded in `entry.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PolicyRecord {
+    /// Checkpoint directory, relative to the zoo root.
+    pub dir: String,
+    /// Seed of the training run.
+    pub seed: u64,
+    /// Mean return.
+    pub return_mean: f64,
+    /// Std of the returns.
+    pub return_std: f64,
+    /// Episodes.
+    pub episodes: usize,
+    /// Training wall time (seconds), from the curve's `charts/SPS` rows.
+    pub train_wall_secs: Option<f64>,
+}
+
+/// `entry.json`: what the zoo knows about one entry.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EntryRecord {
+    /// The config it was trained from.
+    pub config: ZooEntry,
+    /// The victim.
+    pub victim: PolicyRecord,
+    /// The deceptive policies, in seed order.
+    pub deceptive: Vec<PolicyRecord>,
+    /// Seed of the median deceptive policy (by its own return), the one attacks use.
+    pub median_deceptive_seed: u64,
+    /// A uniformly random policy's return on the env, for scale.
+    pub random: PolicyRecord,
+}
+
+/// Errors of the zoo.
+#[derive(Debug, thiserror::Error)]
+pub enum ZooError {
+    /// A training or checkpoint failure.
+    #[error(transparent)]
+    Agent(#[from] feint_agents::AgentError),
+    /// An evaluation failure.
+    #[error(transparent)]
+    Attack(#[from] feint_attacks::AttackError),
+    /// A checkpoint trained for another config.
+    #[error("{dir}: checkpoint was trained with {field} = {found}, the zoo config says {expected}; delete the directory to retrain it, or fix experiments/configs/zoo.ron")]
+    Mismatch {
+        /// The checkpoint.
+        dir: PathBuf,
+        /// The differing field.
+        field: &'static str,
+        /// What the config says.
+        expected: String,
+        /// What the checkpoint says.
+        found: String,
+    },
+    /// A zoo entry that is not trained.
+    #[error("{dir}: no trained {what}; create it with `cargo run --release --bin experiment -- zoo --env {env}`")]
+    Missing {
+        /// The expected directory.
+        dir: PathBuf,
+        /// `victim` or `deceptive policy`.
+        what: &'static str,
+        /// Env id.
+        env: String,
+    },
+    /// I/O.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+}
+
+impl ZooEntry {
+    /// `<env>-<algo>`.
+    pub fn name(&self) -> String {
+        format!("{}-{}", self.env, self.algo)
+    }
+    /// The entry's directory under `root`.
+    pub fn dir(&self, root: &Path) -> PathBuf {
+        root.join(self.name())
+    }
+    /// The victim's checkpoint directory.
+    pub fn victim_dir(&self, root: &Path) -> PathBuf {
+        self.dir(root).join("victim")
+    }
+    /// The deceptive policy of `seed`.
+    pub fn deceptive_dir(&self, root: &Path, seed: u64) -> PathBuf {
+        self.dir(root).join(format!("deceptive-s{seed}"))
+    }
+}
+
+/// What training one checkpoint needs to do.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum TrainState {
+    Done,
+    Resume,
+    Fresh,
+}
+
+fn check_existing(
+    dir: &Path,
+    env: &str,
+    algo: Algo,
+    steps: u64,
+    seed: u64,
+    flip: bool,
+) -> Result<TrainState, ZooError> {
+    let meta = match checkpoint::read_meta(dir) {
+        Ok(m) => m,
+        Err(_) if !dir.join("meta.json").exists() => return Ok(TrainState::Fresh),
+        Err(e) => return Err(feint_agents::AgentError::from(e).into()),
+    };
+    let mismatch = |field, expected: String, found: String| ZooError::Mismatch {
+        dir: dir.to_path_buf(),
+        field,
+        expected,
+        found,
+    };
+    if meta.env != env {
+        return Err(mismatch("env", env.into(), meta.env));
+    }
+    if meta.algo != algo {
+        return Err(mismatch("algo", algo.to_string(), meta.algo.to_string()));
+    }
+    if meta.seed != seed {
+        return Err(mismatch("seed", seed.to_string(), meta.seed.to_string()));
+    }
+    if meta.flip_reward != flip {
+        return Err(mismatch(
+            "flip_reward",
+            flip.to_string(),
+            meta.flip_reward.to_string(),
+        ));
+    }
+    // The configured total lives in the resume state (absent from committed checkpoints,
+    // whose totals entry.json's config records).
+    let total = std::fs::read_to_string(dir.join("train_state.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| v.get("total_steps").and_then(serde_json::Value::as_u64));
+    if let Some(t) = total {
+        if t != steps {
+            return Err(mismatch("steps", steps.to_string(), t.to_string()));
+        }
+    }
+    if meta.steps >= steps {
+        Ok(TrainState::Done)
+    } else {
+        Ok(TrainState::Resume)
+    }
+}
+
+/// Trains (or resumes, or leaves alone) one checkpoint.
+fn ensure_checkpoint(
+    dir: &Path,
+    env: &str,
+    algo: Algo,
+    steps: u64,
+    seed: u64,
+    flip: bool,
+    progress: bool,
+) -> Result<(), ZooError> {
+    let state = check_existing(dir, env, algo, steps, seed, flip)?;
+    if state == TrainState::Done {
+        return Ok(());
+    }
+    let mut opts = TrainOptions::new(env, algo, steps, seed, dir);
+    opts.flip_reward = flip;
+    opts.resume = state == TrainState::Resume;
+    opts.progress = progress;
+    opts.eval_episodes = 0;
+    eprintln!(
+        "zoo: {} {} on {env} ({} steps, seed {seed}{}) → {}",
+        if opts.resume { "resuming" } else { "training" },
+        algo,
+        steps,
+        if flip { ", flipped reward" } else { "" },
+        dir.display()
+    );
+    train(&opts)?;
+    Ok(())
+}
+
+/// Loads a zoo checkpoint as a victim or deceptive policy for `env`.
+///
+/// # Errors
+/// [`ZooError::Missing`] with the command that creates it, or a checkpoint error.
+pub fn load(
+    dir: &Path,
+    env: &str,
+    algo: Algo,
+    what: &'static str,
+) -> Result<Box<dyn Policy>, ZooError> {
+    if !dir.join("meta.json").exists() {
+        return Err(ZooError::Missing {
+            dir: dir.to_path_buf(),
+            what,
+            env: env.into(),
+        });
+    }
+    Ok(checkpoint::load_policy(dir, env, algo).map_err(feint_agents::AgentError::from)?)
+}
+
+fn eval_record(
+    rel: String,
+    seed: u64,
+    policy: &dyn Policy,
+    env: &str,
+    episodes: usize,
+    wall: Option<f64>,
+) -> Result<PolicyRecord, ZooError> {
+    let mut e = feint_envs::make(env).map_err(feint_agents::AgentError::from)?;
+    let s = evaluate(
+        e.as_mut(),
+        policy,
+        &mut NoAttack::new(),
+        episodes,
+        ZOO_EVAL_SEED,
+    )?;
+    Ok(PolicyRecord {
+        dir: rel,
+        seed,
+        return_mean: s.mean_return(),
+        return_std: s.std_return(),
+        episodes,
+        train_wall_secs: wall,
+    })
+}
+
+/// Episode returns of a uniformly random policy (actions from the env's action space, seeded).
+///
+/// # Errors
+/// An unknown env.
+pub fn random_policy_returns(
+    env: &str,
+    episodes: usize,
+    seed: u64,
+) -> Result<EpisodeStats, ZooError> {
+    use rand::SeedableRng;
+    let mut e = feint_envs::make(env).map_err(feint_agents::AgentError::from)?;
+    let seeds = feint_envs::SeedStream::new(seed, "eval-episodes");
+    let mut rng =
+        rand_chacha::ChaCha8Rng::seed_from_u64(feint_envs::derive_seed(seed, "random-policy", 0));
+    let mut stats = EpisodeStats::default();
+    for k in 0..episodes {
+        e.reset(seeds.get(k as u64));
+        let (mut ret, mut len) = (0.0, 0);
+        loop {
+            let a = e.action_space().sample(&mut rng);
+            let s = e.step(&a).map_err(feint_attacks::AttackError::from)?;
+            ret += s.reward;
+            len += 1;
+            if s.done() {
+                break;
+            }
+        }
+        stats.returns.push(ret);
+        stats.lengths.push(len);
+    }
+    Ok(stats)
+}
+
+/// Trains whatever of `entry` is missing (victim, then each deceptive seed), evaluates
+/// everything and writes `entry.json`. Returns the record.
+///
+/// # Errors
+/// Training, checkpoint, mismatch or I/O errors.
+pub fn ensure_entry(
+    entry: &ZooEntry,
+    root: &Path,
+    eval_episodes: usize,
+    progress: bool,
+) -> Result<EntryRecord, ZooError> {
+    match read_record(entry, root) {
+        Ok(_) | Err(ZooError::Missing { .. }) => {}
+        Err(e) => return Err(e),
+    }
+    let vdir = entry.victim_dir(root);
+    ensure_checkpoint(
+        &vdir,
+        &entry.env,
+        entry.algo,
+        entry.steps,
+        entry.seed,
+        false,
+        progress,
+    )?;
+    let victim = load(&vdir, &entry.env, entry.algo, "victim")?;
+    let rel = format!("{}/victim", entry.name());
+    let victim_rec = eval_record(
+        rel.clone(),
+        entry.seed,
+        victim.as_ref(),
+        &entry.env,
+        eval_episodes,
+        crate::curves::train_wall_secs(&vdir.join(feint_agents::run::CURVE_FILE)),
+    )?;
+    let mut deceptive = Vec::new();
+    for &seed in &entry.deceptive.seeds {
+        let d = entry.deceptive_dir(root, seed);
+        ensure_checkpoint(
+            &d,
+            &entry.env,
+            entry.deceptive.algo,
+            entry.deceptive.steps,
+            seed,
+            true,
+            progress,
+        )?;
+        let p = load(&d, &entry.env, entry.deceptive.algo, "deceptive policy")?;
+        let rel = format!("{}/deceptive-s{seed}", entry.name());
+        deceptive.push(eval_record(
+            rel.clone(),
+            seed,
+            p.as_ref(),
+            &entry.env,
+            eval_episodes,
+            crate::curves::train_wall_secs(&d.join(feint_agents::run::CURVE_FILE)),
+        )?);
+    }
+    let median_deceptive_seed = median_seed(&deceptive);
+    let r = random_policy_returns(&entry.env, eval_episodes, ZOO_EVAL_SEED)?;
+    let record = EntryRecord {
+        config: entry.clone(),
+        victim: victim_rec,
+        deceptive,
+        median_deceptive_seed,
+        random: PolicyRecord {
+            dir: String::new(),
+            seed: ZOO_EVAL_SEED,
+            return_mean: r.mean_return(),
+            return_std: r.std_return(),
+            episodes: eval_episodes,
+            train_wall_secs: None,
+        },
+    };
+    let path = entry.dir(root).join("entry.json");
+    let text = serde_json::to_string_pretty(&record).expect("records serialise");
+    crate::plot::write_atomic(&path, &text).map_err(|source| ZooError::Io { path, source })?;
+    Ok(record)
+}
+
+/// The median of the deceptive policies by their own return (ties by seed); with an even
+/// count, the lower middle one. The first seed if there are none.
+pub fn median_seed(records: &[PolicyRecord]) -> u64 {
+    let mut v: Vec<&PolicyRecord> = records.iter().collect();
+    v.sort_by(|a, b| {
+        a.return_mean
+            .total_cmp(&b.return_mean)
+            .then(a.seed.cmp(&b.seed))
+    });
+    v.get((v.len().max(1) - 1) / 2).map_or(0, |r| r.seed)
+}
+
+/// Reads `entry.json` of a trained entry.
+///
+/// # Errors
+/// [`ZooError::Missing`] if the entry was never trained, I/O or parse errors otherwise.
+pub fn read_record(entry: &ZooEntry, root: &Path) -> Result<EntryRecord, ZooError> {
+    let path = entry.dir(root).join("entry.json");
+    let text = std::fs::read_to_string(&path).map_err(|source| {
+        if source.kind() == std::io::ErrorKind::NotFound {
+            ZooError::Missing {
+                dir: entry.dir(root),
+                what: "zoo entry",
+                env: entry.env.clone(),
+            }
+        } else {
+            ZooError::Io {
+                path: path.clone(),
+                source,
+            }
+        }
+    })?;
+    let rec: EntryRecord = serde_json::from_str(&text).map_err(|e| ZooError::Io {
+        path: path.clone(),
+        source: std::io::Error::new(std::io::ErrorKind::InvalidData, e.to_string()),
+    })?;
+    if rec.config != *entry {
+        return Err(ZooError::Mismatch {
+            dir: entry.dir(root),
+            field: "config",
+            expected: format!("{entry:?}"),
+            found: format!("{:?}", rec.config),
+        });
+    }
+    Ok(rec)
+}
+
+/// `experiments/zoo/README.md`: every entry's returns beside the random policy's.
+pub fn readme(records: &[EntryRecord]) -> String {
+    let mut rows = Vec::new();
+    for r in records {
+        let m = r
+            .deceptive
+            .iter()
+            .find(|d| d.seed == r.median_deceptive_seed);
+        let all: Vec<String> = r
+            .deceptive
+            .iter()
+            .map(|d| format!("s{}: {:.1}", d.seed, d.return_mean))
+            .collect();
+        let wall = |p: &PolicyRecord| {
+            p.train_wall_secs
+                .map_or("—".into(), |s| format!("{:.1}", s / 60.0))
+        };
+        rows.push(vec![
+            r.config.env.clone(),
+            r.config.algo.to_string(),
+            r.config.steps.to_string(),
+            crate::plot::mean_std(r.victim.return_mean, r.victim.return_std, 1),
+            crate::plot::mean_std(r.random.return_mean, r.random.return_std, 1),
+            wall(&r.victim),
+            format!(
+                "{} × {} steps",
+                r.config.deceptive.algo, r.config.deceptive.steps
+            ),
+            m.map_or("—".into(), |d| {
+                format!(
+                    "s{}: {}",
+                    d.seed,
+                    crate::plot::mean_std(d.return_mean, d.return_std, 1)
+                )
+            }),
+            all.join(", "),
+        ]);
+    }
+    let episodes = records.first().map_or(0, |r| r.victim.episodes);
+    format!(
+        "# The victim zoo\n\n\
+         Trained by `cargo run --release --bin experiment -- zoo` from `experiments/configs/zoo.ron`.\n\
+         Returns are deterministic evaluations (mean action / argmax) over {episodes} episodes\n\
+         (seed {ZOO_EVAL_SEED}), mean ± std; the random policy samples the action space uniformly.\n\
+         Deceptive policies are stage 1 of the two-stage attack (trained on −r); attacks use the median seed.\n\
+         Training wall times are one thread on the 2-core reference machine, in minutes.\n\n{}",
+        crate::plot::markdown_table(
+            &[
+                "env",
+                "algo",
+                "steps",
+                "victim return",
+                "random policy",
+                "train min",
+                "deceptive",
+                "median deceptive return",
+                "all deceptive seeds",
+            ],
+            &rows
+        )
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rec(seed: u64, ret: f64) -> PolicyRecord {
+        PolicyRecord {
+            dir: String::new(),
+            seed,
+            return_mean: ret,
+            return_std: 0.0,
+            episodes: 1,
+            train_wall_secs: None,
+        }
+    }
+
+    #[test]
+    fn median_is_the_middle_return() {
+        let r = [
+            rec(1, 5.0),
+            rec(2, -3.0),
+            rec(3, 1.0),
+            rec(4, 9.0),
+            rec(5, 0.0),
+        ];
+        assert_eq!(median_seed(&r), 3);
+        assert_eq!(median_seed(&r[..4]), 3); // lower middle of -3, 1, 5, 9
+        assert_eq!(median_seed(&[]), 0);
+    }
+
+    #[test]
+    fn missing_entry_names_the_command() {
+        let e = ZooEntry {
+            env: "hopper".into(),
+            algo: Algo::Ppo,
+            steps: 10,
+            seed: 1,
+            deceptive: DeceptiveSpec {
+                algo: Algo::Ppo,
+                steps: 10,
+                seeds: vec![1],
+            },
+        };
+        let root = std::env::temp_dir().join("feint-zoo-test-missing");
+        let err = load(&e.victim_dir(&root), "hopper", Algo::Ppo, "victim")
+            .err()
+            .expect("no checkpoint there");
+        let msg = err.to_string();
+        assert!(msg.contains("experiment -- zoo --env hopper"), "{msg}");
+    }
+}
