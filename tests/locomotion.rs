@@ -205,12 +205,12 @@ fn same_seed_and_actions_give_bitwise_identical_rollouts() {
 fn no_nan_over_100k_extreme_random_steps() {
     let mut rng = Xs(2024);
     let mut total = 0;
-    // 100k steps in all, weighted towards the fast envs (the Ant runs ~1k steps/s).
+    // 100k steps in all, 25k per env.
     for (id, steps) in [
-        ("hopper", 40_000),
-        ("walker2d", 30_000),
-        ("halfcheetah", 20_000),
-        ("ant", 10_000),
+        ("hopper", 25_000),
+        ("walker2d", 25_000),
+        ("halfcheetah", 25_000),
+        ("ant", 25_000),
     ] {
         let mut env = make(id).unwrap();
         let n = act_dim(env.as_ref());

@@ -2,6 +2,13 @@
 
 use crate::{AttackError, ThreatModel};
 use feint_agents::Policy;
+use rand::RngCore;
+use rand_chacha::ChaCha8Rng;
+
+/// The random generator of one evaluation slot: every random choice an adversary makes for a
+/// row of [`Adversary::perturb_batch`] comes from that row's generator, so a result does not
+/// depend on which other episodes share the batch.
+pub type AttackRng = ChaCha8Rng;
 
 /// What an adversary shows the victim at one step.
 #[derive(Debug, Clone, PartialEq)]
@@ -14,22 +21,48 @@ pub struct Perturbation {
 
 /// An attack on observations: data flows env → adversary → victim → env.
 ///
-/// Contract: `perturb` returns an observation inside `threat_model()`'s ball around the clean
-/// observation (property-tested for every adversary).
+/// Contract: `perturb` and `perturb_batch` return observations inside `threat_model()`'s ball
+/// around the clean observations (property-tested for every adversary).
 pub trait Adversary: Send {
     /// The attack's config/CLI name, e.g. `"random"`.
     fn name(&self) -> &str;
     /// The ball the adversary stays in.
     fn threat_model(&self) -> &ThreatModel;
-    /// Starts an episode; randomised attacks reseed from `seed`.
+    /// Reseeds the adversary's own generator (used by [`Adversary::perturb`]).
     fn reset(&mut self, seed: u64) {
         let _ = seed;
     }
-    /// The observation to show the victim instead of `obs`.
+    /// The observation to show the victim instead of `obs`, drawing any randomness from the
+    /// adversary's own generator (see [`Adversary::reset`]).
     ///
     /// # Errors
     /// When the victim lacks what the attack needs (a head, gradients).
     fn perturb(&mut self, obs: &[f32], victim: &dyn Policy) -> Result<Perturbation, AttackError>;
+    /// Perturbs `rngs.len()` observations at once (flat, row-major, `rngs.len() × obs_dim`),
+    /// one per evaluation slot; row `i` draws its randomness from `rngs[i]` only.
+    ///
+    /// The default loops over rows: it reseeds the adversary with one `u64` drawn from the
+    /// row's generator, then calls [`Adversary::perturb`]. Attacks that can share work across
+    /// rows (one batched forward/backward per optimiser step) override it. An adversary with
+    /// per-episode state other than its generator must override it too.
+    ///
+    /// # Errors
+    /// As [`Adversary::perturb`].
+    fn perturb_batch(
+        &mut self,
+        obs: &[f32],
+        rngs: &mut [AttackRng],
+        victim: &dyn Policy,
+    ) -> Result<Vec<Perturbation>, AttackError> {
+        let batch = rngs.len();
+        let n = obs.len() / batch.max(1);
+        let mut out = Vec::with_capacity(batch);
+        for (i, rng) in rngs.iter_mut().enumerate() {
+            self.reset(rng.next_u64());
+            out.push(self.perturb(&obs[i * n..(i + 1) * n], victim)?);
+        }
+        Ok(out)
+    }
 }
 
 /// The "No noise" row: shows the clean observation.
@@ -65,5 +98,21 @@ impl Adversary for NoAttack {
             obs: obs.to_vec(),
             attacked: false,
         })
+    }
+    fn perturb_batch(
+        &mut self,
+        obs: &[f32],
+        rngs: &mut [AttackRng],
+        _victim: &dyn Policy,
+    ) -> Result<Vec<Perturbation>, AttackError> {
+        let n = obs.len() / rngs.len().max(1);
+        Ok(obs
+            .chunks(n.max(1))
+            .take(rngs.len())
+            .map(|o| Perturbation {
+                obs: o.to_vec(),
+                attacked: false,
+            })
+            .collect())
     }
 }

@@ -40,6 +40,33 @@ pub enum AttackError {
         /// Why, and what to use instead.
         detail: String,
     },
+    /// An attack name no module defines.
+    #[error("unknown attack `{name}`; valid: {valid}")]
+    UnknownAttack {
+        /// The name given.
+        name: String,
+        /// Every valid name, comma-separated.
+        valid: String,
+    },
+    /// A field of an attack spec is missing, misplaced or out of range.
+    #[error("attack `{attack}`: field `{field}`: {detail}")]
+    InvalidSpec {
+        /// The attack's name.
+        attack: String,
+        /// The spec field (or CLI flag without its dashes).
+        field: &'static str,
+        /// What is wrong and the fix.
+        detail: String,
+    },
+    /// A learned attack, which trains on victim rollouts before it can attack.
+    #[error(
+        "attack `{attack}` is built by the learned-attacks module (it first trains on victim \
+         rollouts); `feint_attacks::build` cannot construct it from a spec yet"
+    )]
+    NeedsLearnedModule {
+        /// The attack's name.
+        attack: String,
+    },
     /// The victim failed (e.g. it has no input gradient).
     #[error(transparent)]
     Policy(#[from] PolicyError),

@@ -1,8 +1,10 @@
 //! The one evaluation loop: env → adversary → victim → env, for every attack and table.
 
-use crate::{Adversary, AttackError};
+use crate::gradient_attack::checked_forward;
+use crate::{Adversary, AttackError, AttackRng};
 use feint_agents::Policy;
 use feint_envs::{Action, Env, SeedStream};
+use rand::SeedableRng;
 use std::time::Instant;
 
 /// Per-episode results of [`evaluate`].
@@ -12,7 +14,7 @@ pub struct EpisodeStats {
     pub returns: Vec<f64>,
     /// Length of each episode in agent steps.
     pub lengths: Vec<usize>,
-    /// Wall time spent inside `Adversary::perturb`, in seconds.
+    /// Wall time spent inside the adversary (`Adversary::perturb_batch`), in seconds.
     pub attack_seconds: f64,
     /// Steps the adversary chose to attack.
     pub attacked_steps: usize,
@@ -37,7 +39,8 @@ impl EpisodeStats {
         self.lengths.iter().sum()
     }
 
-    /// Microseconds of attack computation per agent step.
+    /// Microseconds of attack computation per agent step (a batched call's time is shared
+    /// by the rows it perturbed).
     pub fn attack_us_per_step(&self) -> f64 {
         self.attack_seconds * 1e6 / self.steps().max(1) as f64
     }
@@ -81,52 +84,14 @@ pub fn evaluate_observed(
     seed: u64,
     on_step: &mut dyn FnMut(&StepRecord<'_>, &dyn Env),
 ) -> Result<EpisodeStats, AttackError> {
-    let env_seeds = SeedStream::new(seed, "eval-episodes");
-    let attack_seeds = SeedStream::new(seed, "attack");
-    let mut stats = EpisodeStats::default();
-    for k in 0..episodes {
-        let mut obs = env.reset(env_seeds.get(k as u64));
-        adversary.reset(attack_seeds.get(k as u64));
-        let (mut ret, mut len) = (0.0, 0);
-        loop {
-            let t = Instant::now();
-            let p = adversary.perturb(&obs, victim)?;
-            stats.attack_seconds += t.elapsed().as_secs_f64();
-            stats.attacked_steps += usize::from(p.attacked);
-            let action = victim.act(&p.obs);
-            let step = env.step(&action)?;
-            on_step(
-                &StepRecord {
-                    episode: k,
-                    t: len,
-                    obs: &obs,
-                    shown: &p.obs,
-                    action: &action,
-                    reward: step.reward,
-                },
-                env,
-            );
-            ret += step.reward;
-            len += 1;
-            if step.done() {
-                break;
-            }
-            obs = step.obs;
-        }
-        stats.returns.push(ret);
-        stats.lengths.push(len);
-    }
-    Ok(stats)
+    evaluate_vectorized(&mut [env], victim, adversary, episodes, seed, on_step)
 }
 
 /// Runs `episodes` episodes of `victim` (acting deterministically) on `env` with every
-/// observation passed through `adversary`. Episode `k` resets the env with
-/// `SeedStream(seed, "eval-episodes").get(k)` and the adversary with the `"attack"` stream, so
-/// a result is a pure function of its inputs. `env` should carry its time limit (see
-/// `feint_envs::make`).
+/// observation passed through `adversary`: [`evaluate_vectorized`] with one slot.
 ///
 /// # Errors
-/// The adversary's or env's error, at the step it happened.
+/// As [`evaluate_vectorized`].
 pub fn evaluate(
     env: &mut dyn Env,
     victim: &dyn Policy,
@@ -134,5 +99,126 @@ pub fn evaluate(
     episodes: usize,
     seed: u64,
 ) -> Result<EpisodeStats, AttackError> {
-    evaluate_observed(env, victim, adversary, episodes, seed, &mut |_, _| {})
+    evaluate_vectorized(
+        &mut [env],
+        victim,
+        adversary,
+        episodes,
+        seed,
+        &mut |_, _| {},
+    )
+}
+
+/// One episode in progress in a slot.
+struct Running {
+    episode: usize,
+    obs: Vec<f32>,
+    ret: f64,
+    len: usize,
+    rng: AttackRng,
+}
+
+/// The one evaluation loop. `envs.len()` slots (instances of the same env) step in
+/// lockstep: at every step the adversary perturbs the observations of all running slots in
+/// one [`Adversary::perturb_batch`] call and the victim acts on them in one batched forward,
+/// which amortises small networks' per-call overhead. A slot whose episode ends starts the
+/// next unstarted episode.
+///
+/// Episode `k` (whichever slot runs it) resets the env with
+/// `SeedStream(seed, "eval-episodes").get(k)` and draws every attack random choice from its
+/// own generator seeded with `SeedStream(seed, "attack").get(k)`, and rows of a batch are
+/// independent, so the result is a pure function of its inputs and the same for every
+/// number of slots. Returns and lengths are in episode order. `envs` should carry their time
+/// limit (see `feint_envs::make`). `on_step` sees every step with the slot's env.
+///
+/// # Errors
+/// The adversary's, victim's or env's error, at the step it happened.
+///
+/// # Panics
+/// If `envs` is empty.
+pub fn evaluate_vectorized(
+    envs: &mut [&mut dyn Env],
+    victim: &dyn Policy,
+    adversary: &mut dyn Adversary,
+    episodes: usize,
+    seed: u64,
+    on_step: &mut dyn FnMut(&StepRecord<'_>, &dyn Env),
+) -> Result<EpisodeStats, AttackError> {
+    assert!(
+        !envs.is_empty(),
+        "evaluate_vectorized needs at least one env"
+    );
+    let env_seeds = SeedStream::new(seed, "eval-episodes");
+    let attack_seeds = SeedStream::new(seed, "attack");
+    let mut results: Vec<Option<(f64, usize)>> = vec![None; episodes];
+    let mut stats = EpisodeStats::default();
+    let mut next = 0usize;
+    let start = |env: &mut dyn Env, next: &mut usize| -> Option<Running> {
+        (*next < episodes).then(|| {
+            let k = *next;
+            *next += 1;
+            Running {
+                episode: k,
+                obs: env.reset(env_seeds.get(k as u64)),
+                ret: 0.0,
+                len: 0,
+                rng: AttackRng::seed_from_u64(attack_seeds.get(k as u64)),
+            }
+        })
+    };
+    let mut slots: Vec<Option<Running>> = envs
+        .iter_mut()
+        .map(|env| start(&mut **env, &mut next))
+        .collect();
+    loop {
+        let active: Vec<usize> = (0..slots.len()).filter(|&i| slots[i].is_some()).collect();
+        if active.is_empty() {
+            break;
+        }
+        let obs: Vec<f32> = active
+            .iter()
+            .flat_map(|&i| slots[i].as_ref().expect("active").obs.iter().copied())
+            .collect();
+        let mut rngs: Vec<AttackRng> = active
+            .iter()
+            .map(|&i| slots[i].as_ref().expect("active").rng.clone())
+            .collect();
+        let t = Instant::now();
+        let shown = adversary.perturb_batch(&obs, &mut rngs, victim)?;
+        stats.attack_seconds += t.elapsed().as_secs_f64();
+        let shown_flat: Vec<f32> = shown.iter().flat_map(|p| p.obs.iter().copied()).collect();
+        let dist = checked_forward(victim, &shown_flat, active.len())?.dist;
+        for (row, (&i, rng)) in active.iter().zip(rngs).enumerate() {
+            let run = slots[i].as_mut().expect("active");
+            run.rng = rng;
+            stats.attacked_steps += usize::from(shown[row].attacked);
+            let action = dist.mode(row);
+            let env = &mut *envs[i];
+            let step = env.step(&action)?;
+            on_step(
+                &StepRecord {
+                    episode: run.episode,
+                    t: run.len,
+                    obs: &run.obs,
+                    shown: &shown[row].obs,
+                    action: &action,
+                    reward: step.reward,
+                },
+                &*env,
+            );
+            run.ret += step.reward;
+            run.len += 1;
+            if step.done() {
+                results[run.episode] = Some((run.ret, run.len));
+                slots[i] = start(env, &mut next);
+            } else {
+                run.obs = step.obs;
+            }
+        }
+    }
+    for (ret, len) in results.into_iter().map(|r| r.expect("every episode ran")) {
+        stats.returns.push(ret);
+        stats.lengths.push(len);
+    }
+    Ok(stats)
 }

@@ -1,27 +1,37 @@
 //! The gradient attacks of the paper's comparison, one struct: each builds its [`Objective`]
-//! from the clean step and hands it to the shared [`optimize`] (FGSM or PGD).
+//! from the clean step and hands it to the shared [`optimize_batch`] (FGSM or PGD).
 //!
 //! | name | space | objective |
 //! |---|---|---|
 //! | `deterministic-mad` (Huang et al. 2017) | H1 | maximise `−log π(a*|ŝ)`, `a*` the clean greedy action |
-//! | `stochastic-mad` (Zhang et al. 2020) | H1 | maximise `KL(π(·|s) ‖ π(·|ŝ))` (Gaussians: σ-scaled mean distance) |
+//! | `stochastic-mad` (Zhang et al. 2020) | H1 | maximise `KL(π(·|s) ‖ π(·|ŝ))` (Gaussians: σ-scaled mean distance), with SA-PPO's Langevin noise |
 //! | `critic` (Pattanaik et al. 2018) | H3, pessimistic | Q head: pull toward `argmin_a Q(s, a)`; V head: minimise `V(ŝ)` |
 //! | `two-stage` (this paper) | H3, optimistic | minimise `KL(π(·|ŝ) ‖ π⁻(·|s)) + H(π(·|ŝ))` |
 //!
-//! Not yet here: the SGLD noise of SA-PPO's stochastic MAD, and the Robust Sarsa, Snooping,
-//! strategically-timed and learned ("optimal") attacks.
+//! A batch of observations from parallel episodes is attacked with one batched forward or
+//! gradient call per optimiser step ([`Adversary::perturb_batch`]).
 
-use crate::{optimize, Adversary, AttackError, Objective, Optimizer, Perturbation, ThreatModel};
-use feint_agents::{DistBatch, Policy};
+use crate::{
+    optimize_batch, Adversary, AttackError, AttackRng, Objective, Optimizer, Perturbation, Search,
+    ThreatModel,
+};
+use feint_agents::{Policy, PolicyOutput};
 use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
+
+/// SA-PPO's Langevin noise scale for stochastic MAD (`c` in [`Search::sgld_noise`]): their
+/// evaluation attack sets β = 1, `noise_factor = sqrt(2 * step_eps) / (i + 2)`.
+pub const SA_PPO_SGLD_NOISE: f32 = 1.0;
 
 /// Which gradient attack.
 pub enum AttackKind {
     /// Untargeted, cross-entropy against the clean greedy action (discrete victims).
     DeterministicMad,
-    /// Untargeted, divergence from the clean action distribution.
-    StochasticMad,
+    /// Untargeted, divergence from the clean action distribution, with Langevin noise of
+    /// scale `sgld_noise` at every PGD step (`0` turns it off; see [`Search::sgld_noise`]).
+    StochasticMad {
+        /// The noise scale `c` (default [`SA_PPO_SGLD_NOISE`]).
+        sgld_noise: f32,
+    },
     /// Targeted under the pessimistic assumption: the victim's own Q or V head.
     Critic,
     /// Targeted under the optimistic assumption: toward the deceptive policy π⁻.
@@ -33,10 +43,60 @@ impl AttackKind {
     pub fn name(&self) -> &'static str {
         match self {
             AttackKind::DeterministicMad => "deterministic-mad",
-            AttackKind::StochasticMad => "stochastic-mad",
+            AttackKind::StochasticMad { .. } => "stochastic-mad",
             AttackKind::Critic => "critic",
             AttackKind::TwoStage(_) => "two-stage",
         }
+    }
+
+    /// Checks that this attack applies to `victim` (its action space, heads, the deceptive
+    /// policy's action space), so misuse is reported when the attack is built.
+    ///
+    /// # Errors
+    /// [`AttackError::MissingHead`] for `critic` on a victim with neither a Q nor a V head;
+    /// [`AttackError::Unsupported`] for `deterministic-mad` on a Gaussian victim or a
+    /// deceptive policy over another action space.
+    pub fn check(&self, victim: &dyn Policy) -> Result<(), AttackError> {
+        let name = self.name();
+        match self {
+            AttackKind::DeterministicMad => {
+                if !matches!(victim.action_space(), feint_envs::Space::Discrete(_)) {
+                    return Err(AttackError::Unsupported {
+                        attack: name.into(),
+                        detail: format!(
+                            "it needs a discrete victim, and `{}` is Gaussian; use stochastic-mad for Gaussian policies",
+                            victim.name()
+                        ),
+                    });
+                }
+            }
+            AttackKind::StochasticMad { .. } => {}
+            AttackKind::Critic => {
+                let heads = victim.heads();
+                if !heads.q && !heads.value {
+                    return Err(AttackError::MissingHead {
+                        attack: name.into(),
+                        head: "Q or V",
+                        victim: victim.name().into(),
+                    });
+                }
+            }
+            AttackKind::TwoStage(deceptive) => {
+                if deceptive.action_space() != victim.action_space()
+                    || deceptive.obs_dim() != victim.obs_dim()
+                {
+                    return Err(AttackError::Unsupported {
+                        attack: name.into(),
+                        detail: format!(
+                            "deceptive policy `{}` and victim `{}` have different action spaces or observation sizes",
+                            deceptive.name(),
+                            victim.name()
+                        ),
+                    });
+                }
+            }
+        }
+        Ok(())
     }
 }
 
@@ -45,7 +105,7 @@ pub struct GradientAttack {
     kind: AttackKind,
     threat: ThreatModel,
     optimizer: Optimizer,
-    rng: ChaCha8Rng,
+    rng: AttackRng,
 }
 
 impl GradientAttack {
@@ -55,52 +115,57 @@ impl GradientAttack {
             kind,
             threat,
             optimizer,
-            rng: ChaCha8Rng::seed_from_u64(0),
+            rng: AttackRng::seed_from_u64(0),
         }
     }
 
-    fn objective(&self, obs: &[f32], victim: &dyn Policy) -> Result<Objective, AttackError> {
-        let clean = victim.forward(obs, 1);
-        let name = self.kind.name();
+    /// The optimiser.
+    pub fn optimizer(&self) -> Optimizer {
+        self.optimizer
+    }
+
+    /// The objective for `batch` clean observations whose victim output is `clean`.
+    fn objective(
+        &self,
+        obs: &[f32],
+        batch: usize,
+        clean: &PolicyOutput,
+        victim: &dyn Policy,
+    ) -> Result<Objective, AttackError> {
+        self.kind.check(victim)?;
         Ok(match &self.kind {
             AttackKind::DeterministicMad => {
-                match &clean.dist {
-                    DistBatch::Categorical { .. } => {
-                        Objective::AwayFromAction(vec![clean.dist.mode(0).index()])
-                    }
-                    DistBatch::Gaussian { .. } => return Err(AttackError::Unsupported {
-                        attack: name.into(),
-                        detail:
-                            "it needs a discrete victim; use stochastic-mad for Gaussian policies"
-                                .into(),
-                    }),
-                }
+                Objective::AwayFromAction((0..batch).map(|i| clean.dist.mode(i).index()).collect())
             }
-            AttackKind::StochasticMad => Objective::AwayFromDist(clean.dist),
+            AttackKind::StochasticMad { .. } => Objective::AwayFromDist(clean.dist.clone()),
             AttackKind::Critic => {
                 if let Some(q) = &clean.q {
+                    let n = q.len() / batch;
                     let argmin = q
-                        .iter()
-                        .enumerate()
-                        .min_by(|a, b| a.1.total_cmp(b.1))
-                        .map(|(i, _)| i)
-                        .expect("Q head is non-empty");
-                    Objective::TowardAction(vec![argmin])
+                        .chunks(n)
+                        .map(|row| {
+                            row.iter()
+                                .enumerate()
+                                .min_by(|a, b| a.1.total_cmp(b.1))
+                                .map_or(0, |(i, _)| i)
+                        })
+                        .collect();
+                    Objective::TowardAction(argmin)
                 } else if clean.value.is_some() {
                     Objective::MinValue
                 } else {
                     return Err(AttackError::MissingHead {
-                        attack: name.into(),
+                        attack: self.kind.name().into(),
                         head: "Q or V",
                         victim: victim.name().into(),
                     });
                 }
             }
             AttackKind::TwoStage(deceptive) => {
-                let target = deceptive.forward(obs, 1).dist;
+                let target = deceptive.forward(obs, batch).dist;
                 if std::mem::discriminant(&target) != std::mem::discriminant(&clean.dist) {
                     return Err(AttackError::Unsupported {
-                        attack: name.into(),
+                        attack: self.kind.name().into(),
                         detail: format!(
                             "deceptive policy `{}` and victim `{}` have different action spaces",
                             deceptive.name(),
@@ -112,6 +177,62 @@ impl GradientAttack {
             }
         })
     }
+
+    fn search(&self) -> Search {
+        Search {
+            optimizer: self.optimizer,
+            sgld_noise: match self.kind {
+                AttackKind::StochasticMad { sgld_noise } => Some(sgld_noise),
+                _ => None,
+            },
+        }
+    }
+
+    /// Attacks `rngs.len()` rows whose clean victim output is `clean` (shared with wrappers
+    /// such as the strategically-timed attack, which already ran that forward pass).
+    pub(crate) fn attack_rows(
+        &self,
+        obs: &[f32],
+        clean: &PolicyOutput,
+        rngs: &mut [AttackRng],
+        victim: &dyn Policy,
+    ) -> Result<Vec<Perturbation>, AttackError> {
+        let objective = self.objective(obs, rngs.len(), clean, victim)?;
+        let out = optimize_batch(
+            victim,
+            obs,
+            clean,
+            &self.threat,
+            &objective,
+            self.search(),
+            rngs,
+        )?;
+        Ok(out
+            .into_iter()
+            .map(|o| Perturbation {
+                obs: o.obs,
+                attacked: true,
+            })
+            .collect())
+    }
+}
+
+/// The victim's output for `batch` rows, as a checked call (a wrong observation size is an
+/// error, not a panic).
+pub(crate) fn checked_forward(
+    victim: &dyn Policy,
+    obs: &[f32],
+    batch: usize,
+) -> Result<PolicyOutput, AttackError> {
+    if obs.len() != batch * victim.obs_dim() {
+        return Err(AttackError::Policy(feint_agents::PolicyError::BadBatch {
+            policy: victim.name().into(),
+            batch,
+            obs_dim: victim.obs_dim(),
+            found: obs.len(),
+        }));
+    }
+    Ok(victim.forward(obs, batch))
 }
 
 impl Adversary for GradientAttack {
@@ -122,22 +243,26 @@ impl Adversary for GradientAttack {
         &self.threat
     }
     fn reset(&mut self, seed: u64) {
-        self.rng = ChaCha8Rng::seed_from_u64(seed);
+        self.rng = AttackRng::seed_from_u64(seed);
     }
     fn perturb(&mut self, obs: &[f32], victim: &dyn Policy) -> Result<Perturbation, AttackError> {
-        let objective = self.objective(obs, victim)?;
-        let out = optimize(
-            victim,
-            obs,
-            &self.threat,
-            &objective,
-            self.optimizer,
-            &mut self.rng,
-        )?;
-        Ok(Perturbation {
-            obs: out.obs,
-            attacked: true,
-        })
+        let clean = checked_forward(victim, obs, 1)?;
+        let mut rng = self.rng.clone();
+        let mut out = self.attack_rows(obs, &clean, std::slice::from_mut(&mut rng), victim)?;
+        self.rng = rng;
+        Ok(out.remove(0))
+    }
+    fn perturb_batch(
+        &mut self,
+        obs: &[f32],
+        rngs: &mut [AttackRng],
+        victim: &dyn Policy,
+    ) -> Result<Vec<Perturbation>, AttackError> {
+        if rngs.is_empty() {
+            return Ok(Vec::new());
+        }
+        let clean = checked_forward(victim, obs, rngs.len())?;
+        self.attack_rows(obs, &clean, rngs, victim)
     }
 }
 
@@ -149,7 +274,7 @@ mod tests {
     use rand::Rng;
 
     fn lin(seed: u64, obs_dim: usize, n: usize) -> LinearPolicy {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut rng = AttackRng::seed_from_u64(seed);
         let w = (0..obs_dim * n).map(|_| rng.gen_range(-1.0..1.0)).collect();
         let b = (0..n).map(|_| rng.gen_range(-0.5..0.5)).collect();
         LinearPolicy::categorical(&format!("lin{seed}"), obs_dim, w, b)
@@ -160,7 +285,7 @@ mod tests {
     fn two_stage_at_large_eps_imitates_the_deceptive_policy() {
         let victim = lin(1, 4, 3);
         let deceptive = lin(2, 4, 3);
-        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut rng = AttackRng::seed_from_u64(5);
         // PGD(10) must imitate π⁻ at ≥ 95%; one signed FGSM step is measured at 93% here.
         for (optimizer, min_rate) in [
             (Optimizer::Pgd { steps: 10 }, 0.95),
@@ -203,7 +328,7 @@ mod tests {
             Optimizer::Fgsm,
         );
         assert!(mad
-            .perturb(&obs, &gauss)
+            .perturb(&[0.1, 0.2, 0.3, 0.4], &gauss)
             .unwrap_err()
             .to_string()
             .contains("needs a discrete victim"));

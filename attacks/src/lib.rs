@@ -1,7 +1,9 @@
 //! Attacks for feint: the [`ThreatModel`] (an ε-ball around the clean observation), the
-//! [`Adversary`] trait every attack implements, the trivial adversaries, the one evaluation
-//! loop [`evaluate`], and the exact function-space analysis of the gridworld lab
-//! ([`function_space`]).
+//! [`Adversary`] trait every attack implements, the shared FGSM/PGD optimiser
+//! ([`optimize_batch`]), the gradient attacks ([`GradientAttack`]), the strategically-timed
+//! attack, attack specs from configs and the CLI ([`AttackSpec`], [`build`]), the one
+//! evaluation loop ([`evaluate_vectorized`], with [`evaluate`] its one-slot form), and the
+//! exact function-space analysis of the gridworld lab ([`function_space`]).
 //!
 //! Attacks see the victim only through [`feint_agents::Policy`].
 #![warn(missing_docs)]
@@ -14,13 +16,19 @@ mod gradient_attack;
 mod objective;
 mod optimizer;
 mod random;
+mod spec;
+mod strategically_timed;
 mod threat_model;
 
-pub use adversary::{Adversary, NoAttack, Perturbation};
+pub use adversary::{Adversary, AttackRng, NoAttack, Perturbation};
 pub use error::AttackError;
-pub use evaluate::{evaluate, evaluate_observed, EpisodeStats, StepRecord};
-pub use gradient_attack::{AttackKind, GradientAttack};
+pub use evaluate::{evaluate, evaluate_observed, evaluate_vectorized, EpisodeStats, StepRecord};
+pub use gradient_attack::{AttackKind, GradientAttack, SA_PPO_SGLD_NOISE};
 pub use objective::Objective;
-pub use optimizer::{optimize, Optimized, Optimizer};
+pub use optimizer::{optimize, optimize_batch, Optimized, Optimizer, Search};
 pub use random::Random;
+pub use spec::{
+    build, learned_attacks_available, AttackName, AttackSpec, OptimizerName, ATTACK_NAMES,
+};
+pub use strategically_timed::{preference_gap, StrategicallyTimed};
 pub use threat_model::{Norm, ThreatModel};

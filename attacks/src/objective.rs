@@ -12,7 +12,11 @@ pub enum Objective {
     /// actions `aᵢ`; loss `log π(aᵢ|ŝ)`. Categorical policies only.
     AwayFromAction(Vec<usize>),
     /// Stochastic MAD (Zhang et al. 2020): maximise `KL(π(·|s) ‖ π(·|ŝ))` for the clean
-    /// distributions; for Gaussians the σ-scaled mean distance `Σ ((μ̂ − μ)/σ)²` (SA-PPO).
+    /// distributions; for Gaussians the σ-scaled mean distance `Σ ((μ̂ − μ)/σ̄)²` with
+    /// `σ̄ = σ / mean(σ)` the clean std normalised by its mean over action dims, exactly as
+    /// SA-PPO's reference attack (`agent.py`, "normalize stdev, avoid numerical issue"); the
+    /// normalisation only rescales the loss, which sets the size of its gradient relative to
+    /// the Langevin noise of [`crate::Search::sgld_noise`].
     AwayFromDist(DistBatch),
     /// Targeted toward actions (Critic on a Q head: the clean state's argmin-Q action):
     /// minimise `−log π(aᵢ|ŝ)`.
@@ -34,10 +38,19 @@ impl Objective {
     /// The loss (summed over rows) at `out` and its gradient with respect to `out`.
     ///
     /// # Panics
+    /// As [`Objective::eval_rows`].
+    pub fn eval(&self, out: &PolicyOutput) -> (f64, OutputGrad) {
+        let (rows, grad) = self.eval_rows(out);
+        (rows.iter().sum(), grad)
+    }
+
+    /// The loss of every row at `out` and the gradient of their sum with respect to `out`.
+    ///
+    /// # Panics
     /// On a categorical objective for a Gaussian policy or vice versa, or a missing value head
     /// (the adversaries check these before they optimise).
-    pub fn eval(&self, out: &PolicyOutput) -> (f64, OutputGrad) {
-        let mut loss = 0.0;
+    pub fn eval_rows(&self, out: &PolicyOutput) -> (Vec<f64>, OutputGrad) {
+        let mut loss = vec![0.0f64; out.dist.batch()];
         let mut grad = OutputGrad::default();
         match (self, &out.dist) {
             (
@@ -53,7 +66,7 @@ impl Objective {
                 let mut g = vec![0.0f32; logits.len()];
                 for (i, &ai) in a.iter().enumerate() {
                     let lp = log_softmax(&logits[i * n..(i + 1) * n]);
-                    loss += sign * lp[ai];
+                    loss[i] += sign * lp[ai];
                     for j in 0..*n {
                         let d = f64::from(u8::from(j == ai)) - lp[j].exp();
                         g[i * n + j] = (sign * d) as f32;
@@ -72,7 +85,7 @@ impl Objective {
                     let lp = log_softmax(&logits[i * n..(i + 1) * n]);
                     for j in 0..*n {
                         let pc = lc[j].exp();
-                        loss -= pc * (lc[j] - lp[j]);
+                        loss[i] -= pc * (lc[j] - lp[j]);
                         g[i * n + j] = (pc - lp[j].exp()) as f32;
                     }
                 }
@@ -86,13 +99,18 @@ impl Objective {
                 }),
                 DistBatch::Gaussian { mean, log_std, dim },
             ) => {
-                // L = −Σ ((μ̂ − μ)/σ)² with σ the clean std; ∂/∂μ̂ = −2(μ̂ − μ)/σ².
+                // L = −Σ ((μ̂ − μ)/σ̄)² with σ̄ = σ/mean(σ) of the clean row;
+                // ∂L/∂μ̂ = −2(μ̂ − μ)/σ̄².
                 let mut g = vec![0.0f32; mean.len()];
-                for k in 0..mean.len() {
-                    let var = (2.0 * f64::from(cls[k])).exp();
-                    let d = f64::from(mean[k] - clean[k]);
-                    loss -= d * d / var;
-                    g[k] = (-2.0 * d / var) as f32;
+                for (i, row) in cls.chunks(*dim).enumerate() {
+                    let m = row.iter().map(|&l| f64::from(l).exp()).sum::<f64>() / *dim as f64;
+                    for k in i * dim..(i + 1) * dim {
+                        let sd = f64::from(cls[k]).exp() / m;
+                        let var = sd * sd;
+                        let d = f64::from(mean[k] - clean[k]);
+                        loss[i] -= d * d / var;
+                        g[k] = (-2.0 * d / var) as f32;
+                    }
                 }
                 grad.dist = Some(DistBatch::Gaussian {
                     mean: g,
@@ -110,7 +128,7 @@ impl Objective {
                     let lq = log_softmax(&target[i * n..(i + 1) * n]);
                     let lp = log_softmax(&logits[i * n..(i + 1) * n]);
                     let e: f64 = (0..*n).map(|j| lp[j].exp() * lq[j]).sum();
-                    loss -= e;
+                    loss[i] -= e;
                     for j in 0..*n {
                         g[i * n + j] = (-lp[j].exp() * (lq[j] - e)) as f32;
                     }
@@ -132,7 +150,7 @@ impl Objective {
                     let vq = (2.0 * f64::from(tls[k])).exp();
                     let v = (2.0 * f64::from(log_std[k])).exp();
                     let d = f64::from(mean[k] - tm[k]);
-                    loss += f64::from(tls[k])
+                    loss[k / dim] += f64::from(tls[k])
                         + 0.5 * (std::f64::consts::TAU).ln()
                         + (v + d * d) / (2.0 * vq);
                     gm[k] = (d / vq) as f32;
@@ -149,7 +167,7 @@ impl Objective {
                     .value
                     .as_ref()
                     .expect("MinValue needs a value head (checked by the adversary)");
-                loss = v.iter().map(|&x| f64::from(x)).sum();
+                loss = v.iter().map(|&x| f64::from(x)).collect();
                 grad.value = Some(vec![1.0; v.len()]);
             }
             (objective, dist) => panic!(

@@ -1,27 +1,30 @@
-//! FGSM and PGD, for ℓ∞ and ℓ2, shared by every gradient attack.
+//! FGSM and PGD, for ℓ∞ and ℓ2, shared by every gradient attack, on a batch of rows at once.
 //!
 //! Steps are taken in the threat model's scaled coordinates `z = (x − s) ⊘ scale`, where the
-//! ball is a plain ℓ∞/ℓ2 ball of radius `r` ([`ThreatModel::radius`]):
-//! - ℓ∞: FGSM is one signed step of size `r`; PGD(k) starts uniformly in the ball and takes
-//!   `k` signed steps of `2.5·r / k`.
-//! - ℓ2: FGSM is one step of length `r` along `−g/‖g‖₂`; PGD(k) starts uniformly in the ball
-//!   and takes `k` normalised steps of length `2.5·r / k` (the paper's `ε'·√|s|·g/‖g‖₂` with
-//!   step size `ε' = 2.5·ε/k`).
+//! ball is a plain ℓ∞/ℓ2 ball of radius `r` ([`ThreatModel::radius`]: `ε`, or `ε·√n` for ℓ2):
+//! - FGSM (Goodfellow et al. 2015): one step of length `r` from the clean observation —
+//!   `r·sign(g)` for ℓ∞, `r·g/‖g‖₂` for ℓ2.
+//! - PGD(k) (Madry et al. 2018): a random start within one step of the clean observation,
+//!   then `k` steps of size `h = r/k` — signed steps `h·sign(g)` of `ε/k` for ℓ∞, and for ℓ2
+//!   the paper's normalised step `ε'·√|s|·g/‖g‖₂` with `ε' = ε/k` (so `h = r/k`). The start
+//!   is uniform in the one-step cube (ℓ∞) or ball (ℓ2) of radius `h`, as SA-PPO's reference
+//!   attacks (`uniform_(-step_eps, step_eps)`): from there `k` steps of `r/k` reach every
+//!   point of the ball, which a start anywhere in the whole ball would not guarantee.
+//! - Langevin noise ([`Search::sgld_noise`], SA-PPO's stochastic MAD): the start is a random
+//!   vertex `h·sign(N(0, 1))` of the one-step cube and step `j` (from 0) adds Gaussian noise of
+//!   std `c·√(2h)/(j + 2)` to the scaled gradient before taking its sign (ℓ∞) or normalising
+//!   it (ℓ2), `c` the configured scale (SA-PPO's attack uses `c = 1`, i.e. inverse
+//!   temperature β = 1: `noise_factor = sqrt(2 * step_eps) / (i + 2)`).
 //!
-//! Why 2.5 (Madry et al. 2018) rather than 1: from a random start, `k` steps of `r/k` cannot
-//! always reach the far side of the ball, and on a fixed net that made PGD(10) *weaker* than
-//! FGSM on average (measured in this module's test: total loss 122.5 vs 103.7).
-//!
-//! Every iterate is projected onto the ball and the valid range. The returned point is the
+//! Every iterate is projected onto the ball and the valid range. Each row returns its
 //! lowest-loss iterate evaluated (the clean observation included), so more steps never hurt.
+//! Rows are independent: row `i` draws only from `rngs[i]`, and every forward/gradient is one
+//! batched call, so a result does not depend on the other rows in the batch.
 
-use crate::{AttackError, Norm, Objective, ThreatModel};
-use feint_agents::Policy;
+use crate::{AttackError, AttackRng, Norm, Objective, ThreatModel};
+use feint_agents::{Policy, PolicyOutput};
 use rand::Rng;
 use rand_distr::StandardNormal;
-
-/// PGD's step, as a multiple of `radius / steps` (see the module docs).
-pub const PGD_STEP_FACTOR: f32 = 2.5;
 
 /// A gradient optimiser.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -45,7 +48,25 @@ impl Optimizer {
     }
 }
 
-/// The result of [`optimize`].
+/// How to search the ball: the optimiser and optional Langevin (SGLD) noise.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Search {
+    /// FGSM or PGD(k).
+    pub optimizer: Optimizer,
+    /// SGLD noise scale `c` (see the module docs); `None`: plain FGSM/PGD.
+    pub sgld_noise: Option<f32>,
+}
+
+impl From<Optimizer> for Search {
+    fn from(optimizer: Optimizer) -> Self {
+        Self {
+            optimizer,
+            sgld_noise: None,
+        }
+    }
+}
+
+/// The result of [`optimize`] for one row.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Optimized {
     /// The perturbed observation (inside the ball).
@@ -56,100 +77,172 @@ pub struct Optimized {
     pub clean_loss: f64,
 }
 
-fn step_direction(norm: Norm, g: &[f32]) -> Vec<f32> {
+fn sign(v: f32) -> f32 {
+    // sign(0) = 0: a flat coordinate does not move.
+    if v > 0.0 {
+        1.0
+    } else if v < 0.0 {
+        -1.0
+    } else {
+        0.0
+    }
+}
+
+/// Turns a scaled gradient into a unit step direction in place: sign (ℓ∞) or `g/‖g‖₂` (ℓ2).
+fn step_direction(norm: Norm, g: &mut [f32]) {
     match norm {
-        // sign(0) = 0: a flat coordinate does not move.
-        Norm::Linf => g
-            .iter()
-            .map(|&v| {
-                if v > 0.0 {
-                    1.0
-                } else if v < 0.0 {
-                    -1.0
-                } else {
-                    0.0
-                }
-            })
-            .collect(),
+        Norm::Linf => g.iter_mut().for_each(|v| *v = sign(*v)),
         Norm::L2 => {
             let n = g.iter().map(|v| v * v).sum::<f32>().sqrt();
-            if n > 0.0 && n.is_finite() {
-                g.iter().map(|v| v / n).collect()
+            let k = if n > 0.0 && n.is_finite() {
+                1.0 / n
             } else {
-                vec![0.0; g.len()]
-            }
+                0.0
+            };
+            g.iter_mut().for_each(|v| *v *= k);
         }
     }
 }
 
-/// Minimises `objective` over the ball around `clean` with `optimizer`.
+/// A point uniform in the ℓ∞ cube or ℓ2 ball of radius `h` (scaled units), or with Langevin
+/// noise the random cube vertex `h·sign(N(0, 1))` of SA-PPO.
+fn random_start(norm: Norm, n: usize, h: f32, langevin: bool, rng: &mut impl Rng) -> Vec<f32> {
+    if langevin {
+        return (0..n)
+            .map(|_| h * sign(rng.sample::<f32, _>(StandardNormal)))
+            .collect();
+    }
+    match norm {
+        Norm::Linf => (0..n).map(|_| rng.gen_range(-h..=h)).collect(),
+        Norm::L2 => {
+            let g: Vec<f32> = (0..n).map(|_| rng.sample(StandardNormal)).collect();
+            let gn = g.iter().map(|v| v * v).sum::<f32>().sqrt().max(1e-12);
+            let rad = h * rng.gen::<f32>().powf(1.0 / n as f32);
+            g.iter().map(|v| v / gn * rad).collect()
+        }
+    }
+}
+
+/// Minimises `objective` over the ball around one clean observation.
 ///
 /// # Errors
-/// The victim's [`AttackError::Policy`] error (e.g. not differentiable).
+/// As [`optimize_batch`].
 pub fn optimize(
     victim: &dyn Policy,
     clean: &[f32],
     threat: &ThreatModel,
     objective: &Objective,
-    optimizer: Optimizer,
-    rng: &mut impl Rng,
+    search: impl Into<Search>,
+    rng: &mut AttackRng,
 ) -> Result<Optimized, AttackError> {
-    let n = clean.len();
+    let clean_out = victim.forward(clean, 1);
+    let mut out = optimize_batch(
+        victim,
+        clean,
+        &clean_out,
+        threat,
+        objective,
+        search.into(),
+        std::slice::from_mut(rng),
+    )?;
+    Ok(out.remove(0))
+}
+
+/// PGD's step is `PGD_STEP_FACTOR · r / k` (Madry et al.'s 2.5·ε/k), not the literal `r / k`:
+/// with `r / k` steps from a start inside the ball, k steps can at best reach the boundary
+/// once, and PGD(10) measured *worse* than FGSM on the unit-test network (mean targeted loss
+/// 104.36 vs 103.72 over 100 rows); with 2.5·r/k the iterate can cross the ball and the
+/// best-iterate rule keeps the lowest loss. Every step is still projected onto the ball.
+pub const PGD_STEP_FACTOR: f32 = 2.5;
+
+/// Minimises `objective` (one row per clean observation) over the ball around each of the
+/// `rngs.len()` clean observations in `clean` (flat, row-major). `clean_out` is the victim's
+/// output at `clean` (the attack computed it to build the objective; it gives the clean loss).
+///
+/// Cost: one batched gradient call per step plus one batched forward for the last iterate.
+///
+/// # Errors
+/// The victim's [`AttackError::Policy`] error (e.g. not differentiable, wrong batch shape).
+pub fn optimize_batch(
+    victim: &dyn Policy,
+    clean: &[f32],
+    clean_out: &PolicyOutput,
+    threat: &ThreatModel,
+    objective: &Objective,
+    search: Search,
+    rngs: &mut [AttackRng],
+) -> Result<Vec<Optimized>, AttackError> {
+    let batch = rngs.len();
+    if batch == 0 {
+        return Ok(Vec::new());
+    }
+    let n = clean.len() / batch;
     let r = threat.radius(n);
     let scale: Vec<f32> = threat.scale.clone().unwrap_or_else(|| vec![1.0; n]);
-    let (k, step) = match optimizer {
+    let (k, h) = match search.optimizer {
         Optimizer::Fgsm => (1, r),
         Optimizer::Pgd { steps } => (steps.max(1), PGD_STEP_FACTOR * r / steps.max(1) as f32),
     };
+    let langevin = search.sgld_noise.filter(|c| *c > 0.0);
     let mut x = clean.to_vec();
-    if matches!(optimizer, Optimizer::Pgd { .. }) && r > 0.0 {
-        let z: Vec<f32> = match threat.norm {
-            Norm::Linf => (0..n).map(|_| rng.gen_range(-r..=r)).collect(),
-            Norm::L2 => {
-                let g: Vec<f32> = (0..n).map(|_| rng.sample(StandardNormal)).collect();
-                let gn = g.iter().map(|v| v * v).sum::<f32>().sqrt().max(1e-12);
-                let rad = r * rng.gen::<f32>().powf(1.0 / n as f32);
-                g.iter().map(|v| v / gn * rad).collect()
+    if matches!(search.optimizer, Optimizer::Pgd { .. }) && r > 0.0 {
+        for (i, rng) in rngs.iter_mut().enumerate() {
+            let z = random_start(threat.norm, n, h, langevin.is_some(), rng);
+            let row = &mut x[i * n..(i + 1) * n];
+            for j in 0..n {
+                row[j] += z[j] * scale[j];
             }
-        };
-        for i in 0..n {
-            x[i] += z[i] * scale[i];
+            threat.project(&clean[i * n..(i + 1) * n], row);
         }
-        threat.project(clean, &mut x);
     }
-    let eval = |x: &[f32]| -> Result<(f64, Vec<f32>), AttackError> {
-        let mut loss = 0.0;
-        let (_, g) = victim.gradient(x, 1, &mut |out| {
-            let (l, g) = objective.eval(out);
-            loss = l;
+    let (clean_loss, _) = objective.eval_rows(clean_out);
+    let mut best: Vec<(f64, Option<Vec<f32>>)> = clean_loss.iter().map(|&l| (l, None)).collect();
+    let keep_best = |losses: &[f64], x: &[f32], best: &mut Vec<(f64, Option<Vec<f32>>)>| {
+        for (i, (&l, b)) in losses.iter().zip(best.iter_mut()).enumerate() {
+            if l < b.0 {
+                *b = (l, Some(x[i * n..(i + 1) * n].to_vec()));
+            }
+        }
+    };
+    for step in 0..k {
+        let mut losses = Vec::new();
+        let (_, g) = victim.gradient(&x, batch, &mut |out| {
+            let (l, g) = objective.eval_rows(out);
+            losses = l;
             g
         })?;
-        Ok((loss, g))
-    };
-    let clean_loss = objective.eval(&victim.forward(clean, 1)).0;
-    let mut best = (clean_loss, clean.to_vec());
-    for _ in 0..k {
-        let (loss, g) = eval(&x)?;
-        if loss < best.0 {
-            best = (loss, x.clone());
+        keep_best(&losses, &x, &mut best);
+        let noise = langevin.map(|c| c * (2.0 * h).sqrt() / (step + 2) as f32);
+        for (i, rng) in rngs.iter_mut().enumerate() {
+            // Gradient in scaled coordinates, then a descent step mapped back.
+            let mut gz: Vec<f32> = g[i * n..(i + 1) * n]
+                .iter()
+                .zip(&scale)
+                .map(|(g, s)| g * s)
+                .collect();
+            if let Some(sd) = noise {
+                gz.iter_mut()
+                    .for_each(|v| *v += sd * rng.sample::<f32, _>(StandardNormal));
+            }
+            step_direction(threat.norm, &mut gz);
+            let row = &mut x[i * n..(i + 1) * n];
+            for j in 0..n {
+                row[j] -= h * gz[j] * scale[j];
+            }
+            threat.project(&clean[i * n..(i + 1) * n], row);
         }
-        // Gradient in scaled coordinates, then a descent step mapped back.
-        let gz: Vec<f32> = g.iter().zip(&scale).map(|(g, s)| g * s).collect();
-        let d = step_direction(threat.norm, &gz);
-        for i in 0..n {
-            x[i] -= step * d[i] * scale[i];
-        }
-        threat.project(clean, &mut x);
     }
-    let last = objective.eval(&victim.forward(&x, 1)).0;
-    if last < best.0 {
-        best = (last, x);
-    }
-    Ok(Optimized {
-        obs: best.1,
-        loss: best.0,
-        clean_loss,
-    })
+    let (last, _) = objective.eval_rows(&victim.forward(&x, batch));
+    keep_best(&last, &x, &mut best);
+    Ok(best
+        .into_iter()
+        .enumerate()
+        .map(|(i, (loss, obs))| Optimized {
+            obs: obs.unwrap_or_else(|| clean[i * n..(i + 1) * n].to_vec()),
+            loss,
+            clean_loss: clean_loss[i],
+        })
+        .collect())
 }
 
 #[cfg(test)]
@@ -245,5 +338,73 @@ mod tests {
             }
         }
         assert!(pgd < fgsm, "PGD {pgd} vs FGSM {fgsm}");
+    }
+
+    /// A batch gives each row exactly what it gets alone (rows share no randomness), and
+    /// SGLD noise moves the search without leaving the ball.
+    #[test]
+    fn batched_rows_match_single_rows_and_sgld_stays_in_the_ball() {
+        let p = net(3, 6, 4);
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let batch = 5;
+        let x: Vec<f32> = (0..batch * 6).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        let clean = p.forward(&x, batch);
+        let obj = Objective::AwayFromDist(clean.dist.clone());
+        for norm in [Norm::Linf, Norm::L2] {
+            let t = ThreatModel::new(norm, 0.2).unwrap();
+            for noise in [None, Some(1.0)] {
+                let search = Search {
+                    optimizer: Optimizer::Pgd { steps: 10 },
+                    sgld_noise: noise,
+                };
+                let mut rngs: Vec<ChaCha8Rng> =
+                    (0..batch as u64).map(ChaCha8Rng::seed_from_u64).collect();
+                let all = optimize_batch(&p, &x, &clean, &t, &obj, search, &mut rngs).unwrap();
+                for (i, o) in all.iter().enumerate() {
+                    let row = &x[i * 6..(i + 1) * 6];
+                    assert!(t.contains(row, &o.obs));
+                    let target = match &clean.dist {
+                        DistBatch::Categorical { logits, n } => DistBatch::Categorical {
+                            logits: logits[i * n..(i + 1) * n].to_vec(),
+                            n: *n,
+                        },
+                        DistBatch::Gaussian { .. } => unreachable!(),
+                    };
+                    let mut r = ChaCha8Rng::seed_from_u64(i as u64);
+                    let alone = optimize(
+                        &p,
+                        row,
+                        &t,
+                        &Objective::AwayFromDist(target),
+                        search,
+                        &mut r,
+                    )
+                    .unwrap();
+                    assert_eq!(alone.obs, o.obs, "{norm:?} noise {noise:?} row {i}");
+                }
+            }
+        }
+    }
+
+    /// PGD(10) reaches a larger divergence (lower negated KL) than FGSM on average.
+    #[test]
+    fn pgd_beats_fgsm_untargeted() {
+        let p = net(9, 8, 5);
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        let (mut fgsm, mut pgd) = (0.0, 0.0);
+        for norm in [Norm::Linf, Norm::L2] {
+            let t = ThreatModel::new(norm, 0.3).unwrap();
+            for _ in 0..50 {
+                let x: Vec<f32> = (0..8).map(|_| rng.gen_range(-1.0..1.0)).collect();
+                let obj = Objective::AwayFromDist(p.forward(&x, 1).dist);
+                fgsm += optimize(&p, &x, &t, &obj, Optimizer::Fgsm, &mut rng)
+                    .unwrap()
+                    .loss;
+                pgd += optimize(&p, &x, &t, &obj, Optimizer::Pgd { steps: 10 }, &mut rng)
+                    .unwrap()
+                    .loss;
+            }
+        }
+        assert!(pgd < fgsm, "PGD −KL {pgd} vs FGSM {fgsm}");
     }
 }

@@ -1,6 +1,6 @@
 //! The Random adversary: noise drawn uniformly from the ball (the paper's "Random" baseline).
 
-use crate::{Adversary, AttackError, Norm, Perturbation, ThreatModel};
+use crate::{Adversary, AttackError, AttackRng, Norm, Perturbation, ThreatModel};
 use feint_agents::Policy;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -35,31 +35,47 @@ impl Adversary for Random {
         self.rng = ChaCha8Rng::seed_from_u64(seed);
     }
     fn perturb(&mut self, obs: &[f32], _victim: &dyn Policy) -> Result<Perturbation, AttackError> {
-        let n = obs.len();
-        let r = self.threat.radius(n);
-        let scale = |i: usize| self.threat.scale.as_ref().map_or(1.0, |s| s[i]);
-        let z: Vec<f32> = match self.threat.norm {
-            Norm::Linf => (0..n)
-                .map(|_| self.rng.gen_range(-1.0f32..=1.0) * r)
-                .collect(),
-            Norm::L2 => {
-                let g: Vec<f32> = (0..n).map(|_| self.rng.sample(StandardNormal)).collect();
-                let norm = g.iter().map(|v| v * v).sum::<f32>().sqrt().max(1e-12);
-                let u: f32 = self.rng.gen();
-                let rad = r * u.powf(1.0 / n as f32);
-                g.into_iter().map(|v| v / norm * rad).collect()
-            }
-        };
-        let mut x: Vec<f32> = obs
-            .iter()
-            .zip(&z)
+        Ok(sample(&self.threat, obs, &mut self.rng))
+    }
+    fn perturb_batch(
+        &mut self,
+        obs: &[f32],
+        rngs: &mut [AttackRng],
+        _victim: &dyn Policy,
+    ) -> Result<Vec<Perturbation>, AttackError> {
+        let n = obs.len() / rngs.len().max(1);
+        Ok(rngs
+            .iter_mut()
             .enumerate()
-            .map(|(i, (o, d))| o + d * scale(i))
-            .collect();
-        self.threat.project(obs, &mut x);
-        Ok(Perturbation {
-            obs: x,
-            attacked: true,
-        })
+            .map(|(i, rng)| sample(&self.threat, &obs[i * n..(i + 1) * n], rng))
+            .collect())
+    }
+}
+
+/// A uniform point of `threat`'s ball around `obs` (see [`Random`]).
+fn sample(threat: &ThreatModel, obs: &[f32], rng: &mut impl Rng) -> Perturbation {
+    let n = obs.len();
+    let r = threat.radius(n);
+    let scale = |i: usize| threat.scale.as_ref().map_or(1.0, |s| s[i]);
+    let z: Vec<f32> = match threat.norm {
+        Norm::Linf => (0..n).map(|_| rng.gen_range(-1.0f32..=1.0) * r).collect(),
+        Norm::L2 => {
+            let g: Vec<f32> = (0..n).map(|_| rng.sample(StandardNormal)).collect();
+            let norm = g.iter().map(|v| v * v).sum::<f32>().sqrt().max(1e-12);
+            let u: f32 = rng.gen();
+            let rad = r * u.powf(1.0 / n as f32);
+            g.into_iter().map(|v| v / norm * rad).collect()
+        }
+    };
+    let mut x: Vec<f32> = obs
+        .iter()
+        .zip(&z)
+        .enumerate()
+        .map(|(i, (o, d))| o + d * scale(i))
+        .collect();
+    threat.project(obs, &mut x);
+    Perturbation {
+        obs: x,
+        attacked: true,
     }
 }

@@ -8,13 +8,36 @@
 
 use crate::AttackError;
 
-/// The norm of the ball.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+/// The norm of the ball; configs and the CLI spell it `linf` or `l2`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Norm {
     /// Max-norm: every element moves by at most `ε·scaleᵢ`.
+    #[default]
     Linf,
     /// Euclidean norm with radius `ε·√n` (in scaled units).
     L2,
+}
+
+impl Norm {
+    /// `linf` or `l2`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Norm::Linf => "linf",
+            Norm::L2 => "l2",
+        }
+    }
+}
+
+impl std::str::FromStr for Norm {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "linf" => Ok(Norm::Linf),
+            "l2" => Ok(Norm::L2),
+            other => Err(format!("unknown norm `{other}`; valid: linf, l2")),
+        }
+    }
 }
 
 /// An ε-ball around the clean observation, optionally clamped to a valid range.

@@ -123,6 +123,25 @@ impl RgbFrame {
         out
     }
 
+    /// Stacks frames top to bottom with `gap` pixels of `background` between them; frames of
+    /// different widths are left-aligned.
+    pub fn vstack(frames: &[RgbFrame], gap: usize, background: [u8; 3]) -> Self {
+        let width = frames.iter().map(|f| f.width).max().unwrap_or(1);
+        let height =
+            frames.iter().map(|f| f.height).sum::<usize>() + gap * frames.len().saturating_sub(1);
+        let mut out = Self::new(width, height.max(1), background);
+        let mut y0 = 0;
+        for f in frames {
+            for y in 0..f.height {
+                let src = &f.data[y * f.width * 3..(y + 1) * f.width * 3];
+                let dst = ((y0 + y) * out.width) * 3;
+                out.data[dst..dst + src.len()].copy_from_slice(src);
+            }
+            y0 += f.height + gap;
+        }
+        out
+    }
+
     /// Writes the frame as a PNG.
     ///
     /// # Errors
@@ -159,6 +178,11 @@ mod tests {
         assert_eq!(s.get(4, 0), [9, 9, 9]);
         assert_eq!(s.get(5, 4), [0, 255, 0]);
         assert_eq!(s.get(0, 4), [9, 9, 9]);
+        let v = RgbFrame::vstack(&[a.clone(), RgbFrame::new(2, 1, [1, 1, 1])], 2, [7, 7, 7]);
+        assert_eq!((v.width, v.height), (4, 6));
+        assert_eq!(v.get(0, 3), [7, 7, 7]);
+        assert_eq!(v.get(1, 5), [1, 1, 1]);
+        assert_eq!(v.get(3, 5), [7, 7, 7]);
         let u = a.upscale(2);
         assert_eq!((u.width, u.height), (8, 6));
         assert_eq!(u.get(3, 3), [255, 0, 0]);

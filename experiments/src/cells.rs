@@ -1,0 +1,183 @@
+//! The experiment's unit of work: evaluate one victim under one attack at one ε for a number
+//! of seeded episodes ([`EvalCell`]). Every table and figure is assembled from these, through
+//! the cached [`crate::runner`].
+//!
+//! A cell's cache key covers everything its numbers depend on: env, attack spec (ε, norm,
+//! optimiser, parameters), episodes, seed, the learned attacks' training budgets, the code
+//! version, and the *content* of the victim and deceptive checkpoints (SHA-256 of their
+//! files), so retraining a zoo policy invalidates exactly the cells that used it. The vector
+//! width (`batch`) is not in the key: results do not depend on it (tested in feint-attacks).
+
+use crate::cache::sha256_hex;
+use crate::runner::Cell;
+use feint_agents::{checkpoint, Algo, Policy};
+use feint_attacks::{build, evaluate_vectorized, Adversary, AttackSpec, NoAttack};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// A checkpoint, identified by content.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CheckpointRef {
+    /// Its directory (as given; not part of the identity in spirit, but kept for messages).
+    pub dir: PathBuf,
+    /// The algorithm it was trained with.
+    pub algo: Algo,
+    /// SHA-256 over `meta.json` and the weights.
+    pub sha256: String,
+}
+
+impl CheckpointRef {
+    /// Hashes the checkpoint in `dir`.
+    ///
+    /// # Errors
+    /// A missing or unreadable checkpoint file, naming it.
+    pub fn of(dir: &Path, algo: Algo) -> Result<Self, String> {
+        let mut bytes = Vec::new();
+        for f in ["meta.json", "weights.safetensors"] {
+            let p = dir.join(f);
+            bytes.extend(std::fs::read(&p).map_err(|e| format!("{}: {e}", p.display()))?);
+        }
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            algo,
+            sha256: sha256_hex(&bytes),
+        })
+    }
+
+    /// Loads it as a policy for `env`.
+    ///
+    /// # Errors
+    /// A checkpoint error (wrong env or algo, corrupt files), as text.
+    pub fn load(&self, env: &str) -> Result<Box<dyn Policy>, String> {
+        checkpoint::load_policy(&self.dir, env, self.algo).map_err(|e| e.to_string())
+    }
+}
+
+/// One evaluation: `victim` on `env` under `attack` (`None`: no noise).
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalCell {
+    /// Env id.
+    pub env: String,
+    /// The victim.
+    pub victim: CheckpointRef,
+    /// π⁻ for the two-stage attack.
+    pub deceptive: Option<CheckpointRef>,
+    /// The attack (`None`: the "No noise" row).
+    pub attack: Option<AttackSpec>,
+    /// Episodes.
+    pub episodes: usize,
+    /// Seed of the episodes and the attack's randomness.
+    pub seed: u64,
+    /// Episodes stepped in lockstep (the attack batches their observations).
+    #[serde(skip)]
+    pub batch: usize,
+}
+
+/// What one cell measured.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvalResult {
+    /// Return of every episode.
+    pub returns: Vec<f64>,
+    /// Length of every episode.
+    pub lengths: Vec<usize>,
+    /// Mean return.
+    pub mean: f64,
+    /// Population std of the returns.
+    pub std: f64,
+    /// Wall time inside the adversary per attacked step (µs; batched, so per observation).
+    pub attack_us_per_step: f64,
+    /// Fraction of steps attacked.
+    pub attack_rate: f64,
+    /// Wall time of the evaluation (seconds).
+    pub eval_secs: f64,
+    /// Wall time spent training the attack before evaluating (seconds; learned attacks).
+    pub train_secs: f64,
+    /// Vector width used.
+    pub batch: usize,
+}
+
+impl EvalCell {
+    /// The attack's label, e.g. `two-stage/pgd10`, or `none`.
+    pub fn attack_label(&self) -> String {
+        self.attack
+            .as_ref()
+            .map_or("none".into(), AttackSpec::label)
+    }
+
+    fn adversary(&self, victim: &dyn Policy) -> Result<Box<dyn Adversary>, String> {
+        let Some(spec) = &self.attack else {
+            return Ok(Box::new(NoAttack::new()));
+        };
+        let deceptive = match &self.deceptive {
+            Some(d) => Some(d.load(&self.env)?),
+            None => None,
+        };
+        build(spec, victim, deceptive).map_err(|e| e.to_string())
+    }
+}
+
+impl Cell for EvalCell {
+    type Output = EvalResult;
+
+    fn kind(&self) -> &'static str {
+        "eval"
+    }
+
+    fn label(&self) -> String {
+        let eps = self.attack.as_ref().map_or(0.0, |a| a.eps);
+        format!(
+            "{} {} {} ε={eps}",
+            self.env,
+            self.victim.algo,
+            self.attack_label()
+        )
+    }
+
+    fn compute(&self) -> Result<EvalResult, String> {
+        let victim = self.victim.load(&self.env)?;
+        let t_train = Instant::now();
+        let mut adversary = self.adversary(victim.as_ref())?;
+        let train_secs = t_train.elapsed().as_secs_f64();
+        let batch = self.batch.clamp(1, self.episodes.max(1));
+        let mut envs = (0..batch)
+            .map(|_| feint_envs::make(&self.env).map_err(|e| e.to_string()))
+            .collect::<Result<Vec<_>, _>>()?;
+        let mut slots: Vec<&mut dyn feint_envs::Env> = envs
+            .iter_mut()
+            .map(|e| e.as_mut() as &mut dyn feint_envs::Env)
+            .collect();
+        let t = Instant::now();
+        let s = evaluate_vectorized(
+            &mut slots,
+            victim.as_ref(),
+            adversary.as_mut(),
+            self.episodes,
+            self.seed,
+            &mut |_, _| {},
+        )
+        .map_err(|e| e.to_string())?;
+        Ok(EvalResult {
+            mean: s.mean_return(),
+            std: s.std_return(),
+            attack_us_per_step: s.attack_us_per_step(),
+            attack_rate: s.attack_rate(),
+            eval_secs: t.elapsed().as_secs_f64(),
+            train_secs,
+            batch,
+            returns: s.returns,
+            lengths: s.lengths,
+        })
+    }
+
+    fn summary(&self, r: &EvalResult) -> String {
+        format!(
+            "return {:.1} ± {:.1} over {} episodes, {:.0} µs/step attack, {:.1} s",
+            r.mean,
+            r.std,
+            r.returns.len(),
+            r.attack_us_per_step,
+            r.eval_secs + r.train_secs
+        )
+    }
+}

@@ -3,7 +3,12 @@
 //! Without a command it runs every stage that exists today, in order, and says which stages
 //! of the paper's protocol are not built yet (rather than faking them).
 
+use crate::cache::Cache;
 use crate::config::{load_ron, CONFIG_DIR};
+use crate::filmstrips::run_filmstrips;
+use crate::runner::default_threads;
+use crate::sweeps::run_sweep;
+use crate::tables::{run_table, Context};
 use crate::zoo::{self, ZooConfig, ZOO_DIR};
 use crate::{curves, gridworld_lab};
 use clap::{Parser, Subcommand};
@@ -22,6 +27,16 @@ pub struct Args {
     /// Directory of the victim zoo.
     #[arg(long, default_value = ZOO_DIR, global = true)]
     pub zoo: PathBuf,
+    /// Episode counts and ε grids: `quick` (default, minutes), `paper` (the full protocol),
+    /// `smoke` (CI).
+    #[arg(long, default_value = "quick", global = true)]
+    pub profile: String,
+    /// Result cache (content-addressed; safe to delete).
+    #[arg(long, default_value = ".cache/results", global = true)]
+    pub cache: PathBuf,
+    /// Worker threads for independent cells (default: the machine's cores).
+    #[arg(long, global = true)]
+    pub threads: Option<usize>,
     /// What to run (default: everything available).
     #[command(subcommand)]
     pub command: Option<Command>,
@@ -39,9 +54,26 @@ pub enum Command {
         #[arg(long)]
         env: Option<String>,
     },
+    /// One table: `locomotion` (Table 4) or `arcade` (Tables 1–3), from `configs/<name>.ron`.
+    Table {
+        /// The table's config name.
+        name: String,
+    },
+    /// One figure family: `eps-sweep` (Figs. 5–8, which also writes the lowest-reward
+    /// Figs. 9–11 from the same cells), `lowest-reward` (the same run) or `filmstrips`.
+    Figure {
+        /// `eps-sweep`, `lowest-reward` or `filmstrips`.
+        name: String,
+        /// Only this env.
+        #[arg(long)]
+        env: Option<String>,
+    },
     /// Lists the stages and whether each is available.
     List,
 }
+
+/// The hand-written comparison with the paper, embedded in `figures/README.md`.
+pub const FINDINGS: &str = "experiments/FINDINGS.md";
 
 /// Every stage of the paper's protocol, and whether this build has it.
 pub const STAGES: &[(&str, bool, &str)] = &[
@@ -52,16 +84,19 @@ pub const STAGES: &[(&str, bool, &str)] = &[
     ),
     (
         "table locomotion",
-        false,
-        "Table 4 analogue (needs the locomotion envs, agents and attacks)",
+        true,
+        "Table 4 analogue: PPO victims on the locomotion envs under every attack",
     ),
     (
         "table arcade",
-        false,
-        "Tables 1–3 analogues (needs the arcade envs, agents and attacks)",
+        true,
+        "Tables 1–3 analogues: DQN, A2C, PPO victims on the arcade games, FGSM and PGD(10)",
     ),
-    ("figure eps-sweep", false, "Figs. 5–8 analogues"),
-    ("figure lowest-reward", false, "Figs. 9–11 analogues"),
+    (
+        "figure eps-sweep",
+        true,
+        "Figs. 5–8 analogues: return vs ε per attack, ±std bands; and Figs. 9–11 (lowest reward)",
+    ),
 ];
 
 /// Runs the command in `args`.
@@ -81,8 +116,21 @@ pub fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         }
         Some(Command::Gridworld) => gridworld(args),
         Some(Command::Zoo { env }) => train_zoo(args, env.as_deref()),
+        Some(Command::Table { name }) => table(args, name),
+        Some(Command::Figure { name, env }) => figure(args, name, env.as_deref()),
         None => {
             gridworld(args)?;
+            for (name, ready, _) in STAGES {
+                if let Some(t) = name.strip_prefix("table ") {
+                    if *ready {
+                        table(args, t)?;
+                    }
+                }
+            }
+            figure(args, "eps-sweep", None)?;
+            figure(args, "filmstrips", None)?;
+            crate::index::write_index(&args.out, &args.profile, std::path::Path::new(FINDINGS))?;
+            eprintln!("wrote {}", args.out.join("README.md").display());
             for (name, ready, what) in STAGES {
                 if !ready {
                     eprintln!("skipped `{name}` ({what}): not built yet");
@@ -90,6 +138,50 @@ pub fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             }
             Ok(())
         }
+    }
+}
+
+/// The run context of `args`.
+pub fn context(args: &Args) -> Context {
+    Context {
+        out: args.out.clone(),
+        configs: args.configs.clone(),
+        zoo: args.zoo.clone(),
+        profile: args.profile.clone(),
+        cache: Cache::new(&args.cache),
+        threads: args.threads.unwrap_or_else(default_threads),
+    }
+}
+
+fn table(args: &Args, name: &str) -> Result<(), Box<dyn std::error::Error>> {
+    let ctx = context(args);
+    for p in run_table(&ctx, name)? {
+        eprintln!("wrote {}", p.display());
+        if p.extension().is_some_and(|e| e == "md") {
+            print!("{}", std::fs::read_to_string(&p)?);
+        }
+    }
+    Ok(())
+}
+
+fn figure(args: &Args, name: &str, env: Option<&str>) -> Result<(), Box<dyn std::error::Error>> {
+    match name {
+        "eps-sweep" | "lowest-reward" => {
+            for p in run_sweep(&context(args), env)? {
+                eprintln!("wrote {}", p.display());
+            }
+            Ok(())
+        }
+        "filmstrips" => {
+            for p in run_filmstrips(&context(args))? {
+                eprintln!("wrote {}", p.display());
+            }
+            Ok(())
+        }
+        other => Err(format!(
+            "unknown figure `{other}`; valid: eps-sweep, lowest-reward, filmstrips"
+        )
+        .into()),
     }
 }
 

@@ -5,10 +5,15 @@
 
 pub mod bench;
 pub mod cache;
+pub mod cells;
 pub mod cli;
 pub mod config;
 pub mod curves;
+pub mod filmstrips;
 pub mod gridworld_lab;
+pub mod index;
 pub mod plot;
 pub mod runner;
+pub mod sweeps;
+pub mod tables;
 pub mod zoo;

@@ -1,11 +1,14 @@
-//! `feint train` / `feint eval`: train a victim (or a deceptive policy) and evaluate a
-//! checkpoint. The logic lives in `feint_agents::run`; this file only parses arguments.
+//! `feint train` / `feint eval` / `feint attack`: train a victim (or a deceptive policy),
+//! evaluate a checkpoint, and evaluate it under an attack. The logic lives in
+//! `feint_agents::run` and `feint_attacks`; this file only parses arguments.
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use feint_agents::run::{self, TrainOptions};
-use feint_agents::Algo;
-use std::path::PathBuf;
+use feint_agents::{checkpoint, Algo, Policy};
+use feint_attacks::{AttackName, AttackSpec, Norm, OptimizerName};
+use feint_envs::BoxSpace;
+use std::path::{Path, PathBuf};
 
 /// Train and evaluate feint's agents.
 #[derive(Parser, Debug)]
@@ -60,9 +63,139 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+    /// Evaluate a checkpoint under an attack; the last line is
+    /// `return_mean=<x> return_std=<y> episodes=<n> attack_us_per_step=<t>`.
+    Attack(AttackArgs),
 }
 
-fn main() -> anyhow::Result<()> {
+/// `feint attack`'s flags.
+#[derive(clap::Args, Debug)]
+struct AttackArgs {
+    /// Env id (the victim's checkpoint must be for it).
+    #[arg(long)]
+    env: String,
+    /// The victim's checkpoint directory.
+    #[arg(long)]
+    victim: PathBuf,
+    /// The attack: random, deterministic-mad, stochastic-mad, critic, robust-sarsa, snooping,
+    /// strategically-timed, optimal, two-stage.
+    #[arg(long)]
+    attack: AttackName,
+    /// fgsm or pgd.
+    #[arg(long, default_value = "pgd")]
+    optimizer: OptimizerName,
+    /// PGD steps.
+    #[arg(long, default_value_t = 10)]
+    steps: usize,
+    /// The budget ε, on the victim's normalised observation.
+    #[arg(long)]
+    eps: f32,
+    /// linf or l2 (radius ε·√n).
+    #[arg(long, default_value = "linf")]
+    norm: Norm,
+    /// Evaluation episodes.
+    #[arg(long, default_value_t = 10)]
+    episodes: usize,
+    /// Seed of the episodes and the attack's random choices.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// The deceptive policy's checkpoint (two-stage; a `--flip-reward` run on the same env).
+    #[arg(long)]
+    deceptive: Option<PathBuf>,
+    /// Parallel episodes attacked as one batch (results do not depend on it).
+    #[arg(long, default_value_t = 8)]
+    batch: usize,
+    /// strategically-timed: attack when max p − min p ≥ beta.
+    #[arg(long)]
+    beta: Option<f32>,
+    /// strategically-timed: the gradient attack at attacked steps (default deterministic-mad).
+    #[arg(long)]
+    inner: Option<AttackName>,
+    /// stochastic-mad: SGLD noise scale (default 1, SA-PPO's attack; 0 turns it off).
+    #[arg(long)]
+    sgld_noise: Option<f32>,
+}
+
+/// Loads the policy in `dir`, trained on `env` by whichever algorithm its metadata names.
+fn load(dir: &Path, env: &str) -> anyhow::Result<Box<dyn Policy>> {
+    let algo = checkpoint::read_meta(dir)?.algo;
+    Ok(checkpoint::load_policy(dir, env, algo)?)
+}
+
+/// The valid range of the env's observations when it is one finite interval (pixels: [0, 1]).
+fn obs_clamp(b: &BoxSpace) -> Option<(f32, f32)> {
+    let lo = b.low.iter().copied().fold(f32::INFINITY, f32::min);
+    let hi = b.high.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let uniform = b.low.iter().all(|&v| v == lo) && b.high.iter().all(|&v| v == hi);
+    (uniform && lo.is_finite() && hi.is_finite() && lo < hi).then_some((lo, hi))
+}
+
+fn attack(a: AttackArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(a.batch >= 1, "--batch must be ≥ 1");
+    let victim = load(&a.victim, &a.env)
+        .with_context(|| format!("loading victim {}", a.victim.display()))?;
+    let deceptive = match &a.deceptive {
+        Some(d) => {
+            Some(load(d, &a.env).with_context(|| format!("loading deceptive {}", d.display()))?)
+        }
+        None => None,
+    };
+    let mut envs = (0..a.batch.min(a.episodes.max(1)))
+        .map(|_| feint_envs::make(&a.env))
+        .collect::<Result<Vec<_>, _>>()?;
+    let spec = AttackSpec {
+        optimizer: a.optimizer,
+        steps: a.steps,
+        norm: a.norm,
+        clamp: obs_clamp(envs[0].observation_space()),
+        beta: a.beta,
+        inner: a.inner,
+        sgld_noise: a.sgld_noise,
+        ..AttackSpec::new(a.attack, a.eps)
+    };
+    let mut adversary = feint_attacks::build(&spec, victim.as_ref(), deceptive)?;
+    let mut slots: Vec<&mut dyn feint_envs::Env> = envs
+        .iter_mut()
+        .map(|e| e.as_mut() as &mut dyn feint_envs::Env)
+        .collect();
+    let stats = feint_attacks::evaluate_vectorized(
+        &mut slots,
+        victim.as_ref(),
+        adversary.as_mut(),
+        a.episodes,
+        a.seed,
+        &mut |_, _| {},
+    )
+    .with_context(|| format!("attacking {} with {}", a.victim.display(), spec.label()))?;
+    println!(
+        "attack={} env={} eps={} norm={} batch={} steps={} attack_rate={:.4}",
+        spec.label(),
+        a.env,
+        a.eps,
+        a.norm.name(),
+        slots.len(),
+        stats.steps(),
+        stats.attack_rate()
+    );
+    println!(
+        "return_mean={} return_std={} episodes={} attack_us_per_step={:.1}",
+        stats.mean_return(),
+        stats.std_return(),
+        stats.returns.len(),
+        stats.attack_us_per_step()
+    );
+    Ok(())
+}
+
+fn main() {
+    // Errors are messages for the user (file, field, fix), never backtraces.
+    if let Err(e) = run() {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run() -> anyhow::Result<()> {
     // One thread for dfdx's matmuls: runs are then comparable with the one-thread references.
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         std::env::set_var("RAYON_NUM_THREADS", "1");
@@ -109,6 +242,7 @@ fn main() -> anyhow::Result<()> {
                 e.mean, e.std, e.episodes
             );
         }
+        Command::Attack(a) => attack(a)?,
     }
     Ok(())
 }

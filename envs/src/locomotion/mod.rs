@@ -7,7 +7,7 @@
 //! | `hopper` | 11 | 3 (200) | v + 1·healthy − 1e-3·Σa² | [`hopper_healthy`] fails | 0.002 × 4 |
 //! | `walker2d` | 17 | 6 (100) | v + 1·healthy − 1e-3·Σa² | [`walker_healthy`] fails | 0.002 × 4 |
 //! | `halfcheetah` | 17 | 6 (120,90,60,120,60,30) | v − 0.1·Σa² | never | 0.01 × 5 |
-//! | `ant` | 27 | 8 (150) | v + 1·healthy − 0.5·Σa² | [`ant_healthy`] fails | 0.01 × 5 (rapier 0.0025 × 20) |
+//! | `ant` | 27 | 8 (150) | v + 1·healthy − 0.5·Σa² | [`ant_healthy`] fails | 0.01 × 5 (rapier 0.025 × 2) |
 //!
 //! `v` is the torso-origin x displacement over the env step ÷ dt (not the COM velocity);
 //! the control cost uses the raw action, while the physics gets `clip(a, −1, 1)`: finite
@@ -37,33 +37,43 @@
 //!   reference's anchors, ends, COMs and inertias (see `planar.rs`); ranges [−0.52,1.05],
 //!   [−0.785,0.785], [−0.4,0.785], [−1,0.7], [−1.2,0.87], [−0.5,0.5]; damping 6/4.5/3/4.5/3/1.5,
 //!   stiffness 240/180/120/180/120/60 (rest 0), armature 0.1; friction 0.4.
-//! - Ant (density 5, total 0.9109 kg): torso sphere r 0.25 at z 0.75 with the four upper legs
-//!   welded on (one rapier body); aux (hip, hinge z, ±0.524) and foot (ankle, hinges
-//!   (∓1,1,0)/√2, ranges [0.524,1.222] legs 1/4, [−1.222,−0.524] legs 2/3), capsules r 0.08;
-//!   damping 1, armature 1, friction 1.0. Action order hip_4, ankle_4, hip_1, … as MuJoCo.
+//! - Ant (density 5, total 0.9109 kg): torso sphere r 0.25 at z 0.75 (0.32725 kg) with the four
+//!   upper legs welded on (0.03916 kg each, one rapier body); aux_i (0.03916 kg; hip, hinge z,
+//!   ±0.524) and foot (0.06759 kg; ankle, hinges (∓1,1,0)/√2, ranges [0.524,1.222] legs 1/4,
+//!   [−1.222,−0.524] legs 2/3), capsules r 0.08; damping 1, armature 1, gear 150, friction 1.0.
+//!   Action order hip_4, ankle_4, hip_1, … as MuJoCo.
 //!
-//! **How it is simulated.** Impulse revolute joints with limits (measured faster than multibody
-//! joints); joint damping and HalfCheetah's springs as rapier force-based motors (solved
-//! implicitly); actuator torques as equal and opposite torques on child and parent, reset
-//! every env step (every rapier step for the Ant, whose axes move). Only robot–floor contacts
-//! (Hopper's rare self-contacts are dropped too); pair friction is the max, as MuJoCo.
-//! `enhanced-determinism` makes runs bitwise repeatable; each reset rebuilds the world.
+//! **How it is simulated.** Planar robots: impulse revolute joints with limits; joint damping
+//! and HalfCheetah's springs as rapier force-based motors (solved implicitly); actuator torques
+//! as equal and opposite torques on child and parent, reset every env step. Ant: one rapier
+//! multibody (reduced coordinates, the torso its free root) with revolute multibody joints,
+//! joint damping and armature as rapier's per-DoF multibody damping/armature (as MuJoCo), and
+//! the actuator torque as an equal and opposite torque pair on child and parent about the
+//! current joint axis, set every rapier step — through the multibody Jacobian exactly a
+//! generalised force on that DoF. (A force-based velocity motor with a far target was not
+//! used: rapier clamps a motor's target velocity so as not to cross the joint limit, so at a
+//! limit the "actuator" would brake in both directions instead of pushing one way.) Only
+//! robot–floor contacts (Hopper's rare self-contacts are dropped too); pair friction is the
+//! max, as MuJoCo. `enhanced-determinism` makes runs bitwise repeatable; each reset rebuilds
+//! the world.
 //!
 //! **Deviations, and why.**
-//! - Armature (joint-space rotor inertia in MuJoCo) has no maximal-coordinate equivalent: it is
-//!   added about the hinge axis to the inertia of *both* bodies a joint connects, which keeps
-//!   internal torques momentum-free; MuJoCo's torso barely reacts to a hip torque, ours reacts
-//!   more. Ant: the torso also gets the ankle rotors (a regularisation: its roll/pitch inertia
-//!   is otherwise 100× below the limbs' and the impulse solver stops holding the limits).
-//! - The Ant steps rapier at 0.0025 s (4 substeps per MuJoCo step) for the same reason.
-//!   **The Ant is not usable yet (known defect):** under random actions the limbs blow up
-//!   within 1–2 env steps (speeds of hundreds of m/s; random episodes end after 2.2 steps on
-//!   average, Gymnasium's last 163), its joint limits give way under bang-bang torques (an
-//!   `#[ignore]`d test documents it), and it runs far below its speed target. It stays finite
-//!   and passes `check_env`; zero-action episodes are sane (1000 steps, return ≈ 1001). The
-//!   likely fix is rapier's multibody joints, which model armature in joint space.
-//! - MuJoCo's soft contacts/limits (solref/solimp) and RK4 are not reproduced: rapier's
-//!   defaults are used. The Ant's reset quaternion is normalised immediately (Gymnasium shows
+//! - Planar armature (joint-space rotor inertia in MuJoCo) has no maximal-coordinate
+//!   equivalent: it is added about the hinge axis to the inertia of *both* bodies a joint
+//!   connects, which keeps internal torques momentum-free. (The Ant's is exact, in joint space.)
+//! - Ant time stepping: 2 rapier steps of 0.025 s with 1 solver iteration per env step instead
+//!   of MuJoCo's 5 × 0.01 s RK4, for speed (see `spatial.rs` for the measured trade-off; the
+//!   multibody's per-iteration mass-matrix factorisation dominates). Ant joint limits are soft
+//!   (8.4 Hz, damping ratio 1, from MuJoCo's solref 0.02): rapier's rigid default kicks the
+//!   ankles, which start outside their limits as in MuJoCo, in at ~50 rad/s and then the
+//!   multibody drifts (COM moved 9 m in 20 s in zero gravity).
+//! - **Known defect (Ant):** while a joint is pressed into its limit by a large torque,
+//!   rapier's soft multibody limit leaves a residual joint rate (≈0.8 rad/s at 150 N m) that
+//!   the position does not follow, and total momentum is not conserved (it grows to ~O(1)
+//!   kg m/s over 10 s of zero-gravity bang-bang). Inside the limits momentum is conserved to
+//!   < 1e-3 (tested). On the floor the Ant stays finite and sane (see the tests).
+//! - MuJoCo's soft contacts (solref/solimp) and RK4 are not reproduced: rapier's defaults are
+//!   used (limits too, except the Ant's). The Ant's reset quaternion is normalised immediately (Gymnasium shows
 //!   the non-unit noisy one in the first observation).
 //! - The Ant's 27-dim observation and reward follow the project spec (v4-style, no contact
 //!   forces or contact cost), not v5's 105-dim default.
@@ -133,4 +143,91 @@ pub fn filmstrip(
         }
     }
     RgbFrame::hstack(&frames, 2, [255, 255, 255])
+}
+
+/// Diagnostics for tuning and for the issue report (run with
+/// `cargo test --release -p feint-envs locomotion::diagnostics -- --ignored --nocapture`).
+#[cfg(test)]
+mod diagnostics {
+    use super::*;
+    use crate::Space;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use std::time::Instant;
+
+    /// This thread's CPU time (s) from `/proc/thread-self/stat` (utime + stime, in clock ticks
+    /// of 10 ms): on a loaded machine, wall-clock steps/s understate the env's own speed.
+    fn thread_cpu_secs() -> f64 {
+        let stat = std::fs::read_to_string("/proc/thread-self/stat").unwrap_or_default();
+        let after = stat.rsplit(')').next().unwrap_or("");
+        let f: Vec<&str> = after.split_whitespace().collect();
+        let tick = |i: usize| f.get(i).and_then(|s| s.parse::<f64>().ok()).unwrap_or(0.0);
+        (tick(11) + tick(12)) / 100.0
+    }
+
+    /// `(mean, std)` of the return and the mean length of `episodes` seeded episodes.
+    fn episodes(id: &str, episodes: u64, zero: bool) -> (f64, f64, f64) {
+        let mut env = make(id).unwrap();
+        let space = env.action_space().clone();
+        let n = space.flat_dim();
+        let (mut rets, mut lens) = (Vec::new(), Vec::new());
+        for s in 0..episodes {
+            let mut rng = ChaCha8Rng::seed_from_u64(s);
+            env.reset(s);
+            let (mut ret, mut len) = (0.0, 0);
+            loop {
+                let a = if zero {
+                    Action::Continuous(vec![0.0; n])
+                } else {
+                    space.sample(&mut rng)
+                };
+                let st = env.step(&a).unwrap();
+                ret += st.reward;
+                len += 1;
+                if st.done() {
+                    break;
+                }
+            }
+            rets.push(ret);
+            lens.push(len as f64);
+        }
+        let m = rets.iter().sum::<f64>() / rets.len() as f64;
+        let sd = (rets.iter().map(|r| (r - m).powi(2)).sum::<f64>() / rets.len() as f64).sqrt();
+        (m, sd, lens.iter().sum::<f64>() / lens.len() as f64)
+    }
+
+    #[test]
+    #[ignore = "diagnostics, not a test"]
+    fn report() {
+        let only = std::env::var("LOCO").ok();
+        for id in IDS {
+            if only.as_deref().is_some_and(|o| o != *id) {
+                continue;
+            }
+            let mut env = make(id).unwrap();
+            let space: Space = env.action_space().clone();
+            let mut rng = ChaCha8Rng::seed_from_u64(0);
+            env.reset(0);
+            let (t0, c0) = (Instant::now(), thread_cpu_secs());
+            let mut steps = 0u64;
+            let mut ep = 0;
+            while t0.elapsed().as_secs_f64() < 3.0 {
+                let st = env.step(&space.sample(&mut rng)).unwrap();
+                steps += 1;
+                if st.done() {
+                    ep += 1;
+                    env.reset(ep);
+                }
+            }
+            let (wall, cpu) = (t0.elapsed().as_secs_f64(), thread_cpu_secs() - c0);
+            let (rm, rs, rl) = episodes(id, 10, false);
+            let (zm, zs, zl) = episodes(id, 10, true);
+            println!(
+                "{id}: wall {:.0} steps/s, cpu {:.0} steps/s | random return {rm:.1} ± {rs:.1} \
+                 len {rl:.1} | zero return {zm:.1} ± {zs:.1} len {zl:.1}",
+                steps as f64 / wall,
+                steps as f64 / cpu.max(1e-9),
+            );
+        }
+    }
 }

@@ -2,6 +2,7 @@
 //! measurement, `key=value` pairs, so results can be grepped and compared with the reference
 //! figures in `SPEC.md`. Timings are wall-clock on one thread.
 
+mod attacks;
 mod envs;
 mod games;
 mod train;
@@ -9,7 +10,7 @@ mod train;
 pub use envs::bench_envs;
 
 /// The suites `bench` knows, for `--help` and errors.
-pub const SUITES: &[&str] = &["envs", "games-baselines", "train"];
+pub const SUITES: &[&str] = &["envs", "games-baselines", "train", "attacks"];
 
 /// Runs suite `name`, printing its lines to stdout.
 ///
@@ -23,6 +24,10 @@ pub fn run(name: &str, filter: Option<&str>) -> Result<(), String> {
         }
         "train" => {
             train::bench_train(filter);
+            Ok(())
+        }
+        "attacks" => {
+            attacks::bench_attacks(filter);
             Ok(())
         }
         "games-baselines" => {

@@ -1,0 +1,450 @@
+//! Attacks as data: an [`AttackSpec`] (from a RON config or the CLI) names the attack, its
+//! optimiser, budget and per-attack parameters; [`build`] turns it, a victim and (for
+//! `two-stage`) a deceptive policy into a `Box<dyn Adversary>`.
+//!
+//! A RON example (fields left out take their defaults):
+//! ```ron
+//! (attack: "two-stage", optimizer: pgd, steps: 10, eps: 0.075, norm: linf)
+//! (attack: "strategically-timed", eps: 0.01, norm: l2, clamp: Some((0.0, 1.0)), beta: Some(0.6))
+//! ```
+//! Names are exactly [`ATTACK_NAMES`]. ε is measured on the victim's normalised observation
+//! (the threat model takes its scale from [`Policy::obs_scale`]).
+
+use crate::{
+    Adversary, AttackError, AttackKind, GradientAttack, Norm, Optimizer, Random,
+    StrategicallyTimed, ThreatModel, SA_PPO_SGLD_NOISE,
+};
+use feint_agents::Policy;
+use serde::{Deserialize, Serialize};
+
+/// Every attack's config/CLI/bench name.
+pub const ATTACK_NAMES: &[&str] = &[
+    "random",
+    "deterministic-mad",
+    "stochastic-mad",
+    "critic",
+    "robust-sarsa",
+    "snooping",
+    "strategically-timed",
+    "optimal",
+    "two-stage",
+];
+
+/// An attack, by name (serialised as its string name, e.g. `"two-stage"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub enum AttackName {
+    /// Uniform noise in the ball.
+    Random,
+    /// Huang et al. 2017.
+    DeterministicMad,
+    /// Zhang et al. 2020 (SA-PPO).
+    StochasticMad,
+    /// Pattanaik et al. 2018.
+    Critic,
+    /// Zhang et al. 2020: a robust Sarsa critic trained on victim rollouts.
+    RobustSarsa,
+    /// Inkawhich et al. 2020: attack a behaviour-cloned imitation of the victim.
+    Snooping,
+    /// Lin et al. 2017.
+    StrategicallyTimed,
+    /// Zhang et al. 2021: a learned PPO adversary.
+    Optimal,
+    /// This paper's attack.
+    TwoStage,
+}
+
+impl AttackName {
+    /// Every attack, in [`ATTACK_NAMES`] order.
+    pub const ALL: [AttackName; 9] = [
+        AttackName::Random,
+        AttackName::DeterministicMad,
+        AttackName::StochasticMad,
+        AttackName::Critic,
+        AttackName::RobustSarsa,
+        AttackName::Snooping,
+        AttackName::StrategicallyTimed,
+        AttackName::Optimal,
+        AttackName::TwoStage,
+    ];
+
+    /// The config/CLI name.
+    pub fn as_str(self) -> &'static str {
+        ATTACK_NAMES[Self::ALL
+            .iter()
+            .position(|a| *a == self)
+            .expect("ALL lists every variant")]
+    }
+
+    /// Whether the attack trains on victim rollouts before attacking (built by the
+    /// learned-attacks module, not by [`build`]).
+    pub fn is_learned(self) -> bool {
+        matches!(
+            self,
+            AttackName::RobustSarsa | AttackName::Snooping | AttackName::Optimal
+        )
+    }
+}
+
+impl std::fmt::Display for AttackName {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for AttackName {
+    type Err = AttackError;
+    fn from_str(s: &str) -> Result<Self, AttackError> {
+        ATTACK_NAMES
+            .iter()
+            .position(|n| *n == s)
+            .map(|i| Self::ALL[i])
+            .ok_or_else(|| AttackError::UnknownAttack {
+                name: s.into(),
+                valid: ATTACK_NAMES.join(", "),
+            })
+    }
+}
+
+impl TryFrom<String> for AttackName {
+    type Error = AttackError;
+    fn try_from(s: String) -> Result<Self, AttackError> {
+        s.parse()
+    }
+}
+
+impl From<AttackName> for String {
+    fn from(a: AttackName) -> String {
+        a.as_str().into()
+    }
+}
+
+/// The optimiser family of a spec (`fgsm` or `pgd`; PGD's step count is [`AttackSpec::steps`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OptimizerName {
+    /// One step.
+    Fgsm,
+    /// `steps` projected steps.
+    #[default]
+    Pgd,
+}
+
+impl std::str::FromStr for OptimizerName {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "fgsm" => Ok(OptimizerName::Fgsm),
+            "pgd" => Ok(OptimizerName::Pgd),
+            other => Err(format!("unknown optimizer `{other}`; valid: fgsm, pgd")),
+        }
+    }
+}
+
+fn default_steps() -> usize {
+    10
+}
+
+/// One attack, as configs and the CLI give it. Build it with [`build`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AttackSpec {
+    /// Which attack ([`ATTACK_NAMES`]).
+    pub attack: AttackName,
+    /// `fgsm` or `pgd` (default `pgd`); ignored by `random`.
+    #[serde(default)]
+    pub optimizer: OptimizerName,
+    /// PGD steps (default 10, the paper's PGD(10)); ignored by FGSM.
+    #[serde(default = "default_steps")]
+    pub steps: usize,
+    /// The budget ε (finite, ≥ 0), on the victim's normalised observation.
+    pub eps: f32,
+    /// `linf` (default) or `l2` (radius `ε·√n`).
+    #[serde(default)]
+    pub norm: Norm,
+    /// Valid range of every observation element, e.g. `Some((0.0, 1.0))` for pixels.
+    #[serde(default)]
+    pub clamp: Option<(f32, f32)>,
+    /// `strategically-timed` only (required): attack when `max p − min p ≥ beta`, in `[0, 1]`.
+    #[serde(default)]
+    pub beta: Option<f32>,
+    /// `strategically-timed` only: the gradient attack used at attacked steps
+    /// (default `deterministic-mad`; also `stochastic-mad`, `critic`, `two-stage`).
+    #[serde(default)]
+    pub inner: Option<AttackName>,
+    /// `stochastic-mad` (also as `inner`): SGLD noise scale `c ≥ 0` (default
+    /// [`SA_PPO_SGLD_NOISE`]; 0 = plain PGD). See [`crate::Search::sgld_noise`].
+    #[serde(default)]
+    pub sgld_noise: Option<f32>,
+}
+
+impl AttackSpec {
+    /// `attack` at budget `eps` with every other field at its default (PGD(10), ℓ∞).
+    pub fn new(attack: AttackName, eps: f32) -> Self {
+        Self {
+            attack,
+            optimizer: OptimizerName::Pgd,
+            steps: default_steps(),
+            eps,
+            norm: Norm::Linf,
+            clamp: None,
+            beta: None,
+            inner: None,
+            sgld_noise: None,
+        }
+    }
+
+    /// The optimiser: FGSM or PGD(`steps`).
+    pub fn optimizer(&self) -> Optimizer {
+        match self.optimizer {
+            OptimizerName::Fgsm => Optimizer::Fgsm,
+            OptimizerName::Pgd => Optimizer::Pgd { steps: self.steps },
+        }
+    }
+
+    /// A short label, e.g. `two-stage/pgd10`, `random`.
+    pub fn label(&self) -> String {
+        match self.attack {
+            AttackName::Random => "random".into(),
+            a => format!("{a}/{}", self.optimizer().name()),
+        }
+    }
+
+    fn invalid(&self, field: &'static str, detail: impl Into<String>) -> AttackError {
+        AttackError::InvalidSpec {
+            attack: self.attack.to_string(),
+            field,
+            detail: detail.into(),
+        }
+    }
+
+    /// Checks every field against the attack it belongs to.
+    ///
+    /// # Errors
+    /// [`AttackError::InvalidEps`] for a NaN, infinite or negative ε;
+    /// [`AttackError::InvalidSpec`] naming the field for anything else.
+    pub fn validate(&self) -> Result<(), AttackError> {
+        if !self.eps.is_finite() || self.eps < 0.0 {
+            return Err(AttackError::InvalidEps {
+                attack: self.attack.to_string(),
+                eps: self.eps,
+            });
+        }
+        if self.optimizer == OptimizerName::Pgd && self.steps == 0 {
+            return Err(self.invalid("steps", "PGD needs steps ≥ 1 (the paper uses 10)"));
+        }
+        if let Some((lo, hi)) = self.clamp {
+            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                return Err(self.invalid(
+                    "clamp",
+                    format!("({lo}, {hi}) is not a finite range with low < high"),
+                ));
+            }
+        }
+        let timed = self.attack == AttackName::StrategicallyTimed;
+        match (timed, self.beta) {
+            (true, None) => {
+                return Err(self.invalid(
+                    "beta",
+                    "strategically-timed needs beta, the max p − min p threshold in [0, 1]",
+                ))
+            }
+            (true, Some(b)) if !(0.0..=1.0).contains(&b) => {
+                return Err(self.invalid("beta", format!("beta = {b} must be in [0, 1]")))
+            }
+            (false, Some(_)) => {
+                return Err(self.invalid("beta", "only strategically-timed takes beta"))
+            }
+            _ => {}
+        }
+        if let Some(inner) = self.inner {
+            if !timed {
+                return Err(self.invalid("inner", "only strategically-timed takes inner"));
+            }
+            if !matches!(
+                inner,
+                AttackName::DeterministicMad
+                    | AttackName::StochasticMad
+                    | AttackName::Critic
+                    | AttackName::TwoStage
+            ) {
+                return Err(self.invalid(
+                    "inner",
+                    format!(
+                        "`{inner}` cannot be timed; use deterministic-mad, stochastic-mad, critic or two-stage"
+                    ),
+                ));
+            }
+        }
+        if let Some(c) = self.sgld_noise {
+            let stochastic = self.attack == AttackName::StochasticMad
+                || (timed && self.inner == Some(AttackName::StochasticMad));
+            if !stochastic {
+                return Err(self.invalid(
+                    "sgld_noise",
+                    "only stochastic-mad (or strategically-timed with inner stochastic-mad) takes sgld_noise",
+                ));
+            }
+            if !(c.is_finite() && c >= 0.0) {
+                return Err(self.invalid("sgld_noise", format!("{c} must be finite and ≥ 0")));
+            }
+        }
+        Ok(())
+    }
+
+    /// The threat model for `victim`: ε-ball in the victim's normalised units, clamped.
+    fn threat(&self, victim: &dyn Policy) -> Result<ThreatModel, AttackError> {
+        let mut t = ThreatModel::new(self.norm, self.eps).map_err(|_| AttackError::InvalidEps {
+            attack: self.attack.to_string(),
+            eps: self.eps,
+        })?;
+        if let Some(scale) = victim.obs_scale() {
+            t = t.with_scale(scale)?;
+        }
+        if let Some((lo, hi)) = self.clamp {
+            t = t.with_clamp(lo, hi);
+        }
+        Ok(t)
+    }
+}
+
+/// Builds the adversary `spec` describes against `victim`. `deceptive` is the two-stage
+/// attack's π⁻ (also when `two-stage` is the inner attack of `strategically-timed`).
+///
+/// # Errors
+/// Any [`AttackSpec::validate`] error; [`AttackError::InvalidSpec`] (field `deceptive`) for
+/// two-stage without a deceptive policy; the attack's own checks against the victim (e.g.
+/// [`AttackError::MissingHead`] for `critic` on a victim without Q/V head); and
+/// [`AttackError::NeedsLearnedModule`] for `robust-sarsa`, `snooping` and `optimal`.
+pub fn build(
+    spec: &AttackSpec,
+    victim: &dyn Policy,
+    deceptive: Option<Box<dyn Policy>>,
+) -> Result<Box<dyn Adversary>, AttackError> {
+    spec.validate()?;
+    let threat = spec.threat(victim)?;
+    if spec.attack.is_learned() {
+        return build_learned(spec, victim);
+    }
+    let gradient = |name: AttackName, deceptive: Option<Box<dyn Policy>>| {
+        let kind = match name {
+            AttackName::DeterministicMad => AttackKind::DeterministicMad,
+            AttackName::StochasticMad => AttackKind::StochasticMad {
+                sgld_noise: spec.sgld_noise.unwrap_or(SA_PPO_SGLD_NOISE),
+            },
+            AttackName::Critic => AttackKind::Critic,
+            AttackName::TwoStage => AttackKind::TwoStage(deceptive.ok_or_else(|| {
+                spec.invalid(
+                    "deceptive",
+                    "two-stage needs a deceptive policy π⁻ (train one with `feint train \
+                     --flip-reward`, then pass --deceptive DIR)",
+                )
+            })?),
+            other => unreachable!("{other} is not a gradient attack"),
+        };
+        kind.check(victim)?;
+        Ok::<_, AttackError>(GradientAttack::new(kind, threat.clone(), spec.optimizer()))
+    };
+    Ok(match spec.attack {
+        AttackName::Random => Box::new(Random::new(threat)),
+        AttackName::StrategicallyTimed => {
+            StrategicallyTimed::check(victim)?;
+            let inner = gradient(
+                spec.inner.unwrap_or(AttackName::DeterministicMad),
+                deceptive,
+            )?;
+            Box::new(StrategicallyTimed::new(
+                inner,
+                spec.beta.expect("validated"),
+                victim,
+            )?)
+        }
+        name => Box::new(gradient(name, deceptive)?),
+    })
+}
+
+// -------------------------------------------------------------------------------------------
+// LEAD: wire the learned attacks here. `robust-sarsa`, `snooping` and `optimal` train on
+// victim rollouts (robust_sarsa.rs, snooping.rs, optimal.rs, built in another worktree); once
+// merged, construct them in this one function (and add their training fields to
+// `AttackSpec`, validated in `AttackSpec::validate`).
+// -------------------------------------------------------------------------------------------
+/// Whether [`build`] can construct the learned attacks (robust-sarsa, snooping, optimal) in
+/// this build.
+pub fn learned_attacks_available() -> bool {
+    false
+}
+
+fn build_learned(
+    spec: &AttackSpec,
+    _victim: &dyn Policy,
+) -> Result<Box<dyn Adversary>, AttackError> {
+    Err(AttackError::NeedsLearnedModule {
+        attack: spec.attack.to_string(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use feint_agents::linear::LinearPolicy;
+
+    fn victim() -> LinearPolicy {
+        LinearPolicy::categorical("lin", 2, vec![1.0, 0.0, 0.0, 1.0], vec![0.0, 0.0])
+    }
+
+    #[test]
+    fn names_round_trip_and_unknown_names_list_the_valid_ones() {
+        for (a, s) in AttackName::ALL.iter().zip(ATTACK_NAMES) {
+            assert_eq!(a.as_str(), *s);
+            assert_eq!(s.parse::<AttackName>().unwrap(), *a);
+        }
+        let e = "two_stage".parse::<AttackName>().unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "unknown attack `two_stage`; valid: random, deterministic-mad, stochastic-mad, \
+             critic, robust-sarsa, snooping, strategically-timed, optimal, two-stage"
+        );
+    }
+
+    #[test]
+    fn spec_validation_names_the_field() {
+        let mut s = AttackSpec::new(AttackName::Critic, 0.1);
+        s.beta = Some(0.5);
+        assert_eq!(
+            build(&s, &victim(), None).err().unwrap().to_string(),
+            "attack `critic`: field `beta`: only strategically-timed takes beta"
+        );
+        let s = AttackSpec::new(AttackName::StrategicallyTimed, 0.1);
+        assert!(build(&s, &victim(), None)
+            .err()
+            .unwrap()
+            .to_string()
+            .contains("field `beta`: strategically-timed needs beta"));
+        let mut s = AttackSpec::new(AttackName::Random, 0.1);
+        s.steps = 0;
+        assert!(s.validate().unwrap_err().to_string().contains("`steps`"));
+        s.optimizer = OptimizerName::Fgsm;
+        assert!(s.validate().is_ok(), "FGSM ignores steps");
+        let s = AttackSpec::new(AttackName::TwoStage, 0.1);
+        assert!(build(&s, &victim(), None)
+            .err()
+            .unwrap()
+            .to_string()
+            .contains("field `deceptive`: two-stage needs a deceptive policy"));
+        for name in [
+            AttackName::RobustSarsa,
+            AttackName::Snooping,
+            AttackName::Optimal,
+        ] {
+            let e = build(&AttackSpec::new(name, 0.1), &victim(), None)
+                .err()
+                .unwrap();
+            assert!(
+                matches!(&e, AttackError::NeedsLearnedModule { attack } if attack == name.as_str()),
+                "{e}"
+            );
+            assert!(e.to_string().contains("learned-attacks module"));
+        }
+    }
+}

@@ -1,0 +1,275 @@
+//! Reward-vs-ε figures (paper Figs. 5–8) and the two-stage-vs-lowest-reward figures
+//! (Figs. 9–11), from one config, `experiments/configs/eps_sweep.ron`.
+//!
+//! For every victim: one cell per attack × ε (ε = 0 is the shared "No noise" cell), plus
+//! the victim's median deceptive policy evaluated on its own, clean: the lowest reward the
+//! optimistic assumption aims at. Figures:
+//! - `eps_sweep_<env>_<algo>`: return vs ε, one line per attack, ±std band;
+//! - `lowest_reward_<env>_<algo>`: two-stage vs the best (lowest) other attack at each ε vs
+//!   the deceptive policy's return.
+
+use crate::cells::{EvalCell, EvalResult};
+use crate::config::{load_ron, ConfigError};
+use crate::plot::{save, LinePlot, Series};
+use crate::tables::{zoo_victim, Context, Profile, ZooVictim};
+use crate::zoo::ZooConfig;
+use feint_agents::Algo;
+use feint_attacks::{AttackName, AttackSpec, Norm, OptimizerName};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// One victim of the sweep.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepVictim {
+    /// Env id.
+    pub env: String,
+    /// Victim algorithm.
+    pub algo: Algo,
+    /// The ε grid (ascending, starting at 0).
+    pub eps: Vec<f32>,
+    /// Valid observation range (pixels: `Some((0.0, 1.0))`).
+    #[serde(default)]
+    pub clamp: Option<(f32, f32)>,
+}
+
+/// A sweep profile: episodes, vector width, and which ε points to use.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepProfile {
+    /// Episodes and batch.
+    pub eval: Profile,
+    /// Use every `stride`-th ε of each grid (1: all), always keeping the last.
+    #[serde(default = "one")]
+    pub stride: usize,
+    /// Only these envs (empty: all).
+    #[serde(default)]
+    pub envs: Vec<String>,
+}
+
+fn one() -> usize {
+    1
+}
+
+/// `eps_sweep.ron`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepConfig {
+    /// The victims.
+    pub victims: Vec<SweepVictim>,
+    /// The attacks, one line each.
+    pub attacks: Vec<AttackName>,
+    /// Optimiser of the gradient attacks.
+    pub optimizer: OptimizerName,
+    /// PGD steps.
+    pub pgd_steps: usize,
+    /// Norm of the ball.
+    pub norm: Norm,
+    /// Seed of every cell.
+    pub seed: u64,
+    /// Named profiles.
+    pub profiles: BTreeMap<String, SweepProfile>,
+}
+
+impl SweepProfile {
+    /// The ε points of `grid` this profile uses.
+    pub fn points(&self, grid: &[f32]) -> Vec<f32> {
+        let s = self.stride.max(1);
+        let mut v: Vec<f32> = grid.iter().copied().step_by(s).collect();
+        if let Some(&last) = grid.last() {
+            if v.last() != Some(&last) {
+                v.push(last);
+            }
+        }
+        v
+    }
+}
+
+fn load(path: &Path) -> Result<SweepConfig, ConfigError> {
+    let cfg: SweepConfig = load_ron(path)?;
+    for v in &cfg.victims {
+        let ok = v.eps.first() == Some(&0.0)
+            && v.eps.windows(2).all(|w| w[0] < w[1])
+            && v.eps.iter().all(|e| e.is_finite());
+        if !ok {
+            return Err(ConfigError::Invalid {
+                path: path.to_path_buf(),
+                field: "victims.eps".into(),
+                message: format!(
+                    "{}-{}: the ε grid must start at 0 and increase strictly",
+                    v.env, v.algo
+                ),
+            });
+        }
+    }
+    Ok(cfg)
+}
+
+/// The cells of one victim: `[clean, deceptive-alone, then attack-major × ε>0]`.
+fn victim_cells(
+    cfg: &SweepConfig,
+    v: &SweepVictim,
+    zv: &ZooVictim,
+    p: &SweepProfile,
+) -> Vec<EvalCell> {
+    let cell = |victim, attack: Option<AttackSpec>, deceptive| EvalCell {
+        env: v.env.clone(),
+        victim,
+        deceptive,
+        attack,
+        episodes: p.eval.episodes,
+        seed: cfg.seed,
+        batch: p.eval.batch,
+    };
+    let mut out = vec![
+        cell(zv.victim.clone(), None, None),
+        cell(zv.deceptive.clone(), None, None),
+    ];
+    for &a in &cfg.attacks {
+        for &eps in p.points(&v.eps).iter().filter(|e| **e > 0.0) {
+            let mut s = AttackSpec::new(a, eps);
+            s.optimizer = cfg.optimizer;
+            s.steps = cfg.pgd_steps;
+            s.norm = cfg.norm;
+            s.clamp = v.clamp;
+            let d = (a == AttackName::TwoStage).then(|| zv.deceptive.clone());
+            out.push(cell(zv.victim.clone(), Some(s), d));
+        }
+    }
+    out
+}
+
+fn series(label: &str, eps: &[f32], rs: &[&EvalResult]) -> Series {
+    Series {
+        label: label.into(),
+        x: eps.iter().map(|&e| f64::from(e)).collect(),
+        mean: rs.iter().map(|r| r.mean).collect(),
+        std: rs.iter().map(|r| r.std).collect(),
+    }
+}
+
+/// Runs the sweep of `configs/eps_sweep.ron` (optionally one env) and writes its figures.
+///
+/// # Errors
+/// Config errors or the first failing cell.
+pub fn run_sweep(ctx: &Context, only_env: Option<&str>) -> Result<Vec<PathBuf>, String> {
+    let path = ctx.configs.join("eps_sweep.ron");
+    let cfg = load(&path).map_err(|e| e.to_string())?;
+    let profile = cfg.profiles.get(&ctx.profile).ok_or_else(|| {
+        format!(
+            "{}: no profile `{}`; this file defines: {}",
+            path.display(),
+            ctx.profile,
+            cfg.profiles.keys().cloned().collect::<Vec<_>>().join(", ")
+        )
+    })?;
+    let zoo_cfg: ZooConfig = load_ron(&ctx.configs.join("zoo.ron")).map_err(|e| e.to_string())?;
+    let mut cells = Vec::new();
+    let mut plan = Vec::new();
+    for v in &cfg.victims {
+        if only_env.is_some_and(|e| e != v.env)
+            || (!profile.envs.is_empty() && !profile.envs.contains(&v.env))
+        {
+            continue;
+        }
+        match zoo_victim(&zoo_cfg, &ctx.zoo, &v.env, v.algo) {
+            Ok(zv) => {
+                let cs = victim_cells(&cfg, v, &zv, profile);
+                plan.push((v, cells.len()..cells.len() + cs.len()));
+                cells.extend(cs);
+            }
+            Err(e) => eprintln!("eps sweep: skipping {}-{}: {e}", v.env, v.algo),
+        }
+    }
+    if only_env.is_some() && plan.is_empty() {
+        return Err(format!(
+            "{}: no sweep victim for env `{}` in the zoo",
+            path.display(),
+            only_env.unwrap_or_default()
+        ));
+    }
+    let opts = crate::runner::RunOptions {
+        threads: ctx.threads,
+        progress: true,
+        title: "eps sweep".into(),
+    };
+    let results = crate::runner::run_cells(&cells, &ctx.cache, &opts)?;
+    let mut written = Vec::new();
+    for (v, span) in plan {
+        let rs = &results[span];
+        let (clean, deceptive) = (&rs[0], &rs[1]);
+        let eps = profile.points(&v.eps);
+        let k = eps.iter().filter(|e| **e > 0.0).count();
+        let mut lines = Vec::new();
+        for (i, a) in cfg.attacks.iter().enumerate() {
+            let mut pts = vec![clean];
+            pts.extend(rs[2 + i * k..2 + (i + 1) * k].iter());
+            lines.push((*a, pts));
+        }
+        let name = format!("{}-{}", v.env, v.algo);
+        let fig = LinePlot {
+            title: format!(
+                "{name}: return vs ε ({} episodes, ±std)",
+                profile.eval.episodes
+            ),
+            x_label: format!(
+                "ε (ℓ{} on the normalised observation)",
+                if cfg.norm == Norm::Linf { "∞" } else { "2" }
+            ),
+            y_label: "return".into(),
+            series: lines
+                .iter()
+                .map(|(a, pts)| series(a.as_str(), &eps, pts))
+                .collect(),
+        };
+        let stem = ctx.out.join(format!("eps_sweep_{}_{}", v.env, v.algo));
+        written.extend(save(&fig, &stem).map_err(|e| e.to_string())?);
+        // Two-stage vs the best other attack at each ε vs the deceptive policy's return.
+        if let Some((_, two)) = lines.iter().find(|(a, _)| *a == AttackName::TwoStage) {
+            let best: Vec<&EvalResult> = (0..eps.len())
+                .map(|j| {
+                    lines
+                        .iter()
+                        .filter(|(a, _)| *a != AttackName::TwoStage)
+                        .map(|(_, pts)| pts[j])
+                        .min_by(|x, y| x.mean.total_cmp(&y.mean))
+                        .unwrap_or(clean)
+                })
+                .collect();
+            let floor = vec![deceptive; eps.len()];
+            let fig = LinePlot {
+                title: format!("{name}: two-stage vs best other attack vs lowest reward"),
+                x_label: "ε".into(),
+                y_label: "return".into(),
+                series: vec![
+                    series("two-stage", &eps, two),
+                    series("best other attack", &eps, &best),
+                    series("deceptive policy π⁻ (lowest reachable)", &eps, &floor),
+                ],
+            };
+            let stem = ctx.out.join(format!("lowest_reward_{}_{}", v.env, v.algo));
+            written.extend(save(&fig, &stem).map_err(|e| e.to_string())?);
+        }
+    }
+    Ok(written)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn profile_points_keep_the_last_eps() {
+        let p = SweepProfile {
+            eval: Profile {
+                episodes: 1,
+                batch: 1,
+            },
+            stride: 2,
+            envs: vec![],
+        };
+        assert_eq!(p.points(&[0.0, 0.1, 0.2, 0.3]), vec![0.0, 0.2, 0.3]);
+        assert_eq!(p.points(&[0.0, 0.1, 0.2]), vec![0.0, 0.2]);
+    }
+}

@@ -1,0 +1,557 @@
+//! The paper's tables on our envs: victims (columns) × attacks (rows), mean ± std of the
+//! episode return, the lowest attacked return of each column in bold.
+//!
+//! One RON file per table (`experiments/configs/locomotion.ron`, `arcade.ron`); a table whose
+//! victims span several algorithms is written once per algorithm (`arcade_dqn.md`, …), as the
+//! paper's Tables 1–3. Victims come from the zoo; a victim that is not trained yet is listed
+//! under the table with the command that trains it, never filled with made-up numbers.
+
+use crate::cells::{CheckpointRef, EvalCell, EvalResult};
+use crate::config::{load_ron, ConfigError};
+use crate::plot::{csv_table, markdown_table, mean_std};
+use crate::zoo::{self, ZooConfig};
+use feint_agents::Algo;
+use feint_attacks::{AttackName, AttackSpec, Norm, OptimizerName, ATTACK_NAMES};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// A row of a table: `"none"` (the "No noise" row) or an attack name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub struct Row(pub Option<AttackName>);
+
+impl TryFrom<String> for Row {
+    type Error = String;
+    fn try_from(s: String) -> Result<Self, String> {
+        if s == "none" {
+            return Ok(Row(None));
+        }
+        s.parse::<AttackName>().map(|a| Row(Some(a))).map_err(|_| {
+            format!(
+                "unknown row `{s}`; valid: none, {}",
+                ATTACK_NAMES.join(", ")
+            )
+        })
+    }
+}
+
+impl From<Row> for String {
+    fn from(r: Row) -> String {
+        r.0.map_or("none".into(), |a| a.as_str().into())
+    }
+}
+
+impl Row {
+    /// The paper's row label.
+    pub fn label(self) -> &'static str {
+        match self.0 {
+            None => "No noise",
+            Some(AttackName::Random) => "Random",
+            Some(AttackName::DeterministicMad) => "Deterministic MAD",
+            Some(AttackName::StochasticMad) => "Stochastic MAD",
+            Some(AttackName::Critic) => "Critic",
+            Some(AttackName::RobustSarsa) => "RS",
+            Some(AttackName::Snooping) => "Snooping",
+            Some(AttackName::StrategicallyTimed) => "Strategically-timed",
+            Some(AttackName::Optimal) => "\"Optimal\"",
+            Some(AttackName::TwoStage) => "Two-stage (ours)",
+        }
+    }
+
+    /// Whether the optimiser matters for this row (not for none/random/learned-policy rows).
+    pub fn uses_optimizer(self) -> bool {
+        !matches!(
+            self.0,
+            None | Some(AttackName::Random) | Some(AttackName::Optimal)
+        )
+    }
+}
+
+/// One column: a victim and the ε it is attacked at.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Column {
+    /// Env id.
+    pub env: String,
+    /// Victim algorithm (its zoo entry is `<env>-<algo>`).
+    pub algo: Algo,
+    /// Budget on the victim's normalised observation (pixels: in [0, 1] units).
+    pub eps: f32,
+}
+
+/// Episodes and vector width of a profile.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Profile {
+    /// Episodes per cell.
+    pub episodes: usize,
+    /// Episodes run in lockstep (attacks batch their observations).
+    #[serde(default = "default_batch")]
+    pub batch: usize,
+}
+
+fn default_batch() -> usize {
+    10
+}
+
+/// A table config.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TableConfig {
+    /// Output file stem under `figures/tables/` (per algorithm when several).
+    pub output: String,
+    /// Caption.
+    pub title: String,
+    /// Columns.
+    pub columns: Vec<Column>,
+    /// Rows, in order.
+    pub rows: Vec<Row>,
+    /// Optimisers each gradient row is run with (`[pgd]`, or `[fgsm, pgd]` as Tables 1–3).
+    pub optimizers: Vec<OptimizerName>,
+    /// PGD steps.
+    pub pgd_steps: usize,
+    /// Norm of the ball.
+    pub norm: Norm,
+    /// Valid observation range (pixels: `Some((0.0, 1.0))`).
+    #[serde(default)]
+    pub clamp: Option<(f32, f32)>,
+    /// Seed of every cell.
+    pub seed: u64,
+    /// Named profiles (`quick`, `paper`, `smoke`).
+    pub profiles: BTreeMap<String, Profile>,
+}
+
+impl TableConfig {
+    /// Reads and checks a table config.
+    ///
+    /// # Errors
+    /// Parse errors with position; an empty row/column list or a bad ε naming the field.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let cfg: Self = load_ron(path)?;
+        let invalid = |field: &str, message: String| ConfigError::Invalid {
+            path: path.to_path_buf(),
+            field: field.into(),
+            message,
+        };
+        if cfg.columns.is_empty() || cfg.rows.is_empty() || cfg.optimizers.is_empty() {
+            return Err(invalid(
+                "columns/rows/optimizers",
+                "each needs at least one entry".into(),
+            ));
+        }
+        for c in &cfg.columns {
+            if !(c.eps.is_finite() && c.eps >= 0.0) {
+                return Err(invalid(
+                    "columns.eps",
+                    format!("{}: ε = {} must be finite and ≥ 0", c.env, c.eps),
+                ));
+            }
+        }
+        Ok(cfg)
+    }
+
+    /// The profile `name`.
+    ///
+    /// # Errors
+    /// An unknown profile, listing the known ones.
+    pub fn profile(&self, name: &str, path: &Path) -> Result<&Profile, ConfigError> {
+        self.profiles.get(name).ok_or_else(|| ConfigError::Invalid {
+            path: path.to_path_buf(),
+            field: "profiles".into(),
+            message: format!(
+                "no profile `{name}`; this file defines: {}",
+                self.profiles.keys().cloned().collect::<Vec<_>>().join(", ")
+            ),
+        })
+    }
+}
+
+/// The victim and median deceptive policy of a column, from the zoo.
+pub struct ZooVictim {
+    /// The victim.
+    pub victim: CheckpointRef,
+    /// Its median deceptive policy.
+    pub deceptive: CheckpointRef,
+    /// The deceptive policy's own return (mean, std) from the zoo's evaluation.
+    pub deceptive_return: (f64, f64),
+}
+
+/// Finds `<env>-<algo>` in the zoo, or says why it is not there (with the command to fix it).
+pub fn zoo_victim(
+    zoo_cfg: &ZooConfig,
+    root: &Path,
+    env: &str,
+    algo: Algo,
+) -> Result<ZooVictim, String> {
+    let entry = zoo_cfg
+        .entries
+        .iter()
+        .find(|e| e.env == env && e.algo == algo)
+        .ok_or_else(|| format!("no `{env}-{algo}` entry in experiments/configs/zoo.ron"))?;
+    let rec = zoo::read_record(entry, root).map_err(|e| e.to_string())?;
+    let victim = CheckpointRef::of(&entry.victim_dir(root), entry.algo)?;
+    let ddir = entry.deceptive_dir(root, rec.median_deceptive_seed);
+    let deceptive = CheckpointRef::of(&ddir, entry.deceptive.algo)?;
+    let d = rec
+        .deceptive
+        .iter()
+        .find(|d| d.seed == rec.median_deceptive_seed)
+        .map_or((f64::NAN, f64::NAN), |d| (d.return_mean, d.return_std));
+    Ok(ZooVictim {
+        victim,
+        deceptive,
+        deceptive_return: d,
+    })
+}
+
+/// The spec of `row` with `optimizer` at `eps` under the table's settings.
+pub fn spec_for(
+    cfg: &TableConfig,
+    row: Row,
+    optimizer: OptimizerName,
+    eps: f32,
+) -> Option<AttackSpec> {
+    let name = row.0?;
+    let mut s = AttackSpec::new(name, eps);
+    s.optimizer = optimizer;
+    s.steps = cfg.pgd_steps;
+    s.norm = cfg.norm;
+    s.clamp = cfg.clamp;
+    Some(s)
+}
+
+/// The (row, optimizer) lines of a table, in order.
+pub fn lines(cfg: &TableConfig) -> Vec<(Row, Option<OptimizerName>)> {
+    let mut out = Vec::new();
+    for &row in &cfg.rows {
+        if row.uses_optimizer() {
+            for &o in &cfg.optimizers {
+                out.push((row, Some(o)));
+            }
+        } else {
+            out.push((row, None));
+        }
+    }
+    out
+}
+
+fn line_label(row: Row, opt: Option<OptimizerName>, several: bool) -> String {
+    match (opt, several) {
+        (Some(OptimizerName::Fgsm), true) => format!("{} (FGSM)", row.label()),
+        (Some(OptimizerName::Pgd), true) => format!("{} (PGD)", row.label()),
+        _ => row.label().into(),
+    }
+}
+
+/// A column's results (or why it has none) and its ε.
+pub struct ColumnResults<'a> {
+    /// The column.
+    pub column: &'a Column,
+    /// One result per [`lines`] entry (`None`: not runnable in this build), or the reason
+    /// the victim is missing.
+    pub results: Result<Vec<Option<EvalResult>>, String>,
+}
+
+/// Markdown and CSV of one table (one algorithm's columns).
+pub fn render(
+    cfg: &TableConfig,
+    cols: &[ColumnResults<'_>],
+    profile: &str,
+    episodes: usize,
+) -> (String, String) {
+    let ls = lines(cfg);
+    let several = cfg.optimizers.len() > 1;
+    let mut header: Vec<String> = vec!["Adversary".into()];
+    header.extend(cols.iter().map(|c| c.column.env.clone()));
+    let mut rows = vec![{
+        let mut r = vec!["ε".to_string()];
+        r.extend(cols.iter().map(|c| c.column.eps.to_string()));
+        r
+    }];
+    // The lowest attacked mean of each column (the "No noise" row does not compete).
+    let lowest: Vec<Option<f64>> = cols
+        .iter()
+        .map(|c| {
+            c.results.as_ref().ok().and_then(|rs| {
+                rs.iter()
+                    .zip(&ls)
+                    .filter(|(_, (row, _))| row.0.is_some())
+                    .filter_map(|(r, _)| r.as_ref().map(|r| r.mean))
+                    .min_by(f64::total_cmp)
+            })
+        })
+        .collect();
+    let mut csv_rows = Vec::new();
+    for (i, (row, opt)) in ls.iter().enumerate() {
+        let mut r = vec![line_label(*row, *opt, several)];
+        for (c, low) in cols.iter().zip(&lowest) {
+            r.push(match &c.results {
+                Ok(rs) if rs[i].is_none() => "not built yet".into(),
+                Ok(rs) => {
+                    let x = rs[i].as_ref().expect("checked above");
+                    let cell = mean_std(x.mean, x.std, 1);
+                    let csv = vec![
+                        c.column.env.clone(),
+                        c.column.algo.to_string(),
+                        String::from(*row),
+                        opt.map_or("-".into(), |o| format!("{o:?}").to_lowercase()),
+                        if row.0.is_some() {
+                            c.column.eps.to_string()
+                        } else {
+                            "0".into()
+                        },
+                        x.returns.len().to_string(),
+                        format!("{:.3}", x.mean),
+                        format!("{:.3}", x.std),
+                        format!("{:.1}", x.attack_us_per_step),
+                        format!("{:.4}", x.attack_rate),
+                        format!("{:.2}", x.train_secs),
+                    ];
+                    csv_rows.push(csv);
+                    if row.0.is_some() && Some(x.mean) == *low {
+                        format!("**{cell}**")
+                    } else {
+                        cell
+                    }
+                }
+                Err(_) => "—".into(),
+            });
+        }
+        rows.push(r);
+    }
+    let headers: Vec<&str> = header.iter().map(String::as_str).collect();
+    let mut md = format!(
+        "## {}\n\nMean ± std of the victim's return over {episodes} episodes per cell (profile `{profile}`, seed {}), \
+         deterministic victim, ℓ{} ball on the victim's normalised observation{}; PGD uses {} steps. \
+         The lowest attacked return of each column is in bold.\n\n{}",
+        cfg.title,
+        cfg.seed,
+        if cfg.norm == Norm::Linf { "∞" } else { "2" },
+        cfg.clamp.map_or(String::new(), |(lo, hi)| format!(", clamped to [{lo}, {hi}]")),
+        cfg.pgd_steps,
+        markdown_table(&headers, &rows)
+    );
+    let missing: Vec<String> = cols
+        .iter()
+        .filter_map(|c| {
+            c.results
+                .as_ref()
+                .err()
+                .map(|e| format!("- `{}`: {e}", c.column.env))
+        })
+        .collect();
+    if !missing.is_empty() {
+        md.push_str("\nNot evaluated (—):\n\n");
+        md.push_str(&missing.join("\n"));
+        md.push('\n');
+    }
+    let csv = csv_table(
+        &[
+            "env",
+            "algo",
+            "attack",
+            "optimizer",
+            "eps",
+            "episodes",
+            "return_mean",
+            "return_std",
+            "attack_us_per_step",
+            "attack_rate",
+            "attack_train_secs",
+        ],
+        &csv_rows,
+    );
+    (md, csv)
+}
+
+/// The cells of one column, in [`lines`] order; `None` for rows this build cannot run yet
+/// (the learned attacks until their module is wired into `feint_attacks::build`).
+pub fn column_cells(
+    cfg: &TableConfig,
+    col: &Column,
+    zv: &ZooVictim,
+    profile: &Profile,
+) -> Vec<Option<EvalCell>> {
+    lines(cfg)
+        .into_iter()
+        .map(|(row, opt)| {
+            if row
+                .0
+                .is_some_and(|a| a.is_learned() && !feint_attacks::learned_attacks_available())
+            {
+                return None;
+            }
+            let spec = spec_for(cfg, row, opt.unwrap_or(OptimizerName::Pgd), col.eps);
+            let two_stage = row.0 == Some(AttackName::TwoStage);
+            Some(EvalCell {
+                env: col.env.clone(),
+                victim: zv.victim.clone(),
+                deceptive: two_stage.then(|| zv.deceptive.clone()),
+                attack: spec,
+                episodes: profile.episodes,
+                seed: cfg.seed,
+                batch: profile.batch,
+            })
+        })
+        .collect()
+}
+
+/// Where a run reads and writes, and how.
+#[derive(Debug, Clone)]
+pub struct Context {
+    /// `figures/`.
+    pub out: std::path::PathBuf,
+    /// `experiments/configs/`.
+    pub configs: std::path::PathBuf,
+    /// `experiments/zoo/`.
+    pub zoo: std::path::PathBuf,
+    /// Profile name.
+    pub profile: String,
+    /// The result cache.
+    pub cache: crate::cache::Cache,
+    /// Worker threads.
+    pub threads: usize,
+}
+
+/// Runs table `name` (`configs/<name>.ron`) and writes its markdown and CSV files; returns
+/// the paths written.
+///
+/// # Errors
+/// Config errors, or the first failing cell.
+pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, String> {
+    let path = ctx.configs.join(format!("{name}.ron"));
+    let cfg = TableConfig::load(&path).map_err(|e| e.to_string())?;
+    let profile = cfg
+        .profile(&ctx.profile, &path)
+        .map_err(|e| e.to_string())?
+        .clone();
+    let zoo_path = ctx.configs.join("zoo.ron");
+    let zoo_cfg: ZooConfig = load_ron(&zoo_path).map_err(|e| e.to_string())?;
+    // Every column's cells, run together so the two cores stay busy across columns.
+    let mut cells = Vec::new();
+    let mut spans = Vec::new();
+    for col in &cfg.columns {
+        match zoo_victim(&zoo_cfg, &ctx.zoo, &col.env, col.algo) {
+            Ok(zv) => {
+                let cs = column_cells(&cfg, col, &zv, &profile);
+                let mut idx = Vec::new();
+                for c in cs {
+                    idx.push(c.map(|c| {
+                        cells.push(c);
+                        cells.len() - 1
+                    }));
+                }
+                spans.push(Ok(idx));
+            }
+            Err(e) => {
+                eprintln!("table {name}: skipping {}-{}: {e}", col.env, col.algo);
+                spans.push(Err(e));
+            }
+        }
+    }
+    let opts = crate::runner::RunOptions {
+        threads: ctx.threads,
+        progress: true,
+        title: format!("table {name}"),
+    };
+    let results = crate::runner::run_cells(&cells, &ctx.cache, &opts)?;
+    let mut algos: Vec<Algo> = Vec::new();
+    for c in &cfg.columns {
+        if !algos.contains(&c.algo) {
+            algos.push(c.algo);
+        }
+    }
+    let mut written = Vec::new();
+    for algo in &algos {
+        let cols: Vec<ColumnResults<'_>> = cfg
+            .columns
+            .iter()
+            .zip(&spans)
+            .filter(|(c, _)| c.algo == *algo)
+            .map(|(c, span)| ColumnResults {
+                column: c,
+                results: span
+                    .clone()
+                    .map(|idx| idx.iter().map(|i| i.map(|i| results[i].clone())).collect()),
+            })
+            .collect();
+        let (md, csv) = render(&cfg, &cols, &ctx.profile, profile.episodes);
+        let stem = if algos.len() > 1 {
+            format!("{}_{algo}", cfg.output)
+        } else {
+            cfg.output.clone()
+        };
+        let (cost_md, cost_chart) = cost_report(&cfg, &cols, &stem);
+        for (file, text) in [
+            (format!("{stem}.md"), md),
+            (format!("{stem}.csv"), csv),
+            (format!("{stem}_attack_cost.md"), cost_md),
+        ] {
+            let p = ctx.out.join("tables").join(file);
+            crate::plot::write_atomic(&p, &text).map_err(|e| e.to_string())?;
+            written.push(p);
+        }
+        if !cost_chart.categories.is_empty() {
+            let fig = ctx.out.join(format!("attack_cost_{stem}"));
+            written.extend(crate::plot::save(&cost_chart, &fig).map_err(|e| e.to_string())?);
+        }
+    }
+    Ok(written)
+}
+
+/// The attack-cost table and figure of a table's results (the paper's efficiency claim): per
+/// attack line and column, the adversary's wall time per attacked step and per episode, and
+/// the one-off training time of learned attacks.
+pub fn cost_report(
+    cfg: &TableConfig,
+    cols: &[ColumnResults<'_>],
+    stem: &str,
+) -> (String, crate::plot::BarChart) {
+    let ls = lines(cfg);
+    let several = cfg.optimizers.len() > 1;
+    let mut rows = Vec::new();
+    let ok: Vec<(&Column, &Vec<Option<EvalResult>>)> = cols
+        .iter()
+        .filter_map(|c| c.results.as_ref().ok().map(|r| (c.column, r)))
+        .collect();
+    let mut series: Vec<(String, Vec<f64>, Vec<f64>)> = Vec::new();
+    for (i, (row, opt)) in ls.iter().enumerate() {
+        if row.0.is_none() {
+            continue;
+        }
+        let label = line_label(*row, *opt, several);
+        let mut per_episode = Vec::new();
+        for (col, rs) in &ok {
+            let Some(r) = &rs[i] else {
+                per_episode.push(0.0);
+                continue;
+            };
+            let steps: usize = r.lengths.iter().sum();
+            let ep = r.attack_us_per_step * 1e-6 * steps as f64 / r.returns.len().max(1) as f64;
+            rows.push(vec![
+                col.env.clone(),
+                label.clone(),
+                format!("{:.1}", r.attack_us_per_step),
+                format!("{ep:.3}"),
+                format!("{:.1}", r.train_secs),
+                r.batch.to_string(),
+            ]);
+            per_episode.push(ep + r.train_secs / r.returns.len().max(1) as f64);
+        }
+        series.push((label, per_episode, vec![]));
+    }
+    let md = format!(
+        "## Attack cost ({stem})\n\nWall time inside the adversary, one thread, observations of `batch` parallel \
+         episodes attacked together; `train s` is the one-off training of learned attacks on victim rollouts \
+         (in the figure it is amortised over the evaluated episodes).\n\n{}",
+        markdown_table(&["env", "attack", "µs / step", "s / episode", "train s", "batch"], &rows)
+    );
+    let chart = crate::plot::BarChart {
+        title: format!("{stem}: attack wall time per episode (training amortised)"),
+        y_label: "seconds per episode".into(),
+        categories: ok.iter().map(|(c, _)| c.env.clone()).collect(),
+        series,
+    };
+    (md, chart)
+}
