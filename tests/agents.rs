@@ -66,7 +66,8 @@ fn resumed_runs_end_where_uninterrupted_runs_do() {
         (Algo::Ppo, "cartpole", 4),
         (Algo::Ppo, "pendulum", 2),
         (Algo::A2c, "cartpole", 40),
-        (Algo::Dqn, "cartpole", 8),
+        // 400 iterations of 4 steps: past learning_starts (1000) and a target copy (1500).
+        (Algo::Dqn, "cartpole", 400),
     ] {
         let steps = 1_000_000;
         let mut full = make_trainer(algo, env, steps, 7, false).unwrap();
@@ -131,5 +132,55 @@ fn cli_train_writes_curve_and_eval_reads_checkpoint() {
         ..opts
     });
     assert!(wrong.unwrap_err().to_string().contains("`pendulum`"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A pixel (conv) checkpoint: reloads bit-identically, is refused for a vector env or another
+/// game, and a hand-edited metadata file naming a vector env is an Incompatible error.
+#[test]
+fn pixel_checkpoint_round_trips_and_refuses_other_envs() {
+    let dir = tmp("pixel");
+    let mut t = make_trainer(Algo::Dqn, "pong", 64, 3, false).unwrap();
+    t.iterate().unwrap();
+    t.save(&dir, None).unwrap();
+    let meta = checkpoint::read_meta(&dir).unwrap();
+    assert!(
+        meta.network.kind.starts_with("q-cnn"),
+        "{}",
+        meta.network.kind
+    );
+    let live = t.policy();
+    let n = live.obs_dim();
+    assert_eq!(n, 4 * 48 * 48);
+    let frames: Vec<f32> = (0..2 * n)
+        .map(|i| ((i * 37) % 256) as f32 / 255.0)
+        .collect();
+    let p = load_policy(&dir, "pong", Algo::Dqn).unwrap();
+    assert_eq!(p.forward(&frames, 2), live.forward(&frames, 2));
+    assert_eq!(p.obs_scale(), None, "pixels are not normalised");
+    let (_, g) = p
+        .gradient(&frames, 2, &mut |o| feint_agents::OutputGrad {
+            q: o.q.clone(),
+            ..Default::default()
+        })
+        .unwrap();
+    assert_eq!(g.len(), 2 * n);
+    assert!(g.iter().any(|&v| v != 0.0));
+    for env in ["cartpole", "qbert"] {
+        let e = load_policy(&dir, env, Algo::Dqn).err().unwrap();
+        assert!(matches!(e, CheckpointError::WrongEnv { .. }), "{e}");
+    }
+    let m = dir.join(META_FILE);
+    let text = std::fs::read_to_string(&m).unwrap();
+    std::fs::write(
+        &m,
+        text.replace("\"env\": \"pong\"", "\"env\": \"cartpole\""),
+    )
+    .unwrap();
+    let e = load_policy(&dir, "cartpole", Algo::Dqn).err().unwrap();
+    assert!(
+        matches!(e, CheckpointError::Incompatible { .. }) && e.to_string().contains("q-cnn"),
+        "{e}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -64,6 +64,19 @@ impl Default for A2cConfig {
 }
 
 impl A2cConfig {
+    /// The pixel preset, rl-baselines3-zoo `a2c.yml` Atari: 16 envs × 5 steps, entropy 0.01,
+    /// value coefficient 0.25, RMSprop 7e-4 (constant, SB3's default schedule), no
+    /// normalisation (frames are in `[0, 1]`).
+    pub fn pixels() -> Self {
+        Self {
+            num_envs: 16,
+            vf_coef: 0.25,
+            norm_obs: false,
+            norm_reward: false,
+            ..Self::default()
+        }
+    }
+
     /// The PPO-loop settings that run this config as A2C (see the module docs).
     pub fn as_ppo(&self) -> PpoConfig {
         PpoConfig {

@@ -7,7 +7,8 @@
 //! mismatch, missing file or truncated file as a [`CheckpointError`] naming it.
 
 use crate::net_policy::{ActKind, Net, NetPolicy};
-use crate::nn::{self, ActorCriticNet, Dev, QNet, ACT_MAX, HIDDEN, OBS_MAX};
+use crate::nets::{AcNet, Arch, QFn};
+use crate::nn::{Dev, ACT_MAX};
 use crate::normalize::ObsNormalizer;
 use crate::trainer::{Algo, EvalStats};
 use crate::{CheckpointError, Policy};
@@ -66,9 +67,10 @@ impl SpaceMeta {
 /// The network's shape, as stored in metadata.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct NetworkMeta {
-    /// `actor-critic-mlp` or `q-mlp`.
+    /// `actor-critic-mlp`, `q-mlp`, or the pixel networks `actor-critic-cnn-…` / `q-cnn-…`
+    /// (the suffix spells the conv stack, see [`crate::conv`]).
     pub kind: String,
-    /// Hidden layer widths.
+    /// Hidden layer widths (pixel networks: the two convs' filters and the feature width).
     pub hidden: Vec<usize>,
     /// Hidden activation.
     pub activation: String,
@@ -79,19 +81,23 @@ pub struct NetworkMeta {
 }
 
 impl NetworkMeta {
-    pub(crate) fn mlp(algo: Algo) -> Self {
+    /// The network `algo` trains for observations of architecture `arch`.
+    pub fn of(algo: Algo, arch: Arch) -> Self {
+        let (kind, hidden, activation) = arch.describe(algo == Algo::Dqn);
         Self {
-            kind: if algo == Algo::Dqn {
-                "q-mlp"
-            } else {
-                "actor-critic-mlp"
-            }
-            .into(),
-            hidden: vec![HIDDEN, HIDDEN],
-            activation: "tanh".into(),
-            input: OBS_MAX,
+            kind,
+            hidden,
+            activation: activation.into(),
+            input: arch.input_width(),
             output: ACT_MAX,
         }
+    }
+
+    /// Which architecture this describes, if this build has it.
+    pub fn arch(&self, algo: Algo) -> Option<Arch> {
+        [Arch::Mlp, Arch::Pixel]
+            .into_iter()
+            .find(|&a| Self::of(algo, a) == *self)
     }
 }
 
@@ -139,8 +145,8 @@ pub(crate) fn write(dir: &Path, meta: &CheckpointMeta, net: &Net) -> Result<(), 
     let w = dir.join(WEIGHTS_FILE);
     let tmp = w.with_extension("tmp");
     let r = match net {
-        Net::ActorCritic(n) => nn::save_weights(n, &tmp),
-        Net::Q(n) => nn::save_weights(n, &tmp),
+        Net::ActorCritic(n) => n.save(&tmp),
+        Net::Q(n) => n.save(&tmp),
     };
     r.map_err(|detail| CheckpointError::Corrupt {
         path: w.clone(),
@@ -181,11 +187,19 @@ pub fn read_meta(dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
             meta.format
         )));
     }
-    let want = NetworkMeta::mlp(meta.algo);
-    if meta.network != want {
+    let Some(arch) = meta.network.arch(meta.algo) else {
         return Err(bad(format!(
-            "network {:?} but this build has {want:?}",
-            meta.network
+            "network {:?} but this build has {:?} and {:?}",
+            meta.network,
+            NetworkMeta::of(meta.algo, Arch::Mlp),
+            NetworkMeta::of(meta.algo, Arch::Pixel),
+        )));
+    };
+    if arch == Arch::Pixel && meta.obs_dim != arch.input_width() {
+        return Err(bad(format!(
+            "a pixel network takes {} floats but obs_dim is {}",
+            arch.input_width(),
+            meta.obs_dim
         )));
     }
     Ok(meta)
@@ -211,13 +225,17 @@ pub fn load(dir: &Path) -> Result<(CheckpointMeta, NetPolicy), CheckpointError> 
             source: std::io::Error::new(std::io::ErrorKind::NotFound, "no weights file"),
         });
     }
+    let arch = meta
+        .network
+        .arch(meta.algo)
+        .expect("read_meta checked the network");
     let net = if meta.algo == Algo::Dqn {
-        let mut n = QNet::new(&dev, &mut rng);
-        nn::load_weights(&mut n, &w).map_err(corrupt)?;
+        let mut n = QFn::new(arch, &dev, &mut rng);
+        n.load(&w).map_err(corrupt)?;
         Net::Q(n)
     } else {
-        let mut n = ActorCriticNet::new(&dev, &mut rng);
-        nn::load_weights(&mut n, &w).map_err(corrupt)?;
+        let mut n = AcNet::new(arch, &dev, &mut rng);
+        n.load(&w).map_err(corrupt)?;
         Net::ActorCritic(n)
     };
     let space = meta.action_space.space();
@@ -235,10 +253,13 @@ pub fn load(dir: &Path) -> Result<(CheckpointMeta, NetPolicy), CheckpointError> 
     Ok((meta, policy))
 }
 
-/// Loads the policy in checkpoint `dir`, checking it was trained on `env` by `algo`.
+/// Loads the policy in checkpoint `dir`, checking it was trained on `env` by `algo` and that
+/// its network takes `env`'s observations (a pixel network for an arcade game, an MLP for a
+/// vector env).
 ///
 /// # Errors
-/// [`CheckpointError::WrongEnv`] / [`CheckpointError::WrongAlgo`] naming both values, or
+/// [`CheckpointError::WrongEnv`] / [`CheckpointError::WrongAlgo`] naming both values,
+/// [`CheckpointError::Incompatible`] if the network does not fit the env's observations, or
 /// any error of [`load`].
 pub fn load_policy(dir: &Path, env: &str, algo: Algo) -> Result<Box<dyn Policy>, CheckpointError> {
     let meta = read_meta(dir)?;
@@ -255,6 +276,21 @@ pub fn load_policy(dir: &Path, env: &str, algo: Algo) -> Result<Box<dyn Policy>,
             expected: algo.to_string(),
             found: meta.algo.to_string(),
         });
+    }
+    // The network must take this env's observations (guards hand-edited metadata).
+    if let Ok(e) = feint_envs::make(env) {
+        let shape = &e.observation_space().shape;
+        let fits = Arch::for_obs(shape).ok() == meta.network.arch(meta.algo)
+            && e.observation_space().len() == meta.obs_dim;
+        if !fits {
+            return Err(CheckpointError::Incompatible {
+                path: dir.to_path_buf(),
+                detail: format!(
+                    "network `{}` on {} floats cannot take env `{env}`'s observations of shape {shape:?}",
+                    meta.network.kind, meta.obs_dim
+                ),
+            });
+        }
     }
     Ok(Box::new(load(dir)?.1))
 }

@@ -8,8 +8,9 @@
 //! learning has started, one gradient step (CleanRL's loop, blocked).
 
 use crate::checkpoint::{self, CheckpointMeta, NetworkMeta, SpaceMeta};
-use crate::net_policy::{pad_rows, unpad, ActKind, Net, NetPolicy};
-use crate::nn::{self, Dev, Optim, OptimKind, QNet, ACT_MAX};
+use crate::net_policy::{pad_rows_to, unpad, ActKind, Net, NetPolicy};
+use crate::nets::{Arch, QFn};
+use crate::nn::{Dev, Optim, OptimKind, ACT_MAX};
 use crate::normalize::ObsNormalizer;
 use crate::policy::argmax;
 use crate::ppo::{check_dims, read_state, write_state};
@@ -56,6 +57,8 @@ pub struct DqnConfig {
     pub huber_delta: f64,
     /// Global gradient-norm clip (SB3 DQN: 10).
     pub max_grad_norm: f64,
+    /// Adam ε (PyTorch default: 1e-8).
+    pub adam_eps: f64,
 }
 
 impl Default for DqnConfig {
@@ -75,26 +78,59 @@ impl Default for DqnConfig {
             gradient_steps: 1,
             huber_delta: 1.0,
             max_grad_norm: 10.0,
+            adam_eps: 1e-8,
         }
     }
 }
 
 impl DqnConfig {
-    /// rl-baselines3-zoo `dqn.yml` CartPole-v1: lr 2.3e-3, batch 64, buffer 100k, learning
-    /// starts 1000, target every 10 steps, train every 256 steps with 128 gradient steps,
-    /// ε 1 → 0.04 over 16% of the run.
+    /// CartPole-v1 for our 64-64 tanh net: CleanRL `dqn.py` (target copied every 500 steps,
+    /// ε to 0.05) with a faster start, sized for a 100k-step run: lr 1e-3, batch 64, buffer
+    /// 50k, learning from step 1,000, one gradient step every 4 env steps, ε decaying over 20%
+    /// of the run. CleanRL's own defaults (lr 2.5e-4, train every 10, learning from 10k) need
+    /// its 500k steps; the rl-baselines3-zoo tuning this replaced (lr 2.3e-3, 128 gradient
+    /// steps every 256, target every 10) reached only 148.5 after 50k steps with this net.
+    /// Measured on seeds 0 and 1: 500 ± 0 after 100k steps (the curve oscillates on the way).
     pub fn cartpole() -> Self {
         Self {
-            learning_rate: 2.3e-3,
-            buffer_size: 100_000,
-            target_network_frequency: 10,
+            learning_rate: 1e-3,
+            buffer_size: 50_000,
+            target_network_frequency: 500,
             batch_size: 64,
-            end_e: 0.04,
-            exploration_fraction: 0.16,
+            end_e: 0.05,
+            exploration_fraction: 0.2,
             learning_starts: 1000,
-            train_frequency: 256,
-            gradient_steps: 128,
+            train_frequency: 4,
+            gradient_steps: 1,
             ..Self::default()
+        }
+    }
+
+    /// The pixel preset, CleanRL `dqn_atari.py` scaled to our ≤ 3M-step budget: lr 1e-4,
+    /// batch 32, train every 4 steps, target copied every 1000 steps, ε 1 → 0.01 over 10% of
+    /// the run (as CleanRL); the buffer (CleanRL: 1M) is 50k transitions (0.9 GB as bytes) and
+    /// learning starts at 10k (CleanRL: 80k of 10M).
+    pub fn pixels() -> Self {
+        Self {
+            learning_rate: 1e-4,
+            buffer_size: 50_000,
+            target_network_frequency: 1000,
+            batch_size: 32,
+            end_e: 0.01,
+            exploration_fraction: 0.1,
+            learning_starts: 10_000,
+            train_frequency: 4,
+            ..Self::default()
+        }
+    }
+
+    /// The preset for an env: [`DqnConfig::pixels`] for pixels, [`DqnConfig::cartpole`] for
+    /// CartPole, else [`DqnConfig::default`].
+    pub fn for_env(env: &str, arch: Arch) -> Self {
+        match (arch, env) {
+            (Arch::Pixel, _) => Self::pixels(),
+            (Arch::Mlp, "cartpole") => Self::cartpole(),
+            (Arch::Mlp, _) => Self::default(),
         }
     }
 
@@ -132,39 +168,89 @@ pub fn linear_schedule(start: f64, end: f64, duration: f64, t: f64) -> f64 {
 }
 
 /// A circular replay buffer of raw transitions.
+///
+/// Pixel observations are stored as bytes (`quantised`): arcade frames are gray levels
+/// `g / 255`, so `round(255 · v)` is exact and a 50k-transition buffer takes 0.9 GB instead
+/// of 3.7 GB. The byte rows are not serialised with the rest (JSON would be ~4× their size);
+/// [`Dqn::save`] writes them to [`REPLAY_FILE`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 struct Replay {
     obs_dim: usize,
     cap: usize,
     pos: usize,
     len: usize,
+    #[serde(default)]
+    quantised: bool,
     obs: Vec<f32>,
     next_obs: Vec<f32>,
+    #[serde(skip)]
+    obs_q: Vec<u8>,
+    #[serde(skip)]
+    next_q: Vec<u8>,
     action: Vec<usize>,
     reward: Vec<f32>,
     terminated: Vec<bool>,
 }
 
+/// A pixel value `g / 255` as its byte `g`.
+fn quantise(v: f32) -> u8 {
+    // Pixels are clamped to [0, 1] by the env, so the cast cannot wrap.
+    (v * 255.0).round().clamp(0.0, 255.0) as u8
+}
+
 impl Replay {
-    fn new(obs_dim: usize, cap: usize) -> Self {
+    fn new(obs_dim: usize, cap: usize, quantised: bool) -> Self {
+        let (nf, nq) = if quantised {
+            (0, cap * obs_dim)
+        } else {
+            (cap * obs_dim, 0)
+        };
         Self {
             obs_dim,
             cap,
             pos: 0,
             len: 0,
-            obs: vec![0.0; cap * obs_dim],
-            next_obs: vec![0.0; cap * obs_dim],
+            quantised,
+            obs: vec![0.0; nf],
+            next_obs: vec![0.0; nf],
+            obs_q: vec![0; nq],
+            next_q: vec![0; nq],
             action: vec![0; cap],
             reward: vec![0.0; cap],
             terminated: vec![false; cap],
         }
     }
 
+    /// Appends row `i` of the observations (`next`: of the next observations) to `out`.
+    fn row_into(&self, i: usize, next: bool, out: &mut Vec<f32>) {
+        let d = self.obs_dim;
+        if self.quantised {
+            let src = if next { &self.next_q } else { &self.obs_q };
+            out.extend(
+                src[i * d..(i + 1) * d]
+                    .iter()
+                    .map(|&g| f32::from(g) / 255.0),
+            );
+        } else {
+            let src = if next { &self.next_obs } else { &self.obs };
+            out.extend_from_slice(&src[i * d..(i + 1) * d]);
+        }
+    }
+
     fn push(&mut self, o: &[f32], a: usize, r: f32, next: &[f32], term: bool) {
         let d = self.obs_dim;
         let i = self.pos;
-        self.obs[i * d..(i + 1) * d].copy_from_slice(o);
-        self.next_obs[i * d..(i + 1) * d].copy_from_slice(next);
+        if self.quantised {
+            for (q, &v) in self.obs_q[i * d..(i + 1) * d].iter_mut().zip(o) {
+                *q = quantise(v);
+            }
+            for (q, &v) in self.next_q[i * d..(i + 1) * d].iter_mut().zip(next) {
+                *q = quantise(v);
+            }
+        } else {
+            self.obs[i * d..(i + 1) * d].copy_from_slice(o);
+            self.next_obs[i * d..(i + 1) * d].copy_from_slice(next);
+        }
         self.action[i] = a;
         self.reward[i] = r;
         self.terminated[i] = term;
@@ -192,6 +278,9 @@ struct DqnState {
 
 /// The target network's file in a DQN checkpoint.
 const TARGET_FILE: &str = "target.safetensors";
+/// The byte rows of a pixel replay buffer in a DQN checkpoint: the filled observations, then
+/// the filled next observations, `len × obs_dim` bytes each.
+const REPLAY_FILE: &str = "replay.bin";
 
 /// A DQN run.
 pub struct Dqn {
@@ -202,8 +291,8 @@ pub struct Dqn {
     total_steps: u64,
     global_step: u64,
     dev: Dev,
-    q: QNet,
-    target: QNet,
+    q: QFn,
+    target: QFn,
     optim: Optim,
     pool: EnvPool,
     replay: Replay,
@@ -237,13 +326,13 @@ impl Dqn {
             });
         };
         let obs_dim = pool.obs_dim();
-        check_dims(Algo::Dqn, env_id, obs_dim, &space)?;
+        let arch = check_dims(Algo::Dqn, env_id, &pool.obs_shape(), &space)?;
         let dev = Dev::default();
-        let q = QNet::new(&dev, &mut stream_rng(seed, "init"));
+        let q = QFn::new(arch, &dev, &mut stream_rng(seed, "init"));
         Ok(Self {
             target: q.clone(),
-            optim: Optim::new(OptimKind::Adam { eps: 1e-8 }, cfg.learning_rate),
-            replay: Replay::new(obs_dim, cfg.buffer_size),
+            optim: Optim::new(OptimKind::Adam { eps: cfg.adam_eps }, cfg.learning_rate),
+            replay: Replay::new(obs_dim, cfg.buffer_size, arch == Arch::Pixel),
             env_id: env_id.into(),
             action_rng: stream_rng(seed, "exploration"),
             sample_rng: stream_rng(seed, "replay"),
@@ -267,16 +356,38 @@ impl Dqn {
     /// A missing or corrupt file, or an env error during replay.
     pub fn resume(dir: &Path) -> Result<Self, AgentError> {
         let (_, policy) = checkpoint::load(dir)?;
-        let st: DqnState = read_state(dir)?;
+        let mut st: DqnState = read_state(dir)?;
         let Net::Q(q) = policy.net else {
             unreachable!("a dqn checkpoint loads a Q-network")
         };
         let mut target = q.clone();
         let tp = dir.join(TARGET_FILE);
-        nn::load_weights(&mut target, &tp).map_err(|detail| crate::CheckpointError::Corrupt {
-            path: tp.clone(),
-            detail,
-        })?;
+        target
+            .load(&tp)
+            .map_err(|detail| crate::CheckpointError::Corrupt {
+                path: tp.clone(),
+                detail,
+            })?;
+        if st.replay.quantised {
+            let rp = dir.join(REPLAY_FILE);
+            let bytes = std::fs::read(&rp).map_err(|source| crate::CheckpointError::Io {
+                path: rp.clone(),
+                source,
+            })?;
+            let n = st.replay.len * st.replay.obs_dim;
+            if bytes.len() != 2 * n {
+                return Err(crate::CheckpointError::Corrupt {
+                    path: rp,
+                    detail: format!("{} bytes, expected 2 × {n}", bytes.len()),
+                }
+                .into());
+            }
+            let full = st.replay.cap * st.replay.obs_dim;
+            st.replay.obs_q = vec![0; full];
+            st.replay.next_q = vec![0; full];
+            st.replay.obs_q[..n].copy_from_slice(&bytes[..n]);
+            st.replay.next_q[..n].copy_from_slice(&bytes[n..]);
+        }
         let pool = EnvPool::restore(&st.env, 1, st.seed, &st.pool)?;
         let space = pool.action_space().clone();
         Ok(Self {
@@ -300,10 +411,16 @@ impl Dqn {
         })
     }
 
-    fn q_values(&self, net: &QNet, raw: &[f32], batch: usize) -> Vec<f32> {
+    /// Raw rows as network input (DQN never normalises; vectors are zero-padded).
+    fn prepare(&self, raw: &[f32], batch: usize) -> Vec<f32> {
         let norm = ObsNormalizer::new(self.obs_dim, false);
-        let x = nn::obs_tensor(&self.dev, pad_rows(&norm, raw, self.obs_dim, batch), batch);
-        unpad(&nn::mlp_forward(&net.q, x), batch, self.n_actions)
+        let width = self.q.arch().input_width();
+        pad_rows_to(&norm, raw, self.obs_dim, batch, width)
+    }
+
+    fn q_values(&self, net: &QFn, raw: &[f32], batch: usize) -> Vec<f32> {
+        let x = self.prepare(raw, batch);
+        unpad(&net.forward(&self.dev, x, batch), batch, self.n_actions)
     }
 
     /// One gradient step on a sampled minibatch; returns `(td_loss, mean q, grad_norm)`.
@@ -315,8 +432,8 @@ impl Dqn {
         let mut o = Vec::with_capacity(b * d);
         let mut no = Vec::with_capacity(b * d);
         for &i in &idx {
-            o.extend_from_slice(&self.replay.obs[i * d..(i + 1) * d]);
-            no.extend_from_slice(&self.replay.next_obs[i * d..(i + 1) * d]);
+            self.replay.row_into(i, false, &mut o);
+            self.replay.row_into(i, true, &mut no);
         }
         // Double DQN target: the online net picks a', the target net evaluates it.
         let q_next_online = self.q_values(&self.q, &no, b);
@@ -335,10 +452,9 @@ impl Dqn {
         for (k, &i) in idx.iter().enumerate() {
             onehot[k * ACT_MAX + self.replay.action[i]] = 1.0;
         }
-        let norm = ObsNormalizer::new(d, false);
-        let x = nn::obs_tensor(&self.dev, pad_rows(&norm, &o, d, b), b);
-        let grads = nn::alloc_grads(&self.q);
-        let q_all = self.q.q.forward(x.traced(grads));
+        let x = self.prepare(&o, b);
+        let grads = self.q.alloc_grads();
+        let q_all = self.q.forward_traced(&self.dev, x, b, grads);
         let q_sa = (q_all * self.dev.tensor_from_vec(onehot, (b, Const::<ACT_MAX>)))
             .sum::<(usize,), Axis<1>>();
         let q_mean = q_sa.as_vec().iter().map(|&v| f64::from(v)).sum::<f64>() / b as f64;
@@ -346,24 +462,18 @@ impl Dqn {
         let loss = dfdx::losses::huber_loss(q_sa, y, self.cfg.huber_delta as f32);
         let l = f64::from(loss.array());
         let mut g = loss.backward();
-        let gn = nn::clip_grad_norm(&self.q, &mut g, self.cfg.max_grad_norm);
-        self.optim.step(&mut self.q, &g);
+        let gn = self
+            .q
+            .clip_and_step(&mut self.optim, &mut g, self.cfg.max_grad_norm);
         (l, q_mean, gn)
     }
 
     fn soft_update_target(&mut self) {
         if self.cfg.tau >= 1.0 {
             self.target = self.q.clone();
-            return;
+        } else {
+            self.target.soft_update(&self.q, self.cfg.tau as f32);
         }
-        let tau = self.cfg.tau as f32;
-        let (t, q) = (&mut self.target.q, &self.q.q);
-        mix(&mut t.0.weight, &q.0.weight, tau);
-        mix(&mut t.0.bias, &q.0.bias, tau);
-        mix(&mut t.2.weight, &q.2.weight, tau);
-        mix(&mut t.2.bias, &q.2.bias, tau);
-        mix(&mut t.4.weight, &q.4.weight, tau);
-        mix(&mut t.4.bias, &q.4.bias, tau);
     }
 }
 
@@ -445,7 +555,7 @@ impl Trainer for Dqn {
             env: self.env_id.clone(),
             obs_dim: self.obs_dim,
             action_space: SpaceMeta::of(&self.space),
-            network: NetworkMeta::mlp(Algo::Dqn),
+            network: NetworkMeta::of(Algo::Dqn, self.q.arch()),
             obs_norm: norm,
             seed: self.seed,
             steps: self.global_step,
@@ -456,10 +566,22 @@ impl Trainer for Dqn {
         };
         checkpoint::write(dir, &meta, &Net::Q(self.q.clone()))?;
         let tp = dir.join(TARGET_FILE);
-        nn::save_weights(&self.target, &tp).map_err(|detail| crate::CheckpointError::Corrupt {
-            path: tp.clone(),
-            detail,
-        })?;
+        self.target
+            .save(&tp)
+            .map_err(|detail| crate::CheckpointError::Corrupt {
+                path: tp.clone(),
+                detail,
+            })?;
+        if self.replay.quantised {
+            let rp = dir.join(REPLAY_FILE);
+            // Only the filled rows (`len` of them: the buffer fills from row 0).
+            let n = self.replay.len * self.replay.obs_dim;
+            let mut bytes = Vec::with_capacity(2 * n);
+            bytes.extend_from_slice(&self.replay.obs_q[..n]);
+            bytes.extend_from_slice(&self.replay.next_q[..n]);
+            checkpoint::write_atomic(&rp, &bytes)
+                .map_err(|source| AgentError::Io { path: rp, source })?;
+        }
         write_state(
             dir,
             &DqnState {
@@ -479,17 +601,6 @@ impl Trainer for Dqn {
     }
 }
 
-/// `t ← τ·q + (1 − τ)·t`, element-wise.
-fn mix<S: Shape>(t: &mut Tensor<S, f32, Dev>, q: &Tensor<S, f32, Dev>, tau: f32) {
-    let v: Vec<f32> = t
-        .as_vec()
-        .iter()
-        .zip(q.as_vec())
-        .map(|(a, b)| tau * b + (1.0 - tau) * a)
-        .collect();
-    t.copy_from(&v);
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -504,14 +615,11 @@ mod tests {
         DqnConfig::cartpole().validate().unwrap();
     }
 
-    /// Double DQN on CartPole-v1 on a fixed seed within a fixed budget. Ignored: with the zoo
-    /// tuning it reached only 148.5 ± 15.9 after 50k steps (142 s on a loaded machine); the
-    /// config needs tuning for our 64-64 tanh net before this can be a CI test.
+    /// Double DQN ([`DqnConfig::cartpole`]) solves CartPole-v1 on seed 0 within 100k steps.
     #[test]
-    #[ignore = "does not reach 450 yet; see the doc comment"]
     fn dqn_solves_cartpole() {
         let t0 = std::time::Instant::now();
-        let steps = 50_000;
+        let steps = 100_000;
         let mut t = Dqn::new("cartpole", DqnConfig::cartpole(), 0, steps, false).unwrap();
         while t.global_step() < steps {
             t.iterate().unwrap();

@@ -9,10 +9,12 @@
 
 pub mod a2c;
 pub mod checkpoint;
+pub mod conv;
 pub mod dqn;
 mod error;
 pub mod linear;
 mod net_policy;
+pub mod nets;
 pub mod nn;
 mod normalize;
 mod policy;

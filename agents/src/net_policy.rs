@@ -1,10 +1,10 @@
 //! [`NetPolicy`]: a trained dfdx network behind the [`Policy`] trait, with its frozen
 //! observation normaliser, so attacks see raw observations and gradients with respect to them.
 
-use crate::nn::{self, ActorCriticNet, Dev, QNet, ACT_MAX, OBS_MAX};
+use crate::nets::{AcNet, Arch, QFn};
+use crate::nn::{Dev, ACT_MAX};
 use crate::normalize::ObsNormalizer;
 use crate::policy::{DistBatch, Heads, OutputGrad, Policy, PolicyError, PolicyOutput};
-use dfdx::prelude::*;
 use feint_envs::Space;
 
 /// How the network's outputs map to an action distribution.
@@ -37,9 +37,19 @@ impl ActKind {
 #[derive(Debug, Clone)]
 pub(crate) enum Net {
     /// PPO / A2C.
-    ActorCritic(ActorCriticNet),
+    ActorCritic(AcNet),
     /// DQN.
-    Q(QNet),
+    Q(QFn),
+}
+
+impl Net {
+    /// Its architecture.
+    pub(crate) fn arch(&self) -> Arch {
+        match self {
+            Net::ActorCritic(n) => n.arch(),
+            Net::Q(n) => n.arch(),
+        }
+    }
 }
 
 /// A dfdx policy: PPO or A2C actor-critic (distribution + `V`), or a DQN Q-network (the
@@ -64,16 +74,21 @@ impl std::fmt::Debug for NetPolicy {
     }
 }
 
-/// Normalises `batch` raw rows of width `obs_dim` and zero-pads them to [`OBS_MAX`].
-pub(crate) fn pad_rows(
+/// Normalises `batch` raw rows of width `obs_dim` and zero-pads them to `width` (a network's
+/// [`Arch::input_width`]; pixels are not padded, `width == obs_dim`).
+pub(crate) fn pad_rows_to(
     norm: &ObsNormalizer,
     obs: &[f32],
     obs_dim: usize,
     batch: usize,
+    width: usize,
 ) -> Vec<f32> {
-    let mut out = vec![0.0f32; batch * OBS_MAX];
+    if width == obs_dim && !norm.enabled {
+        return obs[..batch * obs_dim].to_vec();
+    }
+    let mut out = vec![0.0f32; batch * width];
     for b in 0..batch {
-        let row = &mut out[b * OBS_MAX..b * OBS_MAX + obs_dim];
+        let row = &mut out[b * width..b * width + obs_dim];
         row.copy_from_slice(&obs[b * obs_dim..(b + 1) * obs_dim]);
         norm.normalize_into(row);
     }
@@ -116,22 +131,26 @@ impl NetPolicy {
         &self.norm
     }
 
+    /// Normalises and pads raw rows for the network.
+    fn prepare(&self, obs: &[f32], batch: usize) -> Vec<f32> {
+        let width = self.net.arch().input_width();
+        pad_rows_to(&self.norm, obs, self.obs_dim, batch, width)
+    }
+
     /// Outputs for already normalised, padded rows.
     pub(crate) fn forward_padded(&self, padded: Vec<f32>, batch: usize) -> PolicyOutput {
-        let x = nn::obs_tensor(&self.dev, padded, batch);
         let w = self.kind.width();
         match &self.net {
             Net::ActorCritic(ac) => {
-                let out = unpad(&nn::mlp_forward(&ac.actor, x.clone()), batch, w);
-                let value = nn::mlp_forward(&ac.critic, x);
+                let (head, value) = ac.forward(&self.dev, padded, batch);
                 PolicyOutput {
-                    dist: self.dist_of(out, Some(ac), batch),
+                    dist: self.dist_of(unpad(&head, batch, w), ac, batch),
                     value: Some(value),
                     q: None,
                 }
             }
             Net::Q(qn) => {
-                let q = unpad(&nn::mlp_forward(&qn.q, x), batch, w);
+                let q = unpad(&qn.forward(&self.dev, padded, batch), batch, w);
                 PolicyOutput {
                     dist: DistBatch::Categorical {
                         logits: q.clone(),
@@ -144,13 +163,13 @@ impl NetPolicy {
         }
     }
 
-    fn dist_of(&self, out: Vec<f32>, ac: Option<&ActorCriticNet>, batch: usize) -> DistBatch {
+    fn dist_of(&self, out: Vec<f32>, ac: &AcNet, batch: usize) -> DistBatch {
         match self.kind {
             ActKind::Categorical(n) => DistBatch::Categorical { logits: out, n },
             ActKind::Gaussian(dim) => {
                 let ls = ac
-                    .expect("gaussian policies are actor-critics")
-                    .log_std
+                    .log_std()
+                    .expect("gaussian policies are MLP actor-critics")
                     .as_vec();
                 let log_std = (0..batch).flat_map(|_| ls[..dim].iter().copied()).collect();
                 DistBatch::Gaussian {
@@ -195,7 +214,7 @@ impl Policy for NetPolicy {
         if let Err(e) = self.check(obs, batch) {
             panic!("{e}");
         }
-        self.forward_padded(pad_rows(&self.norm, obs, self.obs_dim, batch), batch)
+        self.forward_padded(self.prepare(obs, batch), batch)
     }
 
     fn gradient(
@@ -205,62 +224,59 @@ impl Policy for NetPolicy {
         loss_grad: &mut dyn FnMut(&PolicyOutput) -> OutputGrad,
     ) -> Result<(PolicyOutput, Vec<f32>), PolicyError> {
         self.check(obs, batch)?;
-        let padded = pad_rows(&self.norm, obs, self.obs_dim, batch);
-        let x = nn::obs_tensor(&self.dev, padded, batch);
+        let x = self.prepare(obs, batch);
+        let width = self.net.arch().input_width();
         let w = self.kind.width();
-        let shape = (batch, Const::<ACT_MAX>);
-        // Forward with a leaky tape on the input (alloc_grads would drop its gradient).
-        let (out, grads) = match &self.net {
+        let mut out = None;
+        let gx = match &self.net {
             Net::ActorCritic(ac) => {
-                // Two leaky tapes on the same input; their sum merges them.
-                let head = ac.actor.forward(x.leaky_trace());
-                let value_t = ac.critic.forward(x.leaky_trace());
-                let out = PolicyOutput {
-                    dist: self.dist_of(unpad(&head.as_vec(), batch, w), Some(ac), batch),
-                    value: Some(value_t.as_vec()),
-                    q: None,
-                };
-                let g = loss_grad(&out);
-                let gd = match &g.dist {
-                    Some(DistBatch::Categorical { logits, .. }) => repad(logits, batch, w),
-                    // log-std is state-independent: its gradient does not reach the obs.
-                    Some(DistBatch::Gaussian { mean, .. }) => repad(mean, batch, w),
-                    None => vec![0.0; batch * ACT_MAX],
-                };
-                let gv = g.value.clone().unwrap_or_else(|| vec![0.0; batch]);
-                let gd = self.dev.tensor_from_vec(gd, shape);
-                let gv = self.dev.tensor_from_vec(gv, (batch, Const::<1>));
-                let s = (head * gd).sum::<(), _>() + (value_t * gv).sum::<(), _>();
-                (out, s.backward())
+                let (_, _, gx) = ac.input_gradient(&self.dev, x, batch, &mut |head, value| {
+                    let o = PolicyOutput {
+                        dist: self.dist_of(unpad(head, batch, w), ac, batch),
+                        value: Some(value.to_vec()),
+                        q: None,
+                    };
+                    let g = loss_grad(&o);
+                    out = Some(o);
+                    let gd = match &g.dist {
+                        Some(DistBatch::Categorical { logits, .. }) => repad(logits, batch, w),
+                        // log-std is state-independent: its gradient does not reach the obs.
+                        Some(DistBatch::Gaussian { mean, .. }) => repad(mean, batch, w),
+                        None => vec![0.0; batch * ACT_MAX],
+                    };
+                    (gd, g.value.unwrap_or_else(|| vec![0.0; batch]))
+                });
+                gx
             }
             Net::Q(qn) => {
-                let q_t = qn.q.forward(x.leaky_trace());
-                let q = unpad(&q_t.as_vec(), batch, w);
-                let out = PolicyOutput {
-                    dist: DistBatch::Categorical {
-                        logits: q.clone(),
-                        n: w,
-                    },
-                    value: None,
-                    q: Some(q),
-                };
-                let g = loss_grad(&out);
-                let mut gq = vec![0.0f32; batch * w];
-                if let Some(DistBatch::Categorical { logits, .. }) = &g.dist {
-                    gq.iter_mut().zip(logits).for_each(|(a, b)| *a += b);
-                }
-                if let Some(gqv) = &g.q {
-                    gq.iter_mut().zip(gqv).for_each(|(a, b)| *a += b);
-                }
-                let gq = self.dev.tensor_from_vec(repad(&gq, batch, w), shape);
-                let s = (q_t * gq).sum::<(), _>();
-                (out, s.backward())
+                let (_, gx) = qn.input_gradient(&self.dev, x, batch, &mut |qrows| {
+                    let q = unpad(qrows, batch, w);
+                    let o = PolicyOutput {
+                        dist: DistBatch::Categorical {
+                            logits: q.clone(),
+                            n: w,
+                        },
+                        value: None,
+                        q: Some(q),
+                    };
+                    let g = loss_grad(&o);
+                    out = Some(o);
+                    let mut gq = vec![0.0f32; batch * w];
+                    if let Some(DistBatch::Categorical { logits, .. }) = &g.dist {
+                        gq.iter_mut().zip(logits).for_each(|(a, b)| *a += b);
+                    }
+                    if let Some(gqv) = &g.q {
+                        gq.iter_mut().zip(gqv).for_each(|(a, b)| *a += b);
+                    }
+                    repad(&gq, batch, w)
+                });
+                gx
             }
         };
-        let gx = grads.get(&x).as_vec();
+        let out = out.expect("the loss-gradient callback ran");
         let mut gobs = Vec::with_capacity(batch * self.obs_dim);
         for b in 0..batch {
-            let mut row = gx[b * OBS_MAX..b * OBS_MAX + self.obs_dim].to_vec();
+            let mut row = gx[b * width..b * width + self.obs_dim].to_vec();
             self.norm
                 .backward(&obs[b * self.obs_dim..(b + 1) * self.obs_dim], &mut row);
             gobs.extend(row);
@@ -285,7 +301,7 @@ mod tests {
         norm: &ObsNormalizer,
         obs: &[f64],
     ) -> Vec<f64> {
-        let mut x = vec![0.0f64; OBS_MAX];
+        let mut x = vec![0.0f64; crate::nn::OBS_MAX];
         for (j, &v) in obs.iter().enumerate() {
             let z = (v - norm.rms.mean[j]) / (norm.rms.var[j] + 1e-8).sqrt();
             x[j] = z.clamp(-f64::from(norm.clip), f64::from(norm.clip));
@@ -318,9 +334,9 @@ mod tests {
         norm.observe(&rows);
         norm.frozen = true;
         let net = if q {
-            Net::Q(QNet::new(&dev, &mut rng))
+            Net::Q(QFn::Mlp(crate::nn::QNet::new(&dev, &mut rng)))
         } else {
-            let mut ac = ActorCriticNet::new(&dev, &mut rng);
+            let mut ac = crate::nn::ActorCriticNet::new(&dev, &mut rng);
             // Larger head weights than the 0.01-gain init, so the test exercises real slopes.
             let w: Vec<f32> = ac
                 .actor
@@ -331,7 +347,7 @@ mod tests {
                 .map(|v| v * 100.0)
                 .collect();
             ac.actor.4.weight.copy_from(&w);
-            Net::ActorCritic(ac)
+            Net::ActorCritic(AcNet::Mlp(ac))
         };
         NetPolicy {
             name: "test".into(),
@@ -388,8 +404,11 @@ mod tests {
                 .unwrap();
             assert_eq!(out, p.forward(&obs, batch));
             let (head_layers, critic_layers) = match &p.net {
-                Net::ActorCritic(ac) => (mlp_layers(&ac.actor), Some(mlp_layers(&ac.critic))),
-                Net::Q(qn) => (mlp_layers(&qn.q), None),
+                Net::ActorCritic(AcNet::Mlp(ac)) => {
+                    (mlp_layers(&ac.actor), Some(mlp_layers(&ac.critic)))
+                }
+                Net::Q(QFn::Mlp(qn)) => (mlp_layers(&qn.q), None),
+                _ => unreachable!("vector policies"),
             };
             let loss = |o: &[f64], b: usize| -> f64 {
                 let h = mlp64(&head_layers, &p.norm, o);
@@ -419,6 +438,97 @@ mod tests {
                         assert_eq!(got, 0.0, "clipped element");
                     }
                 }
+            }
+        }
+    }
+
+    /// Pixel policies: the batched input gradient equals the per-frame ones, and agrees with a
+    /// directional finite difference of the forward (f32, so a loose tolerance; the conv op
+    /// itself is checked in f64 in `conv`).
+    #[test]
+    fn pixel_gradient_is_batched_and_matches_directional_differences() {
+        use crate::conv::{PixelActorCritic, PixelQNet, PIXEL_IN};
+        let dev = Dev::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let nets = [
+            Net::ActorCritic(AcNet::Pixel(PixelActorCritic::new(&dev, &mut rng))),
+            Net::Q(QFn::Pixel(PixelQNet::new(&dev, &mut rng))),
+        ];
+        for net in nets {
+            let p = NetPolicy {
+                name: "pixel".into(),
+                obs_dim: PIXEL_IN,
+                kind: ActKind::Categorical(6),
+                space: Space::Discrete(6),
+                norm: ObsNormalizer::new(PIXEL_IN, false),
+                net,
+                dev: dev.clone(),
+            };
+            assert_eq!(p.obs_scale(), None, "pixels are not normalised");
+            let batch = 3;
+            let obs: Vec<f32> = (0..batch * PIXEL_IN)
+                .map(|_| rng.gen_range(0.0..1.0))
+                .collect();
+            let cd: Vec<f32> = (0..batch * 6).map(|_| rng.gen_range(-1.0..1.0)).collect();
+            let cv: Vec<f32> = (0..batch).map(|_| rng.gen_range(-1.0..1.0)).collect();
+            let grad_of = |o: &[f32], rows: std::ops::Range<usize>| {
+                let b = rows.len();
+                let (cd, cv) = (cd[rows.start * 6..rows.end * 6].to_vec(), cv[rows].to_vec());
+                p.gradient(o, b, &mut |out: &PolicyOutput| OutputGrad {
+                    dist: Some(DistBatch::Categorical {
+                        logits: cd.clone(),
+                        n: 6,
+                    }),
+                    value: out.value.as_ref().map(|_| cv.clone()),
+                    q: None,
+                })
+                .unwrap()
+            };
+            let loss = |o: &[f32], rows: std::ops::Range<usize>| -> f64 {
+                let out = p.forward(o, rows.len());
+                let DistBatch::Categorical { logits, .. } = &out.dist else {
+                    unreachable!()
+                };
+                let mut l: f64 = logits
+                    .iter()
+                    .zip(&cd[rows.start * 6..rows.end * 6])
+                    .map(|(a, b)| f64::from(a * b))
+                    .sum();
+                if let Some(v) = &out.value {
+                    l += v
+                        .iter()
+                        .zip(&cv[rows])
+                        .map(|(a, b)| f64::from(a * b))
+                        .sum::<f64>();
+                }
+                l
+            };
+            let (out, g) = grad_of(&obs, 0..batch);
+            assert_eq!(out, p.forward(&obs, batch));
+            assert!(g.iter().any(|&v| v != 0.0));
+            for b in 0..batch {
+                let row = &obs[b * PIXEL_IN..(b + 1) * PIXEL_IN];
+                let (_, gb) = grad_of(row, b..b + 1);
+                for (x, y) in gb.iter().zip(&g[b * PIXEL_IN..(b + 1) * PIXEL_IN]) {
+                    assert!((x - y).abs() <= 1e-5 * y.abs().max(1e-2), "{x} vs {y}");
+                }
+                // Directional derivative along the gradient itself (largest signal).
+                let gr = &g[b * PIXEL_IN..(b + 1) * PIXEL_IN];
+                let norm = gr.iter().map(|v| f64::from(v * v)).sum::<f64>().sqrt();
+                let h = 1e-2 / norm;
+                let shifted = |sign: f64| -> Vec<f32> {
+                    row.iter()
+                        .zip(gr)
+                        .map(|(x, d)| (f64::from(*x) + sign * h * f64::from(*d)) as f32)
+                        .collect()
+                };
+                let fd =
+                    (loss(&shifted(1.0), b..b + 1) - loss(&shifted(-1.0), b..b + 1)) / (2.0 * h);
+                assert!(
+                    (fd - norm * norm).abs() <= 2e-2 * norm * norm,
+                    "row {b}: directional fd {fd} vs |g|² {}",
+                    norm * norm
+                );
             }
         }
     }

@@ -19,8 +19,9 @@ use dfdx::nn::modules::{Linear, Tanh};
 use dfdx::prelude::{
     BuildModule, Cpu, Gradients, LoadFromSafetensors, Module, ModuleVisitor, RecursiveWalker,
     SaveToSafetensors, Shape, Tensor, TensorCollection, TensorOptions, TensorVisitor,
-    ViewTensorMut, ViewTensorRef, ZeroGrads,
+    ViewTensorMut, ViewTensorRef,
 };
+use dfdx::shapes::HasShape;
 use dfdx::tensor::TensorFrom;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -180,7 +181,8 @@ impl QNet {
     }
 }
 
-/// Extension used by both networks: build an input tensor from padded rows.
+/// An input tensor from padded rows (tests; the trainers go through [`crate::nets`]).
+#[cfg(test)]
 pub(crate) fn obs_tensor(dev: &Dev, padded: Vec<f32>, batch: usize) -> ObsT {
     use dfdx::tensor::TensorFromVec;
     dev.tensor_from_vec(padded, (batch, dfdx::shapes::Const::<OBS_MAX>))
@@ -189,11 +191,6 @@ pub(crate) fn obs_tensor(dev: &Dev, padded: Vec<f32>, batch: usize) -> ObsT {
 /// Forward of an MLP without a tape: `batch × O` outputs, row-major.
 pub(crate) fn mlp_forward<const O: usize>(m: &Mlp<O>, x: ObsT) -> Vec<f32> {
     m.forward(x).as_vec()
-}
-
-/// Zero gradients for every parameter of `net` (the start of a backward pass).
-pub(crate) fn alloc_grads<N: TensorCollection<f32, Dev>>(net: &N) -> Gradients<f32, Dev> {
-    net.alloc_grads()
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -218,7 +215,8 @@ impl TensorVisitor<f32, Dev> for SquaredNorm<'_> {
         t: &Tensor<S, f32, Dev>,
     ) -> Result<Option<Tensor<S, f32, Dev>>, Self::Err> {
         if opts.do_gradient_update {
-            let g = self.grads.get(t).as_vec();
+            let mut g = vec![0.0f32; t.shape().num_elements()];
+            self.grads.get(t).copy_into(&mut g);
             self.total += g.iter().map(|&v| f64::from(v) * f64::from(v)).sum::<f64>();
         }
         Ok(None)
@@ -339,8 +337,11 @@ impl TensorVisitor<f32, Dev> for OptimStep<'_> {
         }
         let i = self.index;
         self.index += 1;
-        let g = self.grads.get(&*p).as_vec();
-        let mut w = p.as_vec();
+        // Parameters and their gradients are contiguous: physical copies are memcpys.
+        let mut g = vec![0.0f32; p.shape().num_elements()];
+        self.grads.get(&*p).copy_into(&mut g);
+        let mut w = vec![0.0f32; g.len()];
+        p.copy_into(&mut w);
         let opt = &mut *self.opt;
         if opt.m.len() <= i {
             opt.m.push(vec![0.0; w.len()]);
@@ -401,6 +402,74 @@ impl Optim {
         };
         N::iter_tensors(&mut RecursiveWalker { m: net, f: &mut v }).expect("cpu visit");
     }
+}
+
+/// Collects every parameter tensor's values, in visit order.
+struct CollectParams(Vec<Vec<f32>>);
+
+impl TensorVisitor<f32, Dev> for CollectParams {
+    type Viewer = ViewTensorRef;
+    type Err = dfdx::tensor::CpuError;
+    type E2 = f32;
+    type D2 = Dev;
+
+    fn visit<S: Shape>(
+        &mut self,
+        _opts: TensorOptions<S, f32, Dev>,
+        t: &Tensor<S, f32, Dev>,
+    ) -> Result<Option<Tensor<S, f32, Dev>>, Self::Err> {
+        self.0.push(t.as_vec());
+        Ok(None)
+    }
+}
+
+/// Moves every parameter toward the collected source values: `t ← τ·src + (1 − τ)·t`.
+struct Lerp {
+    src: Vec<Vec<f32>>,
+    tau: f32,
+    index: usize,
+}
+
+impl TensorVisitor<f32, Dev> for Lerp {
+    type Viewer = ViewTensorMut;
+    type Err = dfdx::tensor::CpuError;
+    type E2 = f32;
+    type D2 = Dev;
+
+    fn visit<S: Shape>(
+        &mut self,
+        _opts: TensorOptions<S, f32, Dev>,
+        t: &mut Tensor<S, f32, Dev>,
+    ) -> Result<Option<Tensor<S, f32, Dev>>, Self::Err> {
+        let src = &self.src[self.index];
+        self.index += 1;
+        let tau = self.tau;
+        let v: Vec<f32> = t
+            .as_vec()
+            .iter()
+            .zip(src)
+            .map(|(a, b)| tau * b + (1.0 - tau) * a)
+            .collect();
+        t.copy_from(&v);
+        Ok(None)
+    }
+}
+
+/// Polyak averaging of a target network: `target ← τ·src + (1 − τ)·target` for every
+/// parameter (`τ = 1` copies).
+pub(crate) fn soft_update<N: TensorCollection<f32, Dev>>(target: &mut N, src: &N, tau: f32) {
+    let mut c = CollectParams(Vec::new());
+    N::iter_tensors(&mut RecursiveWalker { m: src, f: &mut c }).expect("cpu visit");
+    let mut l = Lerp {
+        src: c.0,
+        tau,
+        index: 0,
+    };
+    N::iter_tensors(&mut RecursiveWalker {
+        m: target,
+        f: &mut l,
+    })
+    .expect("cpu visit");
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -14,8 +14,9 @@
 //!   stay the env's own.
 
 use crate::checkpoint::{self, CheckpointMeta, NetworkMeta, SpaceMeta};
-use crate::net_policy::{pad_rows, unpad, ActKind, Net, NetPolicy};
-use crate::nn::{self, ActorCriticNet, Dev, Optim, OptimKind, ACT_MAX, OBS_MAX};
+use crate::net_policy::{pad_rows_to, unpad, ActKind, Net, NetPolicy};
+use crate::nets::{AcNet, Arch};
+use crate::nn::{Dev, Optim, OptimKind, ACT_MAX};
 use crate::normalize::{ObsNormalizer, RewardScaler};
 use crate::rollout::{EnvPool, EnvPoolState};
 use crate::trainer::{stream_rng, Algo, EvalStats, IterLog, RngState, Trainer};
@@ -114,11 +115,39 @@ impl PpoConfig {
         }
     }
 
+    /// The pixel preset, CleanRL `ppo_atari.py`: 8 envs × 128 steps, 4 epochs × 4 minibatches,
+    /// lr 2.5e-4 annealed, clip 0.1, entropy 0.01, no normalisation (frames are in `[0, 1]`).
+    /// CleanRL runs it for 10M steps; our games take ≤ 3M, and the per-update shape is kept
+    /// (the anneal follows the run's own length), so nothing else needs scaling.
+    pub fn pixels() -> Self {
+        Self {
+            learning_rate: 2.5e-4,
+            num_envs: 8,
+            num_steps: 128,
+            num_minibatches: 4,
+            update_epochs: 4,
+            clip_coef: 0.1,
+            ent_coef: 0.01,
+            norm_obs: false,
+            norm_reward: false,
+            ..Self::default()
+        }
+    }
+
     /// The preset for an action space: [`PpoConfig::discrete`] or [`PpoConfig::default`].
     pub fn for_space(space: &Space) -> Self {
         match space {
             Space::Discrete(_) => Self::discrete(),
             Space::Box(_) => Self::default(),
+        }
+    }
+
+    /// The preset for a network architecture and action space: [`PpoConfig::pixels`] for
+    /// pixels, else [`PpoConfig::for_space`].
+    pub fn for_env(arch: Arch, space: &Space) -> Self {
+        match arch {
+            Arch::Pixel => Self::pixels(),
+            Arch::Mlp => Self::for_space(space),
         }
     }
 
@@ -202,18 +231,18 @@ pub fn gae(
 }
 
 type Tp = OwnedTape<f32, Dev>;
-type Head = Tensor<(usize, Const<ACT_MAX>), f32, Dev, Tp>;
-type Col = Tensor<(usize,), f32, Dev, Tp>;
+use crate::nets::{Col, Head};
 
 /// Log-probabilities of `actions` and entropies under the heads `head` (a taped batch).
 ///
 /// `actions` holds `ACT_MAX`-wide rows: one-hot for categorical, the sampled vector for
-/// Gaussian. Surplus outputs are masked out.
+/// Gaussian. Surplus outputs are masked out. `log_std` is needed (and used) only by Gaussian
+/// policies.
 pub(crate) fn logp_entropy(
     dev: &Dev,
     kind: ActKind,
     head: Head,
-    log_std: &Tensor<Rank1<ACT_MAX>, f32, Dev>,
+    log_std: Option<&Tensor<Rank1<ACT_MAX>, f32, Dev>>,
     actions: Vec<f32>,
     batch: usize,
 ) -> (Col, Col) {
@@ -233,6 +262,7 @@ pub(crate) fn logp_entropy(
             (logp, ent)
         }
         ActKind::Gaussian(dim) => {
+            let log_std = log_std.expect("Gaussian policies have a log-std");
             let half_ln_2pi = 0.5 * (2.0 * std::f32::consts::PI).ln();
             let mut mask = vec![0.0f32; batch * ACT_MAX];
             for b in 0..batch {
@@ -341,7 +371,7 @@ pub struct Ppo {
     iteration: u64,
     global_step: u64,
     dev: Dev,
-    net: ActorCriticNet,
+    net: AcNet,
     optim: Optim,
     obs_norm: ObsNormalizer,
     reward_scaler: RewardScaler,
@@ -357,7 +387,8 @@ impl Ppo {
     /// A fresh run of `total_steps` env steps on env `env_id`.
     ///
     /// # Errors
-    /// A bad config, an unknown env, or an observation wider than [`OBS_MAX`].
+    /// A bad config, an unknown env, or observations no network takes (see
+    /// [`Arch::for_obs`]).
     pub fn new(
         env_id: &str,
         cfg: PpoConfig,
@@ -383,9 +414,17 @@ impl Ppo {
         let pool = EnvPool::new(env_id, cfg.num_envs, seed)?;
         let space = pool.action_space().clone();
         let obs_dim = pool.obs_dim();
-        check_dims(algo, env_id, obs_dim, &space)?;
+        let arch = check_dims(algo, env_id, &pool.obs_shape(), &space)?;
+        if cfg.norm_obs && !arch.normalises() {
+            return Err(AgentError::Config {
+                field: "norm_obs",
+                reason: "must be false for pixel observations (already in [0, 1]; attacks \
+                         measure ε in pixel units)"
+                    .into(),
+            });
+        }
         let dev = Dev::default();
-        let net = ActorCriticNet::new(&dev, &mut stream_rng(seed, "init"));
+        let net = AcNet::new(arch, &dev, &mut stream_rng(seed, "init"));
         let mut obs_norm = ObsNormalizer::new(obs_dim, cfg.norm_obs);
         obs_norm.observe(&pool.obs);
         Ok(Self {
@@ -458,39 +497,46 @@ impl Ppo {
 
     fn padded_obs(&self) -> Vec<f32> {
         let flat: Vec<f32> = self.pool.obs.concat();
-        pad_rows(&self.obs_norm, &flat, self.obs_dim, self.pool.len())
+        self.prepare(&flat, self.pool.len())
+    }
+
+    /// Normalises and pads raw rows for the network.
+    fn prepare(&self, raw: &[f32], batch: usize) -> Vec<f32> {
+        let width = self.net.arch().input_width();
+        pad_rows_to(&self.obs_norm, raw, self.obs_dim, batch, width)
     }
 
     fn values_of(&self, padded: Vec<f32>, batch: usize) -> Vec<f64> {
-        let x = nn::obs_tensor(&self.dev, padded, batch);
-        nn::mlp_forward(&self.net.critic, x)
+        self.net
+            .values(&self.dev, padded, batch)
             .into_iter()
             .map(f64::from)
             .collect()
     }
 }
 
-/// Rejects envs the vector networks cannot take.
+/// The network architecture for an env's observations, or why none fits.
 pub(crate) fn check_dims(
     algo: Algo,
     env: &str,
-    obs_dim: usize,
+    obs_shape: &[usize],
     space: &Space,
-) -> Result<(), AgentError> {
+) -> Result<Arch, AgentError> {
     let unsupported = |reason: String| AgentError::Unsupported {
         algo: algo.to_string(),
         env: env.to_string(),
         reason,
     };
-    if obs_dim > OBS_MAX {
-        return Err(unsupported(format!(
-            "observations have {obs_dim} floats; the MLP takes at most {OBS_MAX} (no pixel encoder yet)"
-        )));
-    }
+    let arch = Arch::for_obs(obs_shape).map_err(unsupported)?;
     if ActKind::of(space).width() > ACT_MAX {
         return Err(unsupported(format!("more than {ACT_MAX} action outputs")));
     }
-    Ok(())
+    if arch == Arch::Pixel && matches!(space, Space::Box(_)) {
+        return Err(unsupported(
+            "the pixel network has a categorical head only (continuous actions on pixels)".into(),
+        ));
+    }
+    Ok(arch)
 }
 
 /// Reads `train_state.json`.
@@ -540,18 +586,18 @@ impl Trainer for Ppo {
         }
 
         // ---- Rollout (no tape) --------------------------------------------------------------
-        let mut obs_buf = Vec::with_capacity(batch * OBS_MAX);
+        let in_w = self.net.arch().input_width();
+        let mut obs_buf = Vec::with_capacity(batch * in_w);
         let mut act_buf = Vec::with_capacity(batch * ACT_MAX);
         let mut logp_buf = Vec::with_capacity(batch);
         let mut val_buf = Vec::with_capacity(batch);
         let mut rew_buf = Vec::with_capacity(batch);
         let mut end_buf = Vec::with_capacity(batch);
-        let log_std = self.net.log_std.as_vec();
+        let log_std = self.net.log_std().map(|t| t.as_vec()).unwrap_or_default();
         for _ in 0..n_steps {
             let padded = self.padded_obs();
-            let x = nn::obs_tensor(&self.dev, padded.clone(), n_env);
-            let heads = unpad(&nn::mlp_forward(&self.net.actor, x.clone()), n_env, w);
-            let values = nn::mlp_forward(&self.net.critic, x);
+            let (heads, values) = self.net.forward(&self.dev, padded.clone(), n_env);
+            let heads = unpad(&heads, n_env, w);
             let (acts, stored, logps) = sample_actions(
                 self.kind,
                 &heads,
@@ -570,7 +616,7 @@ impl Trainer for Ppo {
             for (i, s) in steps.iter().enumerate() {
                 if s.truncated && !s.terminated {
                     let fo = s.final_obs.as_ref().expect("ended step has final_obs");
-                    let p = pad_rows(&self.obs_norm, fo, self.obs_dim, 1);
+                    let p = self.prepare(fo, 1);
                     rewards[i] += cfg.gamma * self.values_of(p, 1)[0];
                 }
                 if let Some(ep) = s.episode {
@@ -608,10 +654,10 @@ impl Trainer for Ppo {
         'epochs: for _ in 0..cfg.update_epochs {
             idx.shuffle(&mut self.shuffle_rng);
             for chunk in idx.chunks(mb) {
-                let mut xo = Vec::with_capacity(mb * OBS_MAX);
+                let mut xo = Vec::with_capacity(mb * in_w);
                 let mut xa = Vec::with_capacity(mb * ACT_MAX);
                 for &i in chunk {
-                    xo.extend_from_slice(&obs_buf[i * OBS_MAX..(i + 1) * OBS_MAX]);
+                    xo.extend_from_slice(&obs_buf[i * in_w..(i + 1) * in_w]);
                     xa.extend_from_slice(&act_buf[i * ACT_MAX..(i + 1) * ACT_MAX]);
                 }
                 let old_lp: Vec<f32> = chunk.iter().map(|&i| logp_buf[i] as f32).collect();
@@ -632,11 +678,10 @@ impl Trainer for Ppo {
                     .tensor_from_vec(chunk.iter().map(|&i| ret[i] as f32).collect(), (n,));
                 let oldv: Vec<f32> = chunk.iter().map(|&i| val_buf[i] as f32).collect();
 
-                let x = nn::obs_tensor(&self.dev, xo, n);
-                let grads = nn::alloc_grads(&self.net);
-                let head = self.net.actor.forward(x.clone().traced(grads));
+                let grads = self.net.alloc_grads();
+                let (head, v) = self.net.forward_traced(&self.dev, xo, n, grads);
                 let (logp, ent) =
-                    logp_entropy(&self.dev, self.kind, head, &self.net.log_std, xa, n);
+                    logp_entropy(&self.dev, self.kind, head, self.net.log_std(), xa, n);
                 let new_lp = logp.as_vec();
                 let logratio = logp - self.dev.tensor_from_vec(old_lp.clone(), (n,));
                 let ratio = logratio.exp();
@@ -660,11 +705,6 @@ impl Trainer for Ppo {
                 let pg_loss = pg1.maximum(pg2).mean::<(), _>();
                 let entropy = ent.mean::<(), _>();
 
-                let v = self
-                    .net
-                    .critic
-                    .forward(x.retaped::<Tp>())
-                    .reshape_like(&(n,));
                 let v_loss = if cfg.clip_vloss {
                     let oldv_t = self.dev.tensor_from_vec(oldv, (n,));
                     let unclipped = (v.retaped::<Tp>() - ret_t.clone()).square();
@@ -678,8 +718,9 @@ impl Trainer for Ppo {
                 ent_l = f64::from(entropy.array());
                 let loss = pg_loss - entropy * cfg.ent_coef as f32 + v_loss * cfg.vf_coef as f32;
                 let mut g = loss.backward();
-                gnorm = nn::clip_grad_norm(&self.net, &mut g, cfg.max_grad_norm);
-                self.optim.step(&mut self.net, &g);
+                gnorm = self
+                    .net
+                    .clip_and_step(&mut self.optim, &mut g, cfg.max_grad_norm);
             }
             if let Some(t) = cfg.target_kl {
                 if approx_kl > t {
@@ -739,7 +780,7 @@ impl Trainer for Ppo {
             env: self.env_id.clone(),
             obs_dim: self.obs_dim,
             action_space: SpaceMeta::of(&self.space),
-            network: NetworkMeta::mlp(self.algo),
+            network: NetworkMeta::of(self.algo, self.net.arch()),
             obs_norm: self.obs_norm.clone(),
             seed: self.seed,
             steps: self.global_step,

@@ -100,6 +100,11 @@ impl EnvPool {
         self.envs[0].observation_space().len()
     }
 
+    /// The observation shape (`[n]` for vectors, `[c, h, w]` for frames).
+    pub fn obs_shape(&self) -> Vec<usize> {
+        self.envs[0].observation_space().shape.clone()
+    }
+
     /// Steps every slot, auto-resetting those that end; updates [`EnvPool::obs`].
     pub fn step(&mut self, actions: &[Action]) -> Result<Vec<VecStep>, AgentError> {
         let mut out = Vec::with_capacity(actions.len());

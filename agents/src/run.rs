@@ -9,6 +9,7 @@
 //! the one the uninterrupted run reaches (only `charts/SPS`, a wall-clock rate, differs).
 
 use crate::checkpoint;
+use crate::nets::Arch;
 use crate::ppo::{Ppo, PpoConfig};
 use crate::trainer::{evaluate_policy, Algo, EvalStats, Trainer};
 use crate::{AgentError, CheckpointError};
@@ -75,7 +76,10 @@ pub struct TrainSummary {
     pub wall_secs: f64,
 }
 
-/// A fresh trainer for `algo` with its preset config for the env's action space.
+/// A fresh trainer for `algo` with its preset config for the env: the network follows the
+/// observation shape ([`Arch::for_obs`]: pixels get the conv torso and the pixel presets
+/// [`PpoConfig::pixels`], [`crate::a2c::A2cConfig::pixels`], [`crate::dqn::DqnConfig::pixels`]),
+/// vectors the MLP and the presets for their action space.
 ///
 /// # Errors
 /// An unknown env, or an algorithm that cannot handle it.
@@ -86,21 +90,32 @@ pub fn make_trainer(
     seed: u64,
     flip_reward: bool,
 ) -> Result<Box<dyn Trainer>, AgentError> {
-    let space = feint_envs::make(env)?.action_space().clone();
+    let e = feint_envs::make(env)?;
+    let space = e.action_space().clone();
+    let arch =
+        Arch::for_obs(&e.observation_space().shape).map_err(|reason| AgentError::Unsupported {
+            algo: algo.to_string(),
+            env: env.into(),
+            reason,
+        })?;
     match algo {
         Algo::Ppo => Ok(Box::new(Ppo::new(
             env,
-            PpoConfig::for_space(&space),
+            PpoConfig::for_env(arch, &space),
             seed,
             steps,
             flip_reward,
         )?)),
         Algo::A2c => {
-            let continuous = matches!(space, feint_envs::Space::Box(_));
-            let cfg = crate::a2c::A2cConfig {
-                norm_obs: continuous,
-                norm_reward: continuous,
-                ..Default::default()
+            let cfg = if arch == Arch::Pixel {
+                crate::a2c::A2cConfig::pixels()
+            } else {
+                let continuous = matches!(space, feint_envs::Space::Box(_));
+                crate::a2c::A2cConfig {
+                    norm_obs: continuous,
+                    norm_reward: continuous,
+                    ..Default::default()
+                }
             };
             Ok(Box::new(crate::a2c::a2c(
                 env,
@@ -110,20 +125,13 @@ pub fn make_trainer(
                 flip_reward,
             )?))
         }
-        Algo::Dqn => {
-            let cfg = if env == "cartpole" {
-                crate::dqn::DqnConfig::cartpole()
-            } else {
-                crate::dqn::DqnConfig::default()
-            };
-            Ok(Box::new(crate::dqn::Dqn::new(
-                env,
-                cfg,
-                seed,
-                steps,
-                flip_reward,
-            )?))
-        }
+        Algo::Dqn => Ok(Box::new(crate::dqn::Dqn::new(
+            env,
+            crate::dqn::DqnConfig::for_env(env, arch),
+            seed,
+            steps,
+            flip_reward,
+        )?)),
     }
 }
 
