@@ -109,6 +109,36 @@ pub fn evaluate(
     )
 }
 
+/// [`evaluate_vectorized`] on `batch` fresh copies of env `env_id` (at most one per episode,
+/// at least one), without a step observer: what tables, the CLI and the bench run.
+///
+/// # Errors
+/// An unknown env id, or as [`evaluate_vectorized`].
+pub fn evaluate_env(
+    env_id: &str,
+    batch: usize,
+    victim: &dyn Policy,
+    adversary: &mut dyn Adversary,
+    episodes: usize,
+    seed: u64,
+) -> Result<EpisodeStats, AttackError> {
+    let mut envs = (0..batch.clamp(1, episodes.max(1)))
+        .map(|_| feint_envs::make(env_id))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut slots: Vec<&mut dyn Env> = envs
+        .iter_mut()
+        .map(|e| e.as_mut() as &mut dyn Env)
+        .collect();
+    evaluate_vectorized(
+        &mut slots,
+        victim,
+        adversary,
+        episodes,
+        seed,
+        &mut |_, _| {},
+    )
+}
+
 /// One episode in progress in a slot.
 struct Running {
     episode: usize,

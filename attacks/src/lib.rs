@@ -22,7 +22,9 @@ mod threat_model;
 
 pub use adversary::{Adversary, AttackRng, NoAttack, Perturbation};
 pub use error::AttackError;
-pub use evaluate::{evaluate, evaluate_observed, evaluate_vectorized, EpisodeStats, StepRecord};
+pub use evaluate::{
+    evaluate, evaluate_env, evaluate_observed, evaluate_vectorized, EpisodeStats, StepRecord,
+};
 pub use gradient_attack::{AttackKind, GradientAttack, SA_PPO_SGLD_NOISE};
 pub use objective::Objective;
 pub use optimizer::{optimize, optimize_batch, Optimized, Optimizer, Search};

@@ -11,7 +11,7 @@
 use crate::cache::sha256_hex;
 use crate::runner::Cell;
 use feint_agents::{checkpoint, Algo, Policy};
-use feint_attacks::{build, evaluate_vectorized, Adversary, AttackSpec, NoAttack};
+use feint_attacks::{build, evaluate_env, Adversary, AttackSpec, NoAttack};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -140,21 +140,14 @@ impl Cell for EvalCell {
         let mut adversary = self.adversary(victim.as_ref())?;
         let train_secs = t_train.elapsed().as_secs_f64();
         let batch = self.batch.clamp(1, self.episodes.max(1));
-        let mut envs = (0..batch)
-            .map(|_| feint_envs::make(&self.env).map_err(|e| e.to_string()))
-            .collect::<Result<Vec<_>, _>>()?;
-        let mut slots: Vec<&mut dyn feint_envs::Env> = envs
-            .iter_mut()
-            .map(|e| e.as_mut() as &mut dyn feint_envs::Env)
-            .collect();
         let t = Instant::now();
-        let s = evaluate_vectorized(
-            &mut slots,
+        let s = evaluate_env(
+            &self.env,
+            batch,
             victim.as_ref(),
             adversary.as_mut(),
             self.episodes,
             self.seed,
-            &mut |_, _| {},
         )
         .map_err(|e| e.to_string())?;
         Ok(EvalResult {

@@ -140,31 +140,25 @@ fn attack(a: AttackArgs) -> anyhow::Result<()> {
         }
         None => None,
     };
-    let mut envs = (0..a.batch.min(a.episodes.max(1)))
-        .map(|_| feint_envs::make(&a.env))
-        .collect::<Result<Vec<_>, _>>()?;
+    let probe = feint_envs::make(&a.env)?;
     let spec = AttackSpec {
         optimizer: a.optimizer,
         steps: a.steps,
         norm: a.norm,
-        clamp: obs_clamp(envs[0].observation_space()),
+        clamp: obs_clamp(probe.observation_space()),
         beta: a.beta,
         inner: a.inner,
         sgld_noise: a.sgld_noise,
         ..AttackSpec::new(a.attack, a.eps)
     };
     let mut adversary = feint_attacks::build(&spec, victim.as_ref(), deceptive)?;
-    let mut slots: Vec<&mut dyn feint_envs::Env> = envs
-        .iter_mut()
-        .map(|e| e.as_mut() as &mut dyn feint_envs::Env)
-        .collect();
-    let stats = feint_attacks::evaluate_vectorized(
-        &mut slots,
+    let stats = feint_attacks::evaluate_env(
+        &a.env,
+        a.batch,
         victim.as_ref(),
         adversary.as_mut(),
         a.episodes,
         a.seed,
-        &mut |_, _| {},
     )
     .with_context(|| format!("attacking {} with {}", a.victim.display(), spec.label()))?;
     println!(
@@ -173,7 +167,7 @@ fn attack(a: AttackArgs) -> anyhow::Result<()> {
         a.env,
         a.eps,
         a.norm.name(),
-        slots.len(),
+        a.batch.clamp(1, a.episodes.max(1)),
         stats.steps(),
         stats.attack_rate()
     );

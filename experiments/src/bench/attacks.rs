@@ -6,7 +6,7 @@
 //! victim (Gaussian victims for the discrete-only attacks, the learned attacks until their
 //! module is wired, pong until pixel networks exist). `us_per_step` is wall time inside the
 //! adversary per attacked step, measured in the real evaluation loop
-//! ([`feint_attacks::evaluate_vectorized`]) with `batch` parallel episodes attacked as one
+//! ([`feint_attacks::evaluate_env`]) with `batch` parallel episodes attacked as one
 //! batch; each case runs at batch 1 and at [`BATCH`].
 //!
 //! Victims are freshly initialised PPO-architecture networks of the env's shape (attack cost
@@ -17,7 +17,7 @@
 use feint_agents::run::make_trainer;
 use feint_agents::{Algo, Policy};
 use feint_attacks::{
-    build, evaluate_vectorized, AttackName, AttackSpec, Norm, OptimizerName, ATTACK_NAMES,
+    build, evaluate_env, AttackName, AttackSpec, Norm, OptimizerName, ATTACK_NAMES,
 };
 
 /// The parallel episodes attacked as one batch (besides batch 1).
@@ -107,25 +107,10 @@ fn run_case(
         _ => None,
     };
     let mut adversary = build(spec, victim, deceptive).map_err(reason)?;
-    let mut envs = (0..batch)
-        .map(|_| feint_envs::make(env))
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(reason)?;
-    let mut slots: Vec<&mut dyn feint_envs::Env> = envs
-        .iter_mut()
-        .map(|e| e.as_mut() as &mut dyn feint_envs::Env)
-        .collect();
     // Enough episodes for a few hundred batched calls at either batch size.
     let episodes = (2 * batch).max(8);
-    let stats = evaluate_vectorized(
-        &mut slots,
-        victim,
-        adversary.as_mut(),
-        episodes,
-        0,
-        &mut |_, _| {},
-    )
-    .map_err(reason)?;
+    let stats =
+        evaluate_env(env, batch, victim, adversary.as_mut(), episodes, 0).map_err(reason)?;
     let attacked = stats.attacked_steps.max(1) as f64;
     Ok((stats.attack_seconds * 1e6 / attacked, stats.attack_rate()))
 }
