@@ -4,4 +4,5 @@ mod agents;
 mod arcade;
 mod attacks;
 mod envs;
+mod learned_attacks;
 mod locomotion;

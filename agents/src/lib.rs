@@ -8,9 +8,11 @@
 #![warn(missing_docs)]
 
 pub mod a2c;
+mod attack_support;
 pub mod checkpoint;
 pub mod dqn;
 mod error;
+pub mod imitation;
 pub mod linear;
 mod net_policy;
 pub mod nn;
@@ -19,11 +21,14 @@ mod policy;
 pub mod ppo;
 mod rollout;
 pub mod run;
+pub mod sarsa;
 pub mod tabular;
 mod trainer;
 
+pub use attack_support::{collect_victim_rollouts, train_ppo_on, VictimRollouts};
 pub use error::{AgentError, CheckpointError};
 pub use net_policy::NetPolicy;
 pub use normalize::{ObsNormalizer, RewardScaler, RunningMeanStd};
 pub use policy::{DistBatch, Heads, OutputGrad, Policy, PolicyError, PolicyOutput};
+pub use rollout::EnvFactory;
 pub use trainer::{evaluate_policy, Algo, EvalStats, IterLog, Trainer};

@@ -381,6 +381,50 @@ impl Ppo {
     ) -> Result<Self, AgentError> {
         cfg.validate()?;
         let pool = EnvPool::new(env_id, cfg.num_envs, seed)?;
+        Self::with_pool(
+            algo,
+            optim,
+            env_id,
+            pool,
+            cfg,
+            seed,
+            total_steps,
+            flip_reward,
+        )
+    }
+
+    /// A fresh PPO run of `total_steps` on envs built by `factory` (an MDP with no registry
+    /// id, such as the learned adversary's), named `name` in logs and checkpoints.
+    ///
+    /// Checkpoints of such a run save as usual, but [`Ppo::resume`] rebuilds envs from the
+    /// registry, so it cannot resume them (it fails with an unknown-env error naming `name`).
+    ///
+    /// # Errors
+    /// A bad config or an observation wider than [`OBS_MAX`].
+    pub fn from_factory(
+        name: &str,
+        factory: &crate::rollout::EnvFactory,
+        cfg: PpoConfig,
+        seed: u64,
+        total_steps: u64,
+    ) -> Result<Self, AgentError> {
+        cfg.validate()?;
+        let pool = EnvPool::from_factory(factory, cfg.num_envs, seed);
+        let adam = OptimKind::Adam { eps: cfg.adam_eps };
+        Self::with_pool(Algo::Ppo, adam, name, pool, cfg, seed, total_steps, false)
+    }
+
+    #[allow(clippy::too_many_arguments)] // the run's identity, one field each
+    fn with_pool(
+        algo: Algo,
+        optim: OptimKind,
+        env_id: &str,
+        pool: EnvPool,
+        cfg: PpoConfig,
+        seed: u64,
+        total_steps: u64,
+        flip_reward: bool,
+    ) -> Result<Self, AgentError> {
         let space = pool.action_space().clone();
         let obs_dim = pool.obs_dim();
         check_dims(algo, env_id, obs_dim, &space)?;

@@ -42,6 +42,9 @@ pub(crate) struct EnvPoolState {
     history: Vec<Vec<SavedAction>>,
 }
 
+/// Builds one env; what [`EnvPool::from_factory`] and `Ppo::from_factory` take.
+pub type EnvFactory = dyn Fn() -> Box<dyn Env> + Send + Sync;
+
 /// `n` envs stepped together.
 pub(crate) struct EnvPool {
     envs: Vec<Box<dyn Env>>,
@@ -74,6 +77,25 @@ impl EnvPool {
             pool.obs[i] = pool.reset_slot(i);
         }
         Ok(pool)
+    }
+
+    /// `n` envs built by `factory` (e.g. an env wrapping a victim, which has no registry id),
+    /// reset with the same seed streams as [`EnvPool::new`].
+    pub fn from_factory(factory: &EnvFactory, n: usize, seed: u64) -> Self {
+        let root = SeedStream::new(seed, "train-env");
+        let mut pool = Self {
+            seeds: (0..n).map(|i| root.child(&i.to_string())).collect(),
+            envs: (0..n).map(|_| factory()).collect(),
+            episode: vec![0; n],
+            history: vec![Vec::new(); n],
+            ret: vec![0.0; n],
+            len: vec![0; n],
+            obs: vec![Vec::new(); n],
+        };
+        for i in 0..n {
+            pool.obs[i] = pool.reset_slot(i);
+        }
+        pool
     }
 
     fn reset_slot(&mut self, i: usize) -> Vec<f32> {
