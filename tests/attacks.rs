@@ -440,7 +440,30 @@ fn bad_specs_and_victims_are_clear_errors() {
         "{err}"
     );
     assert!(msg(&AttackSpec::new(AttackName::Optimal, 0.1), &victim)
-        .contains("`optimal` is built by the learned-attacks module"));
+        .contains("attack `optimal` first trains on victim rollouts"));
+    // The learned attacks built with their training context: a bad env, a misplaced field.
+    let shared: std::sync::Arc<dyn Policy> = std::sync::Arc::new(linear("lin", 1, 4, 3, false));
+    let trained = |s: &AttackSpec, env: &str| {
+        let t = feint::attacks::Training {
+            env_id: env,
+            seed: 0,
+            progress: false,
+        };
+        feint::attacks::build_trained(s, &shared, None, t)
+            .err()
+            .unwrap()
+            .to_string()
+    };
+    let e = trained(&AttackSpec::new(AttackName::Snooping, 0.1), "no-such-env");
+    assert!(e.contains("snooping") && e.contains("no-such-env"), "{e}");
+    let misplaced = AttackSpec {
+        train_steps: Some(100),
+        ..AttackSpec::new(AttackName::RobustSarsa, 0.1)
+    };
+    assert_eq!(
+        trained(&misplaced, "cartpole"),
+        "attack `robust-sarsa`: field `train_steps`: only optimal takes train_steps"
+    );
 }
 
 /// strategically-timed shows the clean observation below β and reports its attack rate.

@@ -60,10 +60,10 @@ pub enum AttackError {
     },
     /// A learned attack, which trains on victim rollouts before it can attack.
     #[error(
-        "attack `{attack}` is built by the learned-attacks module (it first trains on victim \
-         rollouts); `feint_attacks::build` cannot construct it from a spec yet"
+        "attack `{attack}` first trains on victim rollouts, so it needs the env and a seed: \
+         build it with `feint_attacks::build_trained`"
     )]
-    NeedsLearnedModule {
+    NeedsTraining {
         /// The attack's name.
         attack: String,
     },

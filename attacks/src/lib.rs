@@ -14,8 +14,11 @@ mod evaluate;
 pub mod function_space;
 mod gradient_attack;
 mod objective;
+mod optimal;
 mod optimizer;
 mod random;
+mod robust_sarsa;
+mod snooping;
 mod spec;
 mod strategically_timed;
 mod threat_model;
@@ -27,10 +30,13 @@ pub use evaluate::{
 };
 pub use gradient_attack::{AttackKind, GradientAttack, SA_PPO_SGLD_NOISE};
 pub use objective::Objective;
+pub use optimal::{squash, AdversaryEnv, OptimalAttack, OptimalConfig, PRE_SQUASH_BOUND};
 pub use optimizer::{optimize, optimize_batch, Optimized, Optimizer, Search};
 pub use random::Random;
+pub use robust_sarsa::{RobustSarsa, RobustSarsaConfig};
+pub use snooping::{Snooping, SnoopingConfig};
 pub use spec::{
-    build, learned_attacks_available, AttackName, AttackSpec, OptimizerName, ATTACK_NAMES,
+    build, build_trained, AttackName, AttackSpec, OptimizerName, Training, ATTACK_NAMES,
 };
 pub use strategically_timed::{preference_gap, StrategicallyTimed};
 pub use threat_model::{Norm, ThreatModel};

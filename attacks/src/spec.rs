@@ -1,6 +1,8 @@
 //! Attacks as data: an [`AttackSpec`] (from a RON config or the CLI) names the attack, its
 //! optimiser, budget and per-attack parameters; [`build`] turns it, a victim and (for
-//! `two-stage`) a deceptive policy into a `Box<dyn Adversary>`.
+//! `two-stage`) a deceptive policy into a `Box<dyn Adversary>`. The learned attacks
+//! (`robust-sarsa`, `snooping`, `optimal`) first train on victim rollouts, so they also need
+//! the env and a seed: [`build_trained`] builds every attack.
 //!
 //! A RON example (fields left out take their defaults):
 //! ```ron
@@ -11,11 +13,15 @@
 //! (the threat model takes its scale from [`Policy::obs_scale`]).
 
 use crate::{
-    Adversary, AttackError, AttackKind, GradientAttack, Norm, Optimizer, Random,
+    Adversary, AttackError, AttackKind, GradientAttack, Norm, OptimalAttack, OptimalConfig,
+    Optimizer, Random, RobustSarsa, RobustSarsaConfig, Snooping, SnoopingConfig,
     StrategicallyTimed, ThreatModel, SA_PPO_SGLD_NOISE,
 };
+use feint_agents::imitation::ImitationConfig;
+use feint_agents::sarsa::SarsaConfig;
 use feint_agents::Policy;
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
 
 /// Every attack's config/CLI/bench name.
 pub const ATTACK_NAMES: &[&str] = &[
@@ -76,8 +82,8 @@ impl AttackName {
             .expect("ALL lists every variant")]
     }
 
-    /// Whether the attack trains on victim rollouts before attacking (built by the
-    /// learned-attacks module, not by [`build`]).
+    /// Whether the attack trains on victim rollouts before attacking (built by
+    /// [`build_trained`], not by [`build`]).
     pub fn is_learned(self) -> bool {
         matches!(
             self,
@@ -176,6 +182,16 @@ pub struct AttackSpec {
     /// [`SA_PPO_SGLD_NOISE`]; 0 = plain PGD). See [`crate::Search::sgld_noise`].
     #[serde(default)]
     pub sgld_noise: Option<f32>,
+    /// `robust-sarsa` only: how its critic trains (default [`SarsaConfig::default`], SA-PPO's).
+    #[serde(default)]
+    pub sarsa: Option<SarsaConfig>,
+    /// `snooping` only: how the behaviour clone trains (default [`ImitationConfig::default`]).
+    #[serde(default)]
+    pub imitation: Option<ImitationConfig>,
+    /// `optimal` only: the learned adversary's step budget, in env steps of PPO training
+    /// (default [`OptimalConfig::default`]'s, which is sized for tests, not for results).
+    #[serde(default)]
+    pub train_steps: Option<u64>,
 }
 
 impl AttackSpec {
@@ -191,6 +207,9 @@ impl AttackSpec {
             beta: None,
             inner: None,
             sgld_noise: None,
+            sarsa: None,
+            imitation: None,
+            train_steps: None,
         }
     }
 
@@ -289,6 +308,31 @@ impl AttackSpec {
                 return Err(self.invalid("sgld_noise", format!("{c} must be finite and ≥ 0")));
             }
         }
+        let only = |field: &'static str, present: bool, owner: AttackName| {
+            if present && self.attack != owner {
+                Err(self.invalid(field, format!("only {owner} takes {field}")))
+            } else {
+                Ok(())
+            }
+        };
+        only("sarsa", self.sarsa.is_some(), AttackName::RobustSarsa)?;
+        only("imitation", self.imitation.is_some(), AttackName::Snooping)?;
+        only(
+            "train_steps",
+            self.train_steps.is_some(),
+            AttackName::Optimal,
+        )?;
+        if let Some(c) = &self.sarsa {
+            c.validate()
+                .map_err(|e| self.invalid("sarsa", e.to_string()))?;
+        }
+        if let Some(c) = &self.imitation {
+            c.validate()
+                .map_err(|e| self.invalid("imitation", e.to_string()))?;
+        }
+        if self.train_steps == Some(0) {
+            return Err(self.invalid("train_steps", "the step budget must be ≥ 1"));
+        }
         Ok(())
     }
 
@@ -315,7 +359,8 @@ impl AttackSpec {
 /// Any [`AttackSpec::validate`] error; [`AttackError::InvalidSpec`] (field `deceptive`) for
 /// two-stage without a deceptive policy; the attack's own checks against the victim (e.g.
 /// [`AttackError::MissingHead`] for `critic` on a victim without Q/V head); and
-/// [`AttackError::NeedsLearnedModule`] for `robust-sarsa`, `snooping` and `optimal`.
+/// [`AttackError::NeedsTraining`] for `robust-sarsa`, `snooping` and `optimal` (use
+/// [`build_trained`]).
 pub fn build(
     spec: &AttackSpec,
     victim: &dyn Policy,
@@ -324,7 +369,9 @@ pub fn build(
     spec.validate()?;
     let threat = spec.threat(victim)?;
     if spec.attack.is_learned() {
-        return build_learned(spec, victim);
+        return Err(AttackError::NeedsTraining {
+            attack: spec.attack.to_string(),
+        });
     }
     let gradient = |name: AttackName, deceptive: Option<Box<dyn Policy>>| {
         let kind = match name {
@@ -363,24 +410,89 @@ pub fn build(
     })
 }
 
-// -------------------------------------------------------------------------------------------
-// LEAD: wire the learned attacks here. `robust-sarsa`, `snooping` and `optimal` train on
-// victim rollouts (robust_sarsa.rs, snooping.rs, optimal.rs, built in another worktree); once
-// merged, construct them in this one function (and add their training fields to
-// `AttackSpec`, validated in `AttackSpec::validate`).
-// -------------------------------------------------------------------------------------------
-/// Whether [`build`] can construct the learned attacks (robust-sarsa, snooping, optimal) in
-/// this build.
-pub fn learned_attacks_available() -> bool {
-    false
+/// Where the learned attacks train: the victim's env and a seed (training envs draw their own
+/// seed streams from it, separate from any evaluation episodes).
+#[derive(Debug, Clone, Copy)]
+pub struct Training<'a> {
+    /// Env id the victim acts in.
+    pub env_id: &'a str,
+    /// Seed of the attack's training.
+    pub seed: u64,
+    /// Show a progress bar while training.
+    pub progress: bool,
 }
 
-fn build_learned(
+/// Builds any attack, the learned ones included: `robust-sarsa` trains its critic on the
+/// victim's rollouts in `training.env_id`, `snooping` behaviour-clones the victim there, and
+/// `optimal` trains its PPO adversary for [`AttackSpec::train_steps`]; the others are
+/// [`build`]. Deterministic given `training.seed`.
+///
+/// # Errors
+/// As [`build`], plus [`AttackError::Unsupported`] carrying a training failure (an unknown
+/// env, a victim the learned model cannot take).
+pub fn build_trained(
     spec: &AttackSpec,
-    _victim: &dyn Policy,
+    victim: &Arc<dyn Policy>,
+    deceptive: Option<Box<dyn Policy>>,
+    training: Training<'_>,
 ) -> Result<Box<dyn Adversary>, AttackError> {
-    Err(AttackError::NeedsLearnedModule {
-        attack: spec.attack.to_string(),
+    if !spec.attack.is_learned() {
+        return build(spec, victim.as_ref(), deceptive);
+    }
+    spec.validate()?;
+    if deceptive.is_some() {
+        return Err(spec.invalid("deceptive", "only two-stage takes a deceptive policy"));
+    }
+    let threat = spec.threat(victim.as_ref())?;
+    let Training {
+        env_id,
+        seed,
+        progress,
+    } = training;
+    Ok(match spec.attack {
+        AttackName::RobustSarsa => {
+            let cfg = RobustSarsaConfig {
+                sarsa: spec.sarsa.clone().unwrap_or_default(),
+                optimizer: spec.optimizer(),
+            };
+            Box::new(RobustSarsa::train(
+                env_id,
+                victim.as_ref(),
+                threat,
+                &cfg,
+                seed,
+                progress,
+            )?)
+        }
+        AttackName::Snooping => {
+            let cfg = SnoopingConfig {
+                imitation: spec.imitation.clone().unwrap_or_default(),
+                optimizer: spec.optimizer(),
+            };
+            Box::new(Snooping::fit(
+                env_id,
+                victim.as_ref(),
+                threat,
+                &cfg,
+                seed,
+                progress,
+            )?)
+        }
+        AttackName::Optimal => {
+            let mut cfg = OptimalConfig::default();
+            if let Some(n) = spec.train_steps {
+                cfg.total_steps = n;
+            }
+            Box::new(OptimalAttack::train(
+                env_id,
+                victim.clone(),
+                threat,
+                &cfg,
+                seed,
+                progress,
+            )?)
+        }
+        other => unreachable!("{other} is not learned"),
     })
 }
 
@@ -441,10 +553,10 @@ mod tests {
                 .err()
                 .unwrap();
             assert!(
-                matches!(&e, AttackError::NeedsLearnedModule { attack } if attack == name.as_str()),
+                matches!(&e, AttackError::NeedsTraining { attack } if attack == name.as_str()),
                 "{e}"
             );
-            assert!(e.to_string().contains("learned-attacks module"));
+            assert!(e.to_string().contains("build_trained"), "{e}");
         }
     }
 }

@@ -11,9 +11,10 @@
 use crate::cache::sha256_hex;
 use crate::runner::Cell;
 use feint_agents::{checkpoint, Algo, Policy};
-use feint_attacks::{build, evaluate_env, Adversary, AttackSpec, NoAttack};
+use feint_attacks::{build_trained, evaluate_env, Adversary, AttackSpec, NoAttack, Training};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
 
 /// A checkpoint, identified by content.
@@ -105,7 +106,9 @@ impl EvalCell {
             .map_or("none".into(), AttackSpec::label)
     }
 
-    fn adversary(&self, victim: &dyn Policy) -> Result<Box<dyn Adversary>, String> {
+    /// The cell's adversary; learned attacks train here, on seed streams derived from the
+    /// cell's seed but separate from its evaluation episodes.
+    fn adversary(&self, victim: &Arc<dyn Policy>) -> Result<Box<dyn Adversary>, String> {
         let Some(spec) = &self.attack else {
             return Ok(Box::new(NoAttack::new()));
         };
@@ -113,7 +116,12 @@ impl EvalCell {
             Some(d) => Some(d.load(&self.env)?),
             None => None,
         };
-        build(spec, victim, deceptive).map_err(|e| e.to_string())
+        let training = Training {
+            env_id: &self.env,
+            seed: feint_envs::derive_seed(self.seed, "attack-training", 0),
+            progress: false,
+        };
+        build_trained(spec, victim, deceptive, training).map_err(|e| e.to_string())
     }
 }
 
@@ -135,9 +143,9 @@ impl Cell for EvalCell {
     }
 
     fn compute(&self) -> Result<EvalResult, String> {
-        let victim = self.victim.load(&self.env)?;
+        let victim: Arc<dyn Policy> = self.victim.load(&self.env)?.into();
         let t_train = Instant::now();
-        let mut adversary = self.adversary(victim.as_ref())?;
+        let mut adversary = self.adversary(&victim)?;
         let train_secs = t_train.elapsed().as_secs_f64();
         let batch = self.batch.clamp(1, self.episodes.max(1));
         let t = Instant::now();

@@ -6,7 +6,9 @@ use crate::config::load_ron;
 use crate::tables::{zoo_victim, Context};
 use crate::zoo::ZooConfig;
 use feint_agents::{Algo, Policy};
-use feint_attacks::{build, evaluate_observed, Adversary, AttackName, AttackSpec, NoAttack};
+use feint_attacks::{
+    build_trained, evaluate_observed, Adversary, AttackName, AttackSpec, NoAttack, Training,
+};
 use feint_envs::RgbFrame;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -75,13 +77,19 @@ pub fn run_filmstrips(ctx: &Context) -> Result<Vec<PathBuf>, String> {
                 continue;
             }
         };
-        let victim = zv.victim.load(&s.env)?;
+        let victim: std::sync::Arc<dyn feint_agents::Policy> = zv.victim.load(&s.env)?.into();
         let deceptive = if s.attack.attack == AttackName::TwoStage {
             Some(zv.deceptive.load(&s.env)?)
         } else {
             None
         };
-        let mut attack = build(&s.attack, victim.as_ref(), deceptive).map_err(|e| e.to_string())?;
+        let training = Training {
+            env_id: &s.env,
+            seed: feint_envs::derive_seed(cfg.seed, "attack-training", 0),
+            progress: false,
+        };
+        let mut attack =
+            build_trained(&s.attack, &victim, deceptive, training).map_err(|e| e.to_string())?;
         let (clean, r0) = episode_frames(
             &s.env,
             victim.as_ref(),

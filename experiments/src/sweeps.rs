@@ -265,6 +265,7 @@ mod tests {
             eval: Profile {
                 episodes: 1,
                 batch: 1,
+                learning: Default::default(),
             },
             stride: 2,
             envs: vec![],

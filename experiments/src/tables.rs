@@ -89,6 +89,48 @@ pub struct Profile {
     /// Episodes run in lockstep (attacks batch their observations).
     #[serde(default = "default_batch")]
     pub batch: usize,
+    /// Training budgets of the learned attacks (defaults: each attack's own).
+    #[serde(default)]
+    pub learning: LearningBudget,
+}
+
+/// How long the learned attacks train in a profile. Each trains once per cell (victim × ε),
+/// as the paper's protocol does; its wall time is reported beside its result.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LearningBudget {
+    /// `optimal`: env steps of the learned PPO adversary (`None`: the attack's default, sized
+    /// for tests).
+    pub optimal_steps: Option<u64>,
+    /// `robust-sarsa`: rollout-and-update iterations of its critic (`None`: SA-PPO's 30).
+    pub sarsa_iterations: Option<usize>,
+    /// `snooping`: victim transitions the behaviour clone learns from (`None`: 10,000).
+    pub imitation_steps: Option<usize>,
+}
+
+impl LearningBudget {
+    /// `spec` with this budget applied to whichever learned attack it is.
+    pub fn apply(&self, mut spec: AttackSpec) -> AttackSpec {
+        match spec.attack {
+            AttackName::Optimal => spec.train_steps = self.optimal_steps,
+            AttackName::RobustSarsa => {
+                if let Some(n) = self.sarsa_iterations {
+                    let mut c = spec.sarsa.take().unwrap_or_default();
+                    c.iterations = n;
+                    spec.sarsa = Some(c);
+                }
+            }
+            AttackName::Snooping => {
+                if let Some(n) = self.imitation_steps {
+                    let mut c = spec.imitation.take().unwrap_or_default();
+                    c.num_steps = n;
+                    spec.imitation = Some(c);
+                }
+            }
+            _ => {}
+        }
+        spec
+    }
 }
 
 fn default_batch() -> usize {
@@ -248,9 +290,8 @@ fn line_label(row: Row, opt: Option<OptimizerName>, several: bool) -> String {
 pub struct ColumnResults<'a> {
     /// The column.
     pub column: &'a Column,
-    /// One result per [`lines`] entry (`None`: not runnable in this build), or the reason
-    /// the victim is missing.
-    pub results: Result<Vec<Option<EvalResult>>, String>,
+    /// One result per [`lines`] entry, or the reason the victim is missing.
+    pub results: Result<Vec<EvalResult>, String>,
 }
 
 /// Markdown and CSV of one table (one algorithm's columns).
@@ -277,7 +318,7 @@ pub fn render(
                 rs.iter()
                     .zip(&ls)
                     .filter(|(_, (row, _))| row.0.is_some())
-                    .filter_map(|(r, _)| r.as_ref().map(|r| r.mean))
+                    .map(|(r, _)| r.mean)
                     .min_by(f64::total_cmp)
             })
         })
@@ -287,9 +328,8 @@ pub fn render(
         let mut r = vec![line_label(*row, *opt, several)];
         for (c, low) in cols.iter().zip(&lowest) {
             r.push(match &c.results {
-                Ok(rs) if rs[i].is_none() => "not built yet".into(),
                 Ok(rs) => {
-                    let x = rs[i].as_ref().expect("checked above");
+                    let x = &rs[i];
                     let cell = mean_std(x.mean, x.std, 1);
                     let csv = vec![
                         c.column.env.clone(),
@@ -365,26 +405,20 @@ pub fn render(
     (md, csv)
 }
 
-/// The cells of one column, in [`lines`] order; `None` for rows this build cannot run yet
-/// (the learned attacks until their module is wired into `feint_attacks::build`).
+/// The cells of one column, in [`lines`] order.
 pub fn column_cells(
     cfg: &TableConfig,
     col: &Column,
     zv: &ZooVictim,
     profile: &Profile,
-) -> Vec<Option<EvalCell>> {
+) -> Vec<EvalCell> {
     lines(cfg)
         .into_iter()
         .map(|(row, opt)| {
-            if row
-                .0
-                .is_some_and(|a| a.is_learned() && !feint_attacks::learned_attacks_available())
-            {
-                return None;
-            }
-            let spec = spec_for(cfg, row, opt.unwrap_or(OptimizerName::Pgd), col.eps);
+            let spec = spec_for(cfg, row, opt.unwrap_or(OptimizerName::Pgd), col.eps)
+                .map(|s| profile.learning.apply(s));
             let two_stage = row.0 == Some(AttackName::TwoStage);
-            Some(EvalCell {
+            EvalCell {
                 env: col.env.clone(),
                 victim: zv.victim.clone(),
                 deceptive: two_stage.then(|| zv.deceptive.clone()),
@@ -392,7 +426,7 @@ pub fn column_cells(
                 episodes: profile.episodes,
                 seed: cfg.seed,
                 batch: profile.batch,
-            })
+            }
         })
         .collect()
 }
@@ -434,15 +468,9 @@ pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, S
     for col in &cfg.columns {
         match zoo_victim(&zoo_cfg, &ctx.zoo, &col.env, col.algo) {
             Ok(zv) => {
-                let cs = column_cells(&cfg, col, &zv, &profile);
-                let mut idx = Vec::new();
-                for c in cs {
-                    idx.push(c.map(|c| {
-                        cells.push(c);
-                        cells.len() - 1
-                    }));
-                }
-                spans.push(Ok(idx));
+                let first = cells.len();
+                cells.extend(column_cells(&cfg, col, &zv, &profile));
+                spans.push(Ok(first..cells.len()));
             }
             Err(e) => {
                 eprintln!("table {name}: skipping {}-{}: {e}", col.env, col.algo);
@@ -471,9 +499,7 @@ pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, S
             .filter(|(c, _)| c.algo == *algo)
             .map(|(c, span)| ColumnResults {
                 column: c,
-                results: span
-                    .clone()
-                    .map(|idx| idx.iter().map(|i| i.map(|i| results[i].clone())).collect()),
+                results: span.clone().map(|span| results[span].to_vec()),
             })
             .collect();
         let (md, csv) = render(&cfg, &cols, &ctx.profile, profile.episodes);
@@ -511,7 +537,7 @@ pub fn cost_report(
     let ls = lines(cfg);
     let several = cfg.optimizers.len() > 1;
     let mut rows = Vec::new();
-    let ok: Vec<(&Column, &Vec<Option<EvalResult>>)> = cols
+    let ok: Vec<(&Column, &Vec<EvalResult>)> = cols
         .iter()
         .filter_map(|c| c.results.as_ref().ok().map(|r| (c.column, r)))
         .collect();
@@ -523,10 +549,7 @@ pub fn cost_report(
         let label = line_label(*row, *opt, several);
         let mut per_episode = Vec::new();
         for (col, rs) in &ok {
-            let Some(r) = &rs[i] else {
-                per_episode.push(0.0);
-                continue;
-            };
+            let r = &rs[i];
             let steps: usize = r.lengths.iter().sum();
             let ep = r.attack_us_per_step * 1e-6 * steps as f64 / r.returns.len().max(1) as f64;
             rows.push(vec![

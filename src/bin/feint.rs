@@ -114,6 +114,10 @@ struct AttackArgs {
     /// stochastic-mad: SGLD noise scale (default 1, SA-PPO's attack; 0 turns it off).
     #[arg(long)]
     sgld_noise: Option<f32>,
+    /// optimal: env steps of PPO training for the learned adversary (default 20,480; the
+    /// robust-sarsa critic and the snooping clone train with their defaults).
+    #[arg(long)]
+    train_steps: Option<u64>,
 }
 
 /// Loads the policy in `dir`, trained on `env` by whichever algorithm its metadata names.
@@ -149,9 +153,16 @@ fn attack(a: AttackArgs) -> anyhow::Result<()> {
         beta: a.beta,
         inner: a.inner,
         sgld_noise: a.sgld_noise,
+        train_steps: a.train_steps,
         ..AttackSpec::new(a.attack, a.eps)
     };
-    let mut adversary = feint_attacks::build(&spec, victim.as_ref(), deceptive)?;
+    let victim: std::sync::Arc<dyn Policy> = victim.into();
+    let training = feint_attacks::Training {
+        env_id: &a.env,
+        seed: feint_envs::derive_seed(a.seed, "attack-training", 0),
+        progress: true,
+    };
+    let mut adversary = feint_attacks::build_trained(&spec, &victim, deceptive, training)?;
     let stats = feint_attacks::evaluate_env(
         &a.env,
         a.batch,
