@@ -6,3 +6,4 @@ mod attacks;
 mod envs;
 mod learned_attacks;
 mod locomotion;
+mod pipeline;

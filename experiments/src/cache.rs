@@ -196,6 +196,22 @@ mod tests {
     }
 
     #[test]
+    fn float_payloads_read_back_exactly() {
+        // Without serde_json's `float_roundtrip`, parsing is off by an ulp for some values
+        // (the first two were a measured std and timing), which failed the checksum of a
+        // valid entry.
+        let c = temp_cache("floats");
+        let a = Cfg {
+            env: "hopper",
+            eps: 0.075,
+        };
+        let xs: Vec<f64> = vec![0.9157614374122289, 959.9398099999999, 4.377e-6, 1.0 / 3.0];
+        c.put("cell", &a, &xs).unwrap();
+        assert_eq!(c.get::<_, Vec<f64>>("cell", &a), Lookup::Hit(xs));
+        let _ = std::fs::remove_dir_all(c.dir());
+    }
+
+    #[test]
     fn corrupted_and_truncated_entries_are_recomputed() {
         let c = temp_cache("corrupt");
         let a = Cfg {

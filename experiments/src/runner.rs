@@ -80,6 +80,15 @@ pub fn run_cells<C: Cell>(
     } else {
         ProgressBar::hidden()
     };
+    // A bar that is not drawn (no terminal, or progress off) drops its `println`s, and the
+    // per-cell lines are the run's log: print those to stderr instead.
+    let say = |line: String| {
+        if bar.is_hidden() {
+            eprintln!("{line}");
+        } else {
+            bar.println(line);
+        }
+    };
     let next = AtomicUsize::new(0);
     let results: Mutex<Vec<Option<C::Output>>> =
         Mutex::new((0..cells.len()).map(|_| None).collect());
@@ -94,7 +103,7 @@ pub fn run_cells<C: Cell>(
             .get_or_compute::<_, _, Failure>(
                 cell.kind(),
                 cell,
-                |why| bar.println(format!("cache: recomputing {} ({why})", cell.label())),
+                |why| say(format!("cache: recomputing {} ({why})", cell.label())),
                 || cell.compute().map_err(Failure),
             )
             .map_err(|f| f.0);
@@ -106,11 +115,7 @@ pub fn run_cells<C: Cell>(
                     cell.label(),
                     cell.summary(&out)
                 );
-                if opts.progress {
-                    bar.println(line);
-                } else {
-                    eprintln!("{line}");
-                }
+                say(line);
                 bar.inc(1);
                 results.lock().expect("no poisoned lock")[i] = Some(out);
             }
