@@ -8,6 +8,7 @@ use feint::agents::run::make_trainer;
 use feint::agents::tabular::TabularPolicy;
 use feint::agents::{Algo, Policy};
 use feint::attacks::function_space::{CellObjective, CellSearch};
+use feint::attacks::preference_gap;
 use feint::attacks::{
     build, evaluate, evaluate_observed, evaluate_vectorized, optimize_batch, Adversary,
     AttackError, AttackName, AttackRng, AttackSpec, NoAttack, Norm, Objective, Optimizer,
@@ -207,13 +208,26 @@ fn fresh(env: &str, seed: u64) -> Box<dyn Policy> {
 /// The vectorised loop gives the same returns, lengths and attack counts for any number of
 /// slots: each episode has its own env seed and attack generator.
 #[test]
-#[ignore = "β = 0.004 gives attack rate 0 on the fresh cartpole net (threshold guessed, not measured); pick β from measured max p − min p"]
 fn vectorized_evaluation_does_not_depend_on_the_batch_size() {
     let victim = fresh("cartpole", 1);
+    // β for strategically-timed: the median max p − min p of the victim over its own clean
+    // states, so that it attacks some steps and not others.
+    let mut gaps = Vec::new();
+    evaluate_observed(
+        feint::envs::make("cartpole").unwrap().as_mut(),
+        victim.as_ref(),
+        &mut NoAttack::new(),
+        3,
+        9,
+        &mut |r, _| gaps.extend(preference_gap(&victim.forward(r.obs, 1)).unwrap()),
+    )
+    .unwrap();
+    gaps.sort_by(f32::total_cmp);
+    let beta = gaps[gaps.len() / 2];
     let cases = [
         AttackSpec::new(AttackName::Random, 0.5),
         AttackSpec {
-            beta: Some(0.004),
+            beta: Some(beta),
             ..AttackSpec::new(AttackName::StrategicallyTimed, 0.5)
         },
         AttackSpec::new(AttackName::StochasticMad, 0.5),
@@ -320,16 +334,42 @@ fn two_stage_at_large_eps_makes_the_victim_act_as_the_deceptive_policy() {
 
 /// On a fixed dfdx critic and batch, PGD(10) reaches a lower value (targeted) than FGSM on
 /// average, and on a linear actor a larger divergence (untargeted).
+///
+/// The critic is the committed hopper zoo victim's, on states of its own clean episode: on a
+/// freshly initialised (near-linear) critic FGSM's corner step is already optimal, so only a
+/// trained, nonlinear net can tell the optimisers apart.
 #[test]
-#[ignore = "fails: on a fresh (near-linear) hopper critic FGSM's full corner step is optimal, PGD −0.0929 vs FGSM −0.0932; needs a nonlinear (trained) net"]
 fn pgd_beats_fgsm_on_a_fixed_net_and_batch() {
-    let net = fresh("hopper", 3);
+    let net = feint::agents::checkpoint::load_policy(
+        std::path::Path::new("experiments/zoo/hopper-ppo/victim"),
+        "hopper",
+        Algo::Ppo,
+    )
+    .unwrap();
     let n = net.obs_dim();
     let batch = 32;
-    let mut rng = AttackRng::seed_from_u64(4);
-    let obs: Vec<f32> = (0..batch * n).map(|_| rng.gen_range(-1.0..1.0)).collect();
+    let mut obs = Vec::new();
+    evaluate_observed(
+        feint::envs::make("hopper").unwrap().as_mut(),
+        net.as_ref(),
+        &mut NoAttack::new(),
+        1,
+        4,
+        &mut |r, _| obs.extend_from_slice(r.obs),
+    )
+    .unwrap();
+    // 32 states spread over the episode.
+    let stride = obs.len() / n / batch;
+    assert!(stride >= 1, "the clean episode has {} steps", obs.len() / n);
+    let obs: Vec<f32> = (0..batch)
+        .flat_map(|b| obs[b * stride * n..(b * stride + 1) * n].to_vec())
+        .collect();
     let run = |p: &dyn Policy, obj: &Objective, opt: Optimizer, norm: Norm| -> f64 {
-        let t = ThreatModel::new(norm, 0.3).unwrap();
+        // ε in the victim's normalised units, as the tables measure it.
+        let mut t = ThreatModel::new(norm, 0.3).unwrap();
+        if let Some(s) = p.obs_scale() {
+            t = t.with_scale(s).unwrap();
+        }
         let mut rngs: Vec<AttackRng> = (0..batch as u64).map(AttackRng::seed_from_u64).collect();
         let clean = p.forward(&obs[..batch * p.obs_dim()], batch);
         let out = optimize_batch(
@@ -364,15 +404,31 @@ fn pgd_beats_fgsm_on_a_fixed_net_and_batch() {
 
 /// Input gradients of every objective through a dfdx network match finite differences.
 #[test]
-#[ignore = "fails: MinValue input gradient is exactly zero on a fresh pendulum PPO net (cartpole passes); investigate before trusting critic on pendulum"]
+///
+/// The points are drawn within ±1σ of the fresh net's observation normaliser: a fresh
+/// normaliser has seen only the first reset observations (σ ≈ 0.01 on pendulum), and inputs
+/// beyond its ±10σ clip have an exactly zero gradient by design (unit-tested in net_policy).
 fn objective_gradients_through_a_dfdx_net_match_finite_differences() {
     for env in ["cartpole", "pendulum"] {
-        let net = fresh(env, 6);
+        let net = make_trainer(Algo::Ppo, env, 1, 6, false).unwrap().policy();
         let other = fresh(env, 7);
         let n = net.obs_dim();
+        // (CartPole's PPO preset does not normalise: then the unit box around 0.)
+        let norm = net.normalizer();
+        let mean = if norm.enabled {
+            norm.rms.mean.clone()
+        } else {
+            vec![0.0; n]
+        };
+        let sigma = net.obs_scale().unwrap_or(vec![1.0; n]);
         let mut rng = AttackRng::seed_from_u64(8);
-        let x: Vec<f32> = (0..n).map(|_| rng.gen_range(-1.0..1.0)).collect();
-        let y: Vec<f32> = (0..n).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        let near = |rng: &mut AttackRng| -> Vec<f32> {
+            (0..n)
+                .map(|i| mean[i] as f32 + sigma[i] * rng.gen_range(-1.0..1.0))
+                .collect()
+        };
+        let x = near(&mut rng);
+        let y = near(&mut rng);
         let mut objectives = vec![
             Objective::MinValue,
             Objective::AwayFromDist(net.forward(&y, 1).dist),
@@ -387,7 +443,7 @@ fn objective_gradients_through_a_dfdx_net_match_finite_differences() {
             let scale = g.iter().fold(0.0f64, |m, v| m.max(f64::from(v.abs())));
             assert!(scale > 0.0, "{env} {obj:?}: zero gradient");
             for i in 0..n {
-                let h = 1e-2;
+                let h = 1e-2 * sigma[i];
                 let (mut a, mut b) = (x.clone(), x.clone());
                 a[i] += h;
                 b[i] -= h;

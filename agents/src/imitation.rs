@@ -180,14 +180,18 @@ pub fn behaviour_clone(
     cfg.validate()?;
     let space = victim.action_space().clone();
     let kind = ActKind::of(&space);
-    let arch = crate::ppo::check_dims(crate::Algo::Ppo, env_id, &[victim.obs_dim()], &space)?;
-    if arch != Arch::Mlp {
+    let shape = feint_envs::make(env_id)?.observation_space().shape.clone();
+    if Arch::for_obs(&shape) != Ok(Arch::Mlp) {
         return Err(AgentError::Unsupported {
             algo: "snooping".into(),
             env: env_id.into(),
-            reason: "behaviour cloning builds MLP proxies only (vector observations)".into(),
+            reason: format!(
+                "behaviour cloning builds MLP proxies of vector observations; this env's \
+                 observations have shape {shape:?}"
+            ),
         });
     }
+    crate::ppo::check_dims(crate::Algo::Ppo, env_id, &shape, &space)?;
     let data = collect_victim_rollouts(
         env_id,
         victim,
