@@ -63,29 +63,22 @@ impl EnvPool {
         let envs = (0..n)
             .map(|_| feint_envs::make(env_id))
             .collect::<Result<Vec<_>, _>>()?;
-        let root = SeedStream::new(seed, "train-env");
-        let mut pool = Self {
-            seeds: (0..n).map(|i| root.child(&i.to_string())).collect(),
-            envs,
-            episode: vec![0; n],
-            history: vec![Vec::new(); n],
-            ret: vec![0.0; n],
-            len: vec![0; n],
-            obs: vec![Vec::new(); n],
-        };
-        for i in 0..n {
-            pool.obs[i] = pool.reset_slot(i);
-        }
-        Ok(pool)
+        Ok(Self::from_envs(envs, seed))
     }
 
     /// `n` envs built by `factory` (e.g. an env wrapping a victim, which has no registry id),
     /// reset with the same seed streams as [`EnvPool::new`].
     pub fn from_factory(factory: &EnvFactory, n: usize, seed: u64) -> Self {
+        Self::from_envs((0..n).map(|_| factory()).collect(), seed)
+    }
+
+    /// The pool of `envs`, each reset from its own child of the `train-env` seed stream.
+    fn from_envs(envs: Vec<Box<dyn Env>>, seed: u64) -> Self {
+        let n = envs.len();
         let root = SeedStream::new(seed, "train-env");
         let mut pool = Self {
             seeds: (0..n).map(|i| root.child(&i.to_string())).collect(),
-            envs: (0..n).map(|_| factory()).collect(),
+            envs,
             episode: vec![0; n],
             history: vec![Vec::new(); n],
             ret: vec![0.0; n],
