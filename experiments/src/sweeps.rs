@@ -214,8 +214,13 @@ pub fn run_sweep(ctx: &Context, only_env: Option<&str>) -> Result<Vec<PathBuf>, 
                 profile.eval.episodes
             ),
             x_label: format!(
-                "ε (ℓ{} on the normalised observation)",
-                if cfg.norm == Norm::Linf { "∞" } else { "2" }
+                "ε (ℓ{} {})",
+                if cfg.norm == Norm::Linf { "∞" } else { "2" },
+                if v.clamp.is_some() {
+                    "in pixel units"
+                } else {
+                    "on the normalised observation"
+                }
             ),
             y_label: "return".into(),
             series: lines

@@ -363,12 +363,15 @@ pub fn render(
     let headers: Vec<&str> = header.iter().map(String::as_str).collect();
     let mut md = format!(
         "## {}\n\nMean ± std of the victim's return over {episodes} episodes per cell (profile `{profile}`, seed {}), \
-         deterministic victim, ℓ{} ball on the victim's normalised observation{}; PGD uses {} steps. \
+         deterministic victim, ℓ{} ball {}; PGD uses {} steps. \
          The lowest attacked return of each column is in bold.\n\n{}",
         cfg.title,
         cfg.seed,
         if cfg.norm == Norm::Linf { "∞" } else { "2" },
-        cfg.clamp.map_or(String::new(), |(lo, hi)| format!(", clamped to [{lo}, {hi}]")),
+        // Pixel victims do not normalise: their ball is in pixel units, clamped to the frame.
+        cfg.clamp.map_or("on the victim's normalised observation".into(), |(lo, hi)| format!(
+            "in pixel units on the observed frames, clamped to [{lo}, {hi}]"
+        )),
         cfg.pgd_steps,
         markdown_table(&headers, &rows)
     );
