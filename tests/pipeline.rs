@@ -165,3 +165,76 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
     assert_eq!(again, md);
     let _ = std::fs::remove_dir_all(&root);
 }
+
+/// `kill -9` in the middle of a table, then the same command again: the cells that finished
+/// before the kill come from the cache, and the table is what an uninterrupted run writes.
+#[test]
+fn a_killed_run_resumes_with_its_finished_cells() {
+    let root = scratch("killed");
+    let configs = tiny_configs(&root);
+    cli::run(&args(&root, &configs, Some(Command::Zoo { env: None }))).unwrap();
+    let cache = root.join("cache");
+    let table = |extra: &[&str]| {
+        let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_experiment"));
+        cmd.arg("table")
+            .arg("locomotion")
+            .args(["--profile", "smoke", "--threads", "1"])
+            .arg("--configs")
+            .arg(&configs)
+            .arg("--zoo")
+            .arg(root.join("zoo"))
+            .arg("--out")
+            .arg(root.join("figures"))
+            .arg("--cache")
+            .arg(&cache)
+            .args(extra)
+            .stderr(std::process::Stdio::piped())
+            .stdout(std::process::Stdio::null());
+        cmd
+    };
+    let mut child = table(&[]).spawn().unwrap();
+    // Kill it as soon as some, but not all, of its 8 cells are stored.
+    let t0 = std::time::Instant::now();
+    // Finished entries only (a write in flight at the kill is a `.tmp` file).
+    let stored = || {
+        std::fs::read_dir(&cache).map_or(0, |d| {
+            d.filter(|e| {
+                e.as_ref()
+                    .is_ok_and(|e| e.path().extension().is_some_and(|x| x == "json"))
+            })
+            .count()
+        })
+    };
+    while stored() < 2 {
+        assert!(
+            t0.elapsed().as_secs() < 300,
+            "no cell finished in 5 minutes"
+        );
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the run ended before it was killed"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let before = stored();
+    assert!(
+        (2..8).contains(&before),
+        "{before} cells stored at the kill"
+    );
+
+    let out = table(&[]).output().unwrap();
+    assert!(out.status.success());
+    let log = String::from_utf8_lossy(&out.stderr);
+    let cached = log.lines().filter(|l| l.starts_with("[cached] ")).count();
+    assert!(
+        cached >= before,
+        "{cached} cached cells for {before} stored:\n{log}"
+    );
+    assert!(cached < 8, "nothing was recomputed:\n{log}");
+    assert_eq!(stored(), 8);
+    let md = std::fs::read_to_string(root.join("figures/tables/locomotion.md")).unwrap();
+    assert_eq!(hopper_column(&md).len(), 10, "{md}");
+    let _ = std::fs::remove_dir_all(&root);
+}
