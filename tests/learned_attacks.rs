@@ -303,6 +303,26 @@ fn learned_attacks_lower_the_return_stay_in_the_ball_and_are_deterministic() {
             let b = twin.perturb(&obs, &victim).unwrap();
             assert_eq!(a, b, "{name} is not deterministic");
         }
+
+        // A batch of rows is attacked as each row alone with its own generator.
+        let obs: Vec<f32> = (0..3 * 4).map(|_| rng.gen_range(-0.2..0.2)).collect();
+        let rngs = || (0..3u64).map(rand_chacha::ChaCha8Rng::seed_from_u64);
+        let together = attack
+            .perturb_batch(&obs, &mut rngs().collect::<Vec<_>>(), &victim)
+            .unwrap();
+        for (i, mut r) in rngs().enumerate() {
+            let alone = attack
+                .perturb_batch(
+                    &obs[i * 4..(i + 1) * 4],
+                    std::slice::from_mut(&mut r),
+                    &victim,
+                )
+                .unwrap();
+            assert_eq!(
+                alone[0], together[i],
+                "{name}: row {i} depends on the batch"
+            );
+        }
     }
 
     let balls = [

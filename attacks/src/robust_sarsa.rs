@@ -7,13 +7,18 @@
 //! [`Policy::gradient`] pushes it back through its Gaussian mean. Discrete victims are relaxed:
 //! `a` is the probability row `π(·|ŝ)`, so the attack minimises the expected `Q_RS`, and
 //! `∂Q/∂p` reaches the logits through the softmax Jacobian. Both go through the one shared
-//! optimiser ([`optimize`]) by presenting `Q_RS(s, μ(·))` to it as a value head.
+//! optimiser ([`optimize_batch`]) by presenting `Q_RS(s, μ(·))` to it as a value head; a
+//! batch of observations (parallel episodes) is attacked in one call per optimiser step.
 
-use crate::{optimize, Adversary, AttackError, Objective, Optimizer, Perturbation, ThreatModel};
+use crate::gradient_attack::checked_forward;
+use crate::{
+    optimize_batch, Adversary, AttackError, AttackRng, Objective, Optimizer, Perturbation, Search,
+    ThreatModel,
+};
 use feint_agents::sarsa::{self, SarsaConfig, SarsaCritic, SarsaLog};
 use feint_agents::{DistBatch, Heads, OutputGrad, Policy, PolicyError, PolicyOutput};
 use feint_envs::Space;
-use rand::SeedableRng;
+use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -102,8 +107,9 @@ impl RobustSarsa {
     }
 }
 
-/// The victim seen through the critic: its "value head" at `ŝ` is `Q_RS(s, a(ŝ))` for the
-/// fixed clean `s`, with `a` the Gaussian mean or the categorical probabilities.
+/// The victim seen through the critic: its "value head" at row `i` of `ŝ` is
+/// `Q_RS(sᵢ, a(ŝᵢ))` for the fixed clean rows `s` (one row, or one per row of the batch), with
+/// `a` the Gaussian mean or the categorical probabilities.
 struct CriticOfVictim<'a> {
     victim: &'a dyn Policy,
     critic: &'a SarsaCritic,
@@ -123,7 +129,11 @@ impl CriticOfVictim<'_> {
     }
 
     fn clean_rows(&self, batch: usize) -> Vec<f32> {
-        self.clean.repeat(batch)
+        if self.clean.len() == batch * self.victim.obs_dim() {
+            self.clean.to_vec()
+        } else {
+            self.clean.repeat(batch)
+        }
     }
 }
 
@@ -223,6 +233,15 @@ impl Adversary for RobustSarsa {
         self.rng = ChaCha8Rng::seed_from_u64(seed);
     }
     fn perturb(&mut self, obs: &[f32], victim: &dyn Policy) -> Result<Perturbation, AttackError> {
+        let mut rng = [AttackRng::seed_from_u64(self.rng.next_u64())];
+        Ok(self.perturb_batch(obs, &mut rng, victim)?.remove(0))
+    }
+    fn perturb_batch(
+        &mut self,
+        obs: &[f32],
+        rngs: &mut [AttackRng],
+        victim: &dyn Policy,
+    ) -> Result<Vec<Perturbation>, AttackError> {
         let (act_dim, discrete) = match victim.action_space() {
             Space::Discrete(n) => (*n, true),
             Space::Box(b) => (b.len(), false),
@@ -243,24 +262,33 @@ impl Adversary for RobustSarsa {
                 ),
             });
         }
+        if rngs.is_empty() {
+            return Ok(Vec::new());
+        }
+        checked_forward(victim, obs, rngs.len())?;
         let wrapped = CriticOfVictim {
             victim,
             critic: &self.critic,
             clean: obs,
             name: format!("robust-sarsa({})", victim.name()),
         };
-        let out = optimize(
+        let clean_out = wrapped.forward(obs, rngs.len());
+        let out = optimize_batch(
             &wrapped,
             obs,
+            &clean_out,
             &self.threat,
             &Objective::MinValue,
-            self.optimizer,
-            &mut self.rng,
+            Search::from(self.optimizer),
+            rngs,
         )?;
-        Ok(Perturbation {
-            obs: out.obs,
-            attacked: true,
-        })
+        Ok(out
+            .into_iter()
+            .map(|o| Perturbation {
+                obs: o.obs,
+                attacked: true,
+            })
+            .collect())
     }
 }
 

@@ -3,12 +3,17 @@
 //! Gaussian clones: stochastic MAD (the σ-scaled mean distance); categorical clones:
 //! deterministic MAD against the clone's greedy action, as Inkawhich et al. — and show the
 //! victim the clone's adversarial observation (transfer). The victim is only queried for
-//! rollouts while fitting; `perturb` never calls it.
+//! rollouts while fitting; `perturb` never calls it. A batch of observations (parallel
+//! episodes) is attacked in one call per optimiser step.
 
-use crate::{optimize, Adversary, AttackError, Objective, Optimizer, Perturbation, ThreatModel};
+use crate::gradient_attack::checked_forward;
+use crate::{
+    optimize_batch, Adversary, AttackError, AttackRng, Objective, Optimizer, Perturbation, Search,
+    ThreatModel,
+};
 use feint_agents::imitation::{self, ImitationConfig, ImitationReport};
 use feint_agents::{DistBatch, NetPolicy, Policy};
-use rand::SeedableRng;
+use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -100,6 +105,15 @@ impl Adversary for Snooping {
         self.rng = ChaCha8Rng::seed_from_u64(seed);
     }
     fn perturb(&mut self, obs: &[f32], victim: &dyn Policy) -> Result<Perturbation, AttackError> {
+        let mut rng = [AttackRng::seed_from_u64(self.rng.next_u64())];
+        Ok(self.perturb_batch(obs, &mut rng, victim)?.remove(0))
+    }
+    fn perturb_batch(
+        &mut self,
+        obs: &[f32],
+        rngs: &mut [AttackRng],
+        victim: &dyn Policy,
+    ) -> Result<Vec<Perturbation>, AttackError> {
         if victim.obs_dim() != self.proxy.obs_dim() {
             return Err(AttackError::Unsupported {
                 attack: "snooping".into(),
@@ -112,25 +126,34 @@ impl Adversary for Snooping {
                 ),
             });
         }
-        let clean = self.proxy.forward(obs, 1).dist;
-        let objective = match &clean {
+        if rngs.is_empty() {
+            return Ok(Vec::new());
+        }
+        let clean_out = checked_forward(&self.proxy, obs, rngs.len())?;
+        let objective = match &clean_out.dist {
             // Inkawhich et al. attack the clone's greedy action; KL-MAD on a soft categorical
             // clone can "succeed" by making the same action more certain (measured on the
             // CartPole test: returns stayed at 500).
-            DistBatch::Categorical { .. } => Objective::AwayFromAction(vec![clean.mode(0).index()]),
-            DistBatch::Gaussian { .. } => Objective::AwayFromDist(clean),
+            d @ DistBatch::Categorical { .. } => {
+                Objective::AwayFromAction((0..rngs.len()).map(|i| d.mode(i).index()).collect())
+            }
+            d @ DistBatch::Gaussian { .. } => Objective::AwayFromDist(d.clone()),
         };
-        let out = optimize(
+        let out = optimize_batch(
             &self.proxy,
             obs,
+            &clean_out,
             &self.threat,
             &objective,
-            self.optimizer,
-            &mut self.rng,
+            Search::from(self.optimizer),
+            rngs,
         )?;
-        Ok(Perturbation {
-            obs: out.obs,
-            attacked: true,
-        })
+        Ok(out
+            .into_iter()
+            .map(|o| Perturbation {
+                obs: o.obs,
+                attacked: true,
+            })
+            .collect())
     }
 }
