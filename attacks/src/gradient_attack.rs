@@ -207,13 +207,7 @@ impl GradientAttack {
             self.search(),
             rngs,
         )?;
-        Ok(out
-            .into_iter()
-            .map(|o| Perturbation {
-                obs: o.obs,
-                attacked: true,
-            })
-            .collect())
+        Ok(out.into_iter().map(Perturbation::from).collect())
     }
 }
 

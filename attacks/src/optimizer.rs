@@ -77,6 +77,16 @@ pub struct Optimized {
     pub clean_loss: f64,
 }
 
+/// A gradient attack's result is what it shows the victim: an attacked step.
+impl From<Optimized> for crate::Perturbation {
+    fn from(o: Optimized) -> Self {
+        Self {
+            obs: o.obs,
+            attacked: true,
+        }
+    }
+}
+
 fn sign(v: f32) -> f32 {
     // sign(0) = 0: a flat coordinate does not move.
     if v > 0.0 {

@@ -18,7 +18,7 @@ use crate::{
 use feint_agents::sarsa::{self, SarsaConfig, SarsaCritic, SarsaLog};
 use feint_agents::{DistBatch, Heads, OutputGrad, Policy, PolicyError, PolicyOutput};
 use feint_envs::Space;
-use rand::{RngCore, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -233,8 +233,11 @@ impl Adversary for RobustSarsa {
         self.rng = ChaCha8Rng::seed_from_u64(seed);
     }
     fn perturb(&mut self, obs: &[f32], victim: &dyn Policy) -> Result<Perturbation, AttackError> {
-        let mut rng = [AttackRng::seed_from_u64(self.rng.next_u64())];
-        Ok(self.perturb_batch(obs, &mut rng, victim)?.remove(0))
+        // The adversary's own generator is the one row's stream (as strategically-timed).
+        let mut rng = self.rng.clone();
+        let mut out = self.perturb_batch(obs, std::slice::from_mut(&mut rng), victim)?;
+        self.rng = rng;
+        Ok(out.remove(0))
     }
     fn perturb_batch(
         &mut self,
@@ -282,13 +285,7 @@ impl Adversary for RobustSarsa {
             Search::from(self.optimizer),
             rngs,
         )?;
-        Ok(out
-            .into_iter()
-            .map(|o| Perturbation {
-                obs: o.obs,
-                attacked: true,
-            })
-            .collect())
+        Ok(out.into_iter().map(Perturbation::from).collect())
     }
 }
 

@@ -13,7 +13,7 @@ use crate::{
 };
 use feint_agents::imitation::{self, ImitationConfig, ImitationReport};
 use feint_agents::{DistBatch, NetPolicy, Policy};
-use rand::{RngCore, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -105,8 +105,11 @@ impl Adversary for Snooping {
         self.rng = ChaCha8Rng::seed_from_u64(seed);
     }
     fn perturb(&mut self, obs: &[f32], victim: &dyn Policy) -> Result<Perturbation, AttackError> {
-        let mut rng = [AttackRng::seed_from_u64(self.rng.next_u64())];
-        Ok(self.perturb_batch(obs, &mut rng, victim)?.remove(0))
+        // The adversary's own generator is the one row's stream (as strategically-timed).
+        let mut rng = self.rng.clone();
+        let mut out = self.perturb_batch(obs, std::slice::from_mut(&mut rng), victim)?;
+        self.rng = rng;
+        Ok(out.remove(0))
     }
     fn perturb_batch(
         &mut self,
@@ -148,12 +151,6 @@ impl Adversary for Snooping {
             Search::from(self.optimizer),
             rngs,
         )?;
-        Ok(out
-            .into_iter()
-            .map(|o| Perturbation {
-                obs: o.obs,
-                attacked: true,
-            })
-            .collect())
+        Ok(out.into_iter().map(Perturbation::from).collect())
     }
 }
