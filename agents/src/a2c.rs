@@ -42,6 +42,8 @@ pub struct A2cConfig {
     pub norm_obs: bool,
     /// Reward scaling by the running return std (as `norm_obs`).
     pub norm_reward: bool,
+    /// Train on the reward's sign (SB3 Atari: `ClipRewardEnv`).
+    pub clip_reward: bool,
 }
 
 impl Default for A2cConfig {
@@ -59,6 +61,7 @@ impl Default for A2cConfig {
             rms_eps: 1e-5,
             norm_obs: false,
             norm_reward: false,
+            clip_reward: false,
         }
     }
 }
@@ -66,13 +69,16 @@ impl Default for A2cConfig {
 impl A2cConfig {
     /// The pixel preset, rl-baselines3-zoo `a2c.yml` Atari: 16 envs × 5 steps, entropy 0.01,
     /// value coefficient 0.25, RMSprop 7e-4 (constant, SB3's default schedule), no
-    /// normalisation (frames are in `[0, 1]`).
+    /// normalisation (frames are in `[0, 1]`), rewards clipped to their sign. Unclipped, a
+    /// SpaceInvaders run's value loss reached ≈ 1,200 within 16k steps and its policy entropy
+    /// fell to ≈ 0 (an observation-independent policy) within 3k.
     pub fn pixels() -> Self {
         Self {
             num_envs: 16,
             vf_coef: 0.25,
             norm_obs: false,
             norm_reward: false,
+            clip_reward: true,
             ..Self::default()
         }
     }
@@ -98,6 +104,7 @@ impl A2cConfig {
             adam_eps: 1e-5,
             norm_obs: self.norm_obs,
             norm_reward: self.norm_reward,
+            clip_reward: self.clip_reward,
         }
     }
 

@@ -15,7 +15,7 @@ use crate::normalize::ObsNormalizer;
 use crate::policy::argmax;
 use crate::ppo::{check_dims, read_state, write_state};
 use crate::rollout::{EnvPool, EnvPoolState};
-use crate::trainer::{stream_rng, Algo, EvalStats, IterLog, RngState, Trainer};
+use crate::trainer::{stream_rng, training_reward, Algo, EvalStats, IterLog, RngState, Trainer};
 use crate::AgentError;
 use dfdx::prelude::*;
 use feint_envs::{Action, Space};
@@ -59,6 +59,8 @@ pub struct DqnConfig {
     pub max_grad_norm: f64,
     /// Adam ε (PyTorch default: 1e-8).
     pub adam_eps: f64,
+    /// Store the reward's sign in the replay (CleanRL `dqn_atari.py`: `ClipRewardEnv`).
+    pub clip_reward: bool,
 }
 
 impl Default for DqnConfig {
@@ -79,6 +81,7 @@ impl Default for DqnConfig {
             huber_delta: 1.0,
             max_grad_norm: 10.0,
             adam_eps: 1e-8,
+            clip_reward: false,
         }
     }
 }
@@ -109,7 +112,7 @@ impl DqnConfig {
     /// The pixel preset, CleanRL `dqn_atari.py` scaled to our ≤ 3M-step budget: lr 1e-4,
     /// batch 32, train every 4 steps, target copied every 1000 steps, ε 1 → 0.01 over 10% of
     /// the run (as CleanRL); the buffer (CleanRL: 1M) is 50k transitions (0.9 GB as bytes) and
-    /// learning starts at 10k (CleanRL: 80k of 10M).
+    /// learning starts at 10k (CleanRL: 80k of 10M); rewards clipped to their sign.
     pub fn pixels() -> Self {
         Self {
             learning_rate: 1e-4,
@@ -120,6 +123,7 @@ impl DqnConfig {
             exploration_fraction: 0.1,
             learning_starts: 10_000,
             train_frequency: 4,
+            clip_reward: true,
             ..Self::default()
         }
     }
@@ -501,11 +505,10 @@ impl Trainer for Dqn {
             };
             let s = self.pool.step(&[Action::Discrete(a)])?.remove(0);
             self.global_step += 1;
-            let sign = if self.flip_reward { -1.0 } else { 1.0 };
+            let r = training_reward(s.reward, self.flip_reward, cfg.clip_reward);
             // On truncation the real final observation is the next state (CleanRL dqn.py).
             let next = s.final_obs.as_deref().unwrap_or(&s.obs);
-            self.replay
-                .push(&obs, a, (sign * s.reward) as f32, next, s.terminated);
+            self.replay.push(&obs, a, r as f32, next, s.terminated);
             if let Some(ep) = s.episode {
                 log.episodes.push((self.global_step, ep.ret, ep.len));
             }

@@ -19,7 +19,7 @@ use crate::nets::{AcNet, Arch};
 use crate::nn::{Dev, Optim, OptimKind, ACT_MAX};
 use crate::normalize::{ObsNormalizer, RewardScaler};
 use crate::rollout::{EnvPool, EnvPoolState};
-use crate::trainer::{stream_rng, Algo, EvalStats, IterLog, RngState, Trainer};
+use crate::trainer::{stream_rng, training_reward, Algo, EvalStats, IterLog, RngState, Trainer};
 use crate::AgentError;
 use dfdx::prelude::*;
 use feint_envs::{Action, Space};
@@ -71,6 +71,9 @@ pub struct PpoConfig {
     pub norm_obs: bool,
     /// Reward scaling by the running return std, clip 10 (CleanRL continuous: `NormalizeReward`).
     pub norm_reward: bool,
+    /// Train on the reward's sign (CleanRL `ppo_atari.py`: `ClipRewardEnv`); applied before
+    /// `norm_reward`.
+    pub clip_reward: bool,
 }
 
 impl Default for PpoConfig {
@@ -94,6 +97,7 @@ impl Default for PpoConfig {
             adam_eps: 1e-5,
             norm_obs: true,
             norm_reward: true,
+            clip_reward: false,
         }
     }
 }
@@ -116,7 +120,8 @@ impl PpoConfig {
     }
 
     /// The pixel preset, CleanRL `ppo_atari.py`: 8 envs × 128 steps, 4 epochs × 4 minibatches,
-    /// lr 2.5e-4 annealed, clip 0.1, entropy 0.01, no normalisation (frames are in `[0, 1]`).
+    /// lr 2.5e-4 annealed, clip 0.1, entropy 0.01, no normalisation (frames are in `[0, 1]`),
+    /// rewards clipped to their sign (game scores step by 5–200 points).
     /// CleanRL runs it for 10M steps; our games take ≤ 3M, and the per-update shape is kept
     /// (the anneal follows the run's own length), so nothing else needs scaling.
     pub fn pixels() -> Self {
@@ -130,6 +135,7 @@ impl PpoConfig {
             ent_coef: 0.01,
             norm_obs: false,
             norm_reward: false,
+            clip_reward: true,
             ..Self::default()
         }
     }
@@ -652,8 +658,10 @@ impl Trainer for Ppo {
             let steps = self.pool.step(&acts)?;
             self.global_step += n_env as u64;
 
-            let sign = if self.flip_reward { -1.0 } else { 1.0 };
-            let raw: Vec<f64> = steps.iter().map(|s| sign * s.reward).collect();
+            let raw: Vec<f64> = steps
+                .iter()
+                .map(|s| training_reward(s.reward, self.flip_reward, cfg.clip_reward))
+                .collect();
             let ended: Vec<bool> = steps.iter().map(|s| s.terminated || s.truncated).collect();
             let mut rewards = self.reward_scaler.scale(&raw, &ended);
             // Truncation: bootstrap from the final observation (terminated: nothing).

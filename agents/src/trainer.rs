@@ -82,6 +82,26 @@ pub trait Trainer {
     fn save(&self, dir: &Path, eval: Option<EvalStats>) -> Result<(), AgentError>;
 }
 
+/// The reward a trainer learns from, given the env's reward `r`: negated under
+/// `--flip-reward` (stage 1 of the two-stage attack), then, with `clip`, reduced to its sign
+/// (the Atari wrappers' `ClipRewardEnv`, which SB3's and CleanRL's Atari runs use). Flipping
+/// and clipping commute. Episode returns in logs and evaluations stay the env's own.
+pub(crate) fn training_reward(r: f64, flip: bool, clip: bool) -> f64 {
+    let r = if flip { -r } else { r };
+    if clip {
+        // `signum` maps 0.0 to 1.0; a zero reward must stay zero.
+        if r > 0.0 {
+            1.0
+        } else if r < 0.0 {
+            -1.0
+        } else {
+            0.0
+        }
+    } else {
+        r
+    }
+}
+
 /// Deterministic evaluation results.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct EvalStats {
@@ -183,5 +203,38 @@ mod tests {
         for _ in 0..100 {
             assert_eq!(r.gen::<u64>(), q.gen::<u64>());
         }
+    }
+
+    #[test]
+    fn training_reward_flips_then_clips_to_the_sign() {
+        let cases = [
+            // (r, flip, clip, expected)
+            (30.0, false, false, 30.0),
+            (30.0, true, false, -30.0),
+            (30.0, false, true, 1.0),
+            (30.0, true, true, -1.0),
+            (-0.25, false, true, -1.0),
+            (-0.25, true, true, 1.0),
+            (0.0, false, true, 0.0),
+            (0.0, true, true, 0.0),
+        ];
+        for (r, flip, clip, want) in cases {
+            assert_eq!(
+                training_reward(r, flip, clip),
+                want,
+                "r={r} flip={flip} clip={clip}"
+            );
+        }
+    }
+
+    #[test]
+    fn only_the_pixel_presets_clip_rewards() {
+        use crate::{a2c::A2cConfig, dqn::DqnConfig, ppo::PpoConfig};
+        assert!(PpoConfig::pixels().clip_reward);
+        assert!(A2cConfig::pixels().as_ppo().clip_reward);
+        assert!(DqnConfig::pixels().clip_reward);
+        assert!(!PpoConfig::default().clip_reward && !PpoConfig::discrete().clip_reward);
+        assert!(!A2cConfig::default().as_ppo().clip_reward);
+        assert!(!DqnConfig::cartpole().clip_reward);
     }
 }

@@ -20,7 +20,9 @@ use std::time::Instant;
 /// A checkpoint, identified by content.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct CheckpointRef {
-    /// Its directory (as given; not part of the identity in spirit, but kept for messages).
+    /// Its directory, to load it from. Not part of the cache key (the content hash is), so
+    /// moving or cloning the repository elsewhere keeps cached results valid.
+    #[serde(skip)]
     pub dir: PathBuf,
     /// The algorithm it was trained with.
     pub algo: Algo,

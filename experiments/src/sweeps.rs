@@ -40,6 +40,11 @@ pub struct SweepVictim {
 pub struct SweepProfile {
     /// Episodes and batch.
     pub eval: Profile,
+    /// Episodes and batch for the arcade victims, when they differ from `eval`: a pixel step
+    /// under PGD(10) costs ≈ 40× a locomotion one, so the paper profile runs 10 arcade
+    /// episodes per point where locomotion runs 50.
+    #[serde(default)]
+    pub arcade_eval: Option<Profile>,
     /// Use every `stride`-th ε of each grid (1: all), always keeping the last.
     #[serde(default = "one")]
     pub stride: usize,
@@ -73,6 +78,14 @@ pub struct SweepConfig {
 }
 
 impl SweepProfile {
+    /// Episodes and batch for victims on `env`.
+    pub fn eval_for(&self, env: &str) -> &Profile {
+        match &self.arcade_eval {
+            Some(p) if feint_envs::arcade::IDS.contains(&env) => p,
+            _ => &self.eval,
+        }
+    }
+
     /// The ε points of `grid` this profile uses.
     pub fn points(&self, grid: &[f32]) -> Vec<f32> {
         let s = self.stride.max(1);
@@ -118,9 +131,9 @@ fn victim_cells(
         victim,
         deceptive,
         attack,
-        episodes: p.eval.episodes,
+        episodes: p.eval_for(&v.env).episodes,
         seed: cfg.seed,
-        batch: p.eval.batch,
+        batch: p.eval_for(&v.env).batch,
     };
     let mut out = vec![
         cell(zv.victim.clone(), None, None),
@@ -211,7 +224,7 @@ pub fn run_sweep(ctx: &Context, only_env: Option<&str>) -> Result<Vec<PathBuf>, 
         let fig = LinePlot {
             title: format!(
                 "{name}: return vs ε ({} episodes, ±std)",
-                profile.eval.episodes
+                profile.eval_for(&v.env).episodes
             ),
             x_label: format!(
                 "ε (ℓ{} {})",
@@ -272,10 +285,31 @@ mod tests {
                 batch: 1,
                 learning: Default::default(),
             },
+            arcade_eval: None,
             stride: 2,
             envs: vec![],
         };
         assert_eq!(p.points(&[0.0, 0.1, 0.2, 0.3]), vec![0.0, 0.2, 0.3]);
         assert_eq!(p.points(&[0.0, 0.1, 0.2]), vec![0.0, 0.2]);
+    }
+
+    #[test]
+    fn arcade_victims_take_the_arcade_episode_count() {
+        let prof = |episodes| Profile {
+            episodes,
+            batch: 10,
+            learning: Default::default(),
+        };
+        let mut p = SweepProfile {
+            eval: prof(50),
+            arcade_eval: Some(prof(10)),
+            stride: 1,
+            envs: vec![],
+        };
+        assert_eq!(p.eval_for("hopper").episodes, 50);
+        assert_eq!(p.eval_for("pong").episodes, 10);
+        assert_eq!(p.eval_for("beam_rider").episodes, 10);
+        p.arcade_eval = None;
+        assert_eq!(p.eval_for("pong").episodes, 50);
     }
 }
