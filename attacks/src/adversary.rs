@@ -65,6 +65,24 @@ pub trait Adversary: Send {
     }
 }
 
+/// [`Adversary::perturb`] for adversaries that override `perturb_batch`: the one observation
+/// is a batch of one whose row stream is the adversary's own generator (`rng` picks it out),
+/// so a single-observation run and row 0 of a batched run draw the same numbers.
+///
+/// # Errors
+/// As the adversary's `perturb_batch`.
+pub(crate) fn perturb_as_one_row<A: Adversary>(
+    adv: &mut A,
+    rng: fn(&mut A) -> &mut AttackRng,
+    obs: &[f32],
+    victim: &dyn Policy,
+) -> Result<Perturbation, AttackError> {
+    let mut own = rng(adv).clone();
+    let mut out = adv.perturb_batch(obs, std::slice::from_mut(&mut own), victim)?;
+    *rng(adv) = own;
+    Ok(out.remove(0))
+}
+
 /// The "No noise" row: shows the clean observation.
 #[derive(Debug, Clone)]
 pub struct NoAttack {

@@ -233,11 +233,7 @@ impl Adversary for RobustSarsa {
         self.rng = ChaCha8Rng::seed_from_u64(seed);
     }
     fn perturb(&mut self, obs: &[f32], victim: &dyn Policy) -> Result<Perturbation, AttackError> {
-        // The adversary's own generator is the one row's stream (as strategically-timed).
-        let mut rng = self.rng.clone();
-        let mut out = self.perturb_batch(obs, std::slice::from_mut(&mut rng), victim)?;
-        self.rng = rng;
-        Ok(out.remove(0))
+        crate::adversary::perturb_as_one_row(self, |a| &mut a.rng, obs, victim)
     }
     fn perturb_batch(
         &mut self,

@@ -117,10 +117,7 @@ impl Adversary for StrategicallyTimed {
         self.rng = rand::SeedableRng::seed_from_u64(seed);
     }
     fn perturb(&mut self, obs: &[f32], victim: &dyn Policy) -> Result<Perturbation, AttackError> {
-        let mut rng = self.rng.clone();
-        let mut out = self.perturb_batch(obs, std::slice::from_mut(&mut rng), victim)?;
-        self.rng = rng;
-        Ok(out.remove(0))
+        crate::adversary::perturb_as_one_row(self, |a| &mut a.rng, obs, victim)
     }
     fn perturb_batch(
         &mut self,
