@@ -253,9 +253,10 @@ pub fn load(dir: &Path) -> Result<(CheckpointMeta, NetPolicy), CheckpointError> 
     Ok((meta, policy))
 }
 
-/// Loads the policy in checkpoint `dir`, checking it was trained on `env` by `algo` and that
-/// its network takes `env`'s observations (a pixel network for an arcade game, an MLP for a
-/// vector env).
+/// Loads the policy in checkpoint `dir`, checking it was trained on `env` (or on a variant of
+/// the same base env, [`feint_envs::base_env`]: `hopper-noterm` acts on `hopper`) by `algo` and
+/// that its network takes `env`'s observations (a pixel network for an arcade game, an MLP for
+/// a vector env).
 ///
 /// # Errors
 /// [`CheckpointError::WrongEnv`] / [`CheckpointError::WrongAlgo`] naming both values,
@@ -263,7 +264,7 @@ pub fn load(dir: &Path) -> Result<(CheckpointMeta, NetPolicy), CheckpointError> 
 /// any error of [`load`].
 pub fn load_policy(dir: &Path, env: &str, algo: Algo) -> Result<Box<dyn Policy>, CheckpointError> {
     let meta = read_meta(dir)?;
-    if meta.env != env {
+    if feint_envs::base_env(&meta.env) != feint_envs::base_env(env) {
         return Err(CheckpointError::WrongEnv {
             path: dir.to_path_buf(),
             expected: env.to_string(),

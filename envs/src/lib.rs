@@ -24,7 +24,7 @@ pub mod wrappers;
 pub use check::{check_env, CheckError};
 pub use env::{Action, Env, Step};
 pub use error::EnvError;
-pub use registry::{env_ids, make};
+pub use registry::{base_env, env_ids, make};
 pub use render::RgbFrame;
 pub use seed::{derive_seed, SeedStream};
 pub use spaces::{BoxSpace, Space};

@@ -14,7 +14,24 @@ const GRIDWORLD_IDS: &[&str] = &[
 
 /// Every id `make` accepts, family by family.
 pub fn env_ids() -> Vec<&'static str> {
-    [GRIDWORLD_IDS, classic::IDS, locomotion::IDS, arcade::IDS].concat()
+    let variants: Vec<&'static str> = locomotion::VARIANTS.iter().map(|v| v.0).collect();
+    [
+        GRIDWORLD_IDS,
+        classic::IDS,
+        locomotion::IDS,
+        &variants,
+        arcade::IDS,
+    ]
+    .concat()
+}
+
+/// The env a variant id shares observations, actions and dynamics with (`hopper-noterm` →
+/// `hopper`, see [`locomotion::VARIANTS`]); any other id is its own base.
+pub fn base_env(id: &str) -> &str {
+    locomotion::VARIANTS
+        .iter()
+        .find(|v| v.0 == id)
+        .map_or(id, |v| v.1)
 }
 
 /// Builds env `id` with its standard wrappers.

@@ -99,7 +99,8 @@ struct AttackArgs {
     /// Seed of the episodes and the attack's random choices.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// The deceptive policy's checkpoint (two-stage; a `--flip-reward` run on the same env).
+    /// The deceptive policy's checkpoint (two-stage; a `--flip-reward` run on the same env, or on
+    /// a variant of it such as `hopper-noterm`).
     #[arg(long)]
     deceptive: Option<PathBuf>,
     /// Parallel episodes attacked as one batch (results do not depend on it).

@@ -94,6 +94,13 @@ use crate::{Action, Env, RgbFrame};
 /// Env ids this module provides.
 pub const IDS: &[&str] = &["hopper", "walker2d", "halfcheetah", "ant"];
 
+/// Variants of the envs in [`IDS`] with the same observations, actions and dynamics, as
+/// `(variant, base)`: `-noterm` is Gymnasium's `terminate_when_unhealthy=False`. A policy
+/// trained on a variant can act on its base env (used to train deceptive policies that are
+/// not rewarded for ending the episode, see `experiments/FINDINGS.md`).
+pub const VARIANTS: &[(&str, &str)] =
+    &[("hopper-noterm", "hopper"), ("walker2d-noterm", "walker2d")];
+
 /// Episode length cap (Gymnasium's `max_episode_steps`), applied by [`make`].
 pub const MAX_EPISODE_STEPS: usize = 1000;
 
@@ -108,6 +115,8 @@ pub fn make(id: &str) -> Option<Box<dyn Env>> {
         "walker2d" => Some(wrap(PlanarEnv::walker2d())),
         "halfcheetah" => Some(wrap(PlanarEnv::halfcheetah())),
         "ant" => Some(wrap(AntEnv::new())),
+        "hopper-noterm" => Some(wrap(PlanarEnv::hopper_no_termination())),
+        "walker2d-noterm" => Some(wrap(PlanarEnv::walker2d_no_termination())),
         _ => None,
     }
 }
@@ -194,6 +203,48 @@ mod diagnostics {
         let m = rets.iter().sum::<f64>() / rets.len() as f64;
         let sd = (rets.iter().map(|r| (r - m).powi(2)).sum::<f64>() / rets.len() as f64).sqrt();
         (m, sd, lens.iter().sum::<f64>() / lens.len() as f64)
+    }
+
+    #[test]
+    fn noterm_variants_match_their_base_until_it_terminates_then_run_to_the_limit() {
+        for &(variant, base) in VARIANTS {
+            assert_eq!(crate::base_env(variant), base);
+            let (mut v, mut b) = (make(variant).unwrap(), make(base).unwrap());
+            assert_eq!(v.id(), variant);
+            assert_eq!(v.observation_space(), b.observation_space());
+            assert_eq!(v.action_space(), b.action_space());
+            assert_eq!(v.reset(3), b.reset(3));
+            // Full torque one way topples both quickly.
+            let dim = match v.action_space() {
+                Space::Box(b) => b.len(),
+                other => panic!("{variant}: {other:?}"),
+            };
+            let a = Action::Continuous(vec![1.0; dim]);
+            let mut steps = 0;
+            loop {
+                let (sv, sb) = (v.step(&a).unwrap(), b.step(&a).unwrap());
+                steps += 1;
+                assert_eq!(sv.obs, sb.obs, "{variant} step {steps}");
+                assert_eq!(sv.reward, sb.reward, "{variant} step {steps}");
+                assert!(!sv.terminated, "{variant} terminated at step {steps}");
+                if sb.terminated {
+                    break;
+                }
+                assert!(steps < 1000, "{base} never fell under full torque");
+            }
+            assert!(steps < 200, "{base} took {steps} steps to fall");
+            let mut len = steps;
+            loop {
+                let sv = v.step(&a).unwrap();
+                len += 1;
+                assert!(sv.obs.iter().all(|x| x.is_finite()));
+                assert!(!sv.terminated);
+                if sv.truncated {
+                    break;
+                }
+            }
+            assert_eq!(len, MAX_EPISODE_STEPS, "{variant}");
+        }
     }
 
     #[test]

@@ -686,6 +686,27 @@ impl PlanarEnv {
         Self::new(walker_model())
     }
 
+    /// `hopper-noterm`: Hopper with Gymnasium's `terminate_when_unhealthy=False`. The healthy
+    /// reward is still paid only while healthy (v5), so a fallen hopper earns 0 a step until
+    /// the 1000-step limit; observations, actions and dynamics are Hopper's.
+    pub fn hopper_no_termination() -> Self {
+        Self::new(PlanarModel {
+            id: "hopper-noterm",
+            terminates: false,
+            ..hopper_model()
+        })
+    }
+
+    /// `walker2d-noterm`: Walker2d with `terminate_when_unhealthy=False` (as
+    /// [`PlanarEnv::hopper_no_termination`]).
+    pub fn walker2d_no_termination() -> Self {
+        Self::new(PlanarModel {
+            id: "walker2d-noterm",
+            terminates: false,
+            ..walker_model()
+        })
+    }
+
     /// HalfCheetah-v5: 17-dim observation, 6 actuators (gear 120, 90, 60, 120, 60, 30).
     pub fn halfcheetah() -> Self {
         Self::new(cheetah_model())
