@@ -32,6 +32,17 @@ pub struct SweepVictim {
     /// Valid observation range (pixels: `Some((0.0, 1.0))`).
     #[serde(default)]
     pub clamp: Option<(f32, f32)>,
+    /// This victim's norm, when it differs from the sweep's (the arcade victims use the
+    /// paper's Atari ℓ2).
+    #[serde(default)]
+    pub norm: Option<Norm>,
+}
+
+impl SweepVictim {
+    /// The norm of this victim's ball.
+    pub fn norm_or(&self, default: Norm) -> Norm {
+        self.norm.unwrap_or(default)
+    }
 }
 
 /// A sweep profile: episodes, vector width, and which ε points to use.
@@ -144,7 +155,7 @@ fn victim_cells(
             let mut s = AttackSpec::new(a, eps);
             s.optimizer = cfg.optimizer;
             s.steps = cfg.pgd_steps;
-            s.norm = cfg.norm;
+            s.norm = v.norm_or(cfg.norm);
             s.clamp = v.clamp;
             let d = (a == AttackName::TwoStage).then(|| zv.deceptive.clone());
             out.push(cell(zv.victim.clone(), Some(s), d));
@@ -227,8 +238,8 @@ pub fn run_sweep(ctx: &Context, only_env: Option<&str>) -> Result<Vec<PathBuf>, 
                 profile.eval_for(&v.env).episodes
             ),
             x_label: format!(
-                "ε (ℓ{} {})",
-                if cfg.norm == Norm::Linf { "∞" } else { "2" },
+                "ε ({} {})",
+                crate::tables::ball_text(v.norm_or(cfg.norm)),
                 if v.clamp.is_some() {
                     "in pixel units"
                 } else {

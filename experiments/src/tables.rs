@@ -263,6 +263,15 @@ pub fn spec_for(
     Some(s)
 }
 
+/// How tables and figures name the ball of `norm` (ℓ2 balls have radius ε·√n, n the
+/// observation's length, so ε is comparable across norms and sizes).
+pub(crate) fn ball_text(norm: Norm) -> &'static str {
+    match norm {
+        Norm::Linf => "ℓ∞ ball",
+        Norm::L2 => "ℓ2 ball of radius ε·√n",
+    }
+}
+
 /// The (row, optimizer) lines of a table, in order.
 pub fn lines(cfg: &TableConfig) -> Vec<(Row, Option<OptimizerName>)> {
     let mut out = Vec::new();
@@ -363,11 +372,11 @@ pub fn render(
     let headers: Vec<&str> = header.iter().map(String::as_str).collect();
     let mut md = format!(
         "## {}\n\nMean ± std of the victim's return over {episodes} episodes per cell (profile `{profile}`, seed {}), \
-         deterministic victim, ℓ{} ball {}; PGD uses {} steps. \
+         deterministic victim, {} {}; PGD uses {} steps. \
          The lowest attacked return of each column is in bold.\n\n{}",
         cfg.title,
         cfg.seed,
-        if cfg.norm == Norm::Linf { "∞" } else { "2" },
+        ball_text(cfg.norm),
         // Pixel victims do not normalise: their ball is in pixel units, clamped to the frame.
         cfg.clamp.map_or("on the victim's normalised observation".into(), |(lo, hi)| format!(
             "in pixel units on the observed frames, clamped to [{lo}, {hi}]"
