@@ -8,56 +8,63 @@ use std::path::Path;
 const KINDS: &[(&str, &str, &str)] = &[
     (
         "gridworld_",
-        "experiment -- gridworld",
+        "cargo run --release --bin experiment -- gridworld",
         "gridworld lab (paper §3, Figs. 3–4): function-space argument, exact",
     ),
     (
         "tables/gridworld",
-        "experiment -- gridworld",
+        "cargo run --release --bin experiment -- gridworld",
         "every number of the gridworld lab",
     ),
     (
         "tables/locomotion",
-        "experiment -- table locomotion",
+        "cargo run --release --bin experiment -- table locomotion",
         "Table 4 analogue: PPO victims × every attack, mean ± std",
     ),
     (
         "tables/arcade_",
-        "experiment -- table arcade",
+        "cargo run --release --bin experiment -- table arcade",
         "Tables 1–3 analogue: arcade victims × attacks × {FGSM, PGD(10)}",
     ),
     (
-        "attack_cost_",
-        "experiment -- table <name>",
-        "attack wall time per episode, learned attacks' training amortised",
-    ),
-    (
         "eps_sweep_",
-        "experiment -- figure eps-sweep",
+        "cargo run --release --bin experiment -- figure eps-sweep",
         "Figs. 5–8 analogue: return vs ε per attack, ±std band",
     ),
     (
         "lowest_reward_",
-        "experiment -- figure eps-sweep",
+        "cargo run --release --bin experiment -- figure eps-sweep",
         "Figs. 9–11 analogue: two-stage vs best other attack vs the deceptive policy's return",
     ),
     (
         "filmstrip_",
-        "experiment -- figure filmstrips",
+        "cargo run --release --bin experiment -- figure filmstrips",
         "clean (top) vs two-stage-attacked (bottom) episode, same seed",
     ),
     (
         "arcade_",
-        "`cargo run --release --example arcade_filmstrips`",
+        "cargo run --release --example arcade_filmstrips",
         "the arcade games under their scripted players",
     ),
 ];
 
 fn describe(rel: &str) -> Option<(&'static str, &'static str)> {
+    // The attack-cost files come from the table they measure.
+    let table_cmd = if rel.contains("locomotion") {
+        "cargo run --release --bin experiment -- table locomotion"
+    } else {
+        "cargo run --release --bin experiment -- table arcade"
+    };
     if rel.starts_with("tables/") && rel.contains("_attack_cost") {
         return Some((
-            "experiment -- table <name>",
+            table_cmd,
             "attack wall time per step and per episode, training cost of learned attacks",
+        ));
+    }
+    if rel.starts_with("attack_cost_") {
+        return Some((
+            table_cmd,
+            "attack wall time per episode, learned attacks' training amortised",
         ));
     }
     KINDS
@@ -124,11 +131,7 @@ pub fn write_index(out: &Path, profile: &str, findings: &Path) -> Result<(), Str
             } else {
                 format!("[{f}]({f}) (+ .csv)")
             };
-            vec![
-                link,
-                what.into(),
-                format!("`cargo run --release --bin {cmd}`"),
-            ]
+            vec![link, what.into(), format!("`{cmd}`")]
         })
         .collect();
     let findings_text = std::fs::read_to_string(findings)
@@ -154,11 +157,19 @@ mod tests {
     fn every_output_prefix_is_described() {
         assert_eq!(
             describe("eps_sweep_hopper_ppo.png").unwrap().0,
-            "experiment -- figure eps-sweep"
+            "cargo run --release --bin experiment -- figure eps-sweep"
         );
         assert_eq!(
             describe("tables/locomotion.md").unwrap().0,
-            "experiment -- table locomotion"
+            "cargo run --release --bin experiment -- table locomotion"
+        );
+        assert_eq!(
+            describe("arcade_pong_filmstrip.png").unwrap().0,
+            "cargo run --release --example arcade_filmstrips"
+        );
+        assert_eq!(
+            describe("attack_cost_arcade_dqn.png").unwrap().0,
+            "cargo run --release --bin experiment -- table arcade"
         );
         assert!(describe("tables/locomotion_attack_cost.md")
             .unwrap()
