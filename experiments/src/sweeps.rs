@@ -137,14 +137,15 @@ fn victim_cells(
     zv: &ZooVictim,
     p: &SweepProfile,
 ) -> Vec<EvalCell> {
+    let eval = p.eval_for(&v.env);
     let cell = |victim, attack: Option<AttackSpec>, deceptive| EvalCell {
         env: v.env.clone(),
         victim,
         deceptive,
         attack,
-        episodes: p.eval_for(&v.env).episodes,
+        episodes: eval.episodes,
         seed: cfg.seed,
-        batch: p.eval_for(&v.env).batch,
+        batch: eval.batch,
     };
     let mut out = vec![
         cell(zv.victim.clone(), None, None),
