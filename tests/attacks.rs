@@ -196,6 +196,22 @@ fn evaluation_is_a_pure_function_of_its_seed() {
     assert_eq!(clean.attack_rate(), 0.0);
 }
 
+/// `feint eval` (`evaluate_policy`) and the attack harness with no attack play the same
+/// episodes for the same seed, so the zoo's numbers and `feint eval --seed` agree.
+#[test]
+fn feint_eval_and_the_attack_harness_play_the_same_episodes() {
+    let victim = linear("victim", 4, 3, 1, true);
+    let (agents, returns) = feint::agents::evaluate_policy(&victim, "pendulum", 4, 7000).unwrap();
+    let mut env = feint::envs::make("pendulum").unwrap();
+    let harness = evaluate(env.as_mut(), &victim, &mut NoAttack::new(), 4, 7000).unwrap();
+    assert_eq!(returns, harness.returns);
+    assert_eq!(agents.mean, harness.mean_return());
+    let other = feint::agents::evaluate_policy(&victim, "pendulum", 4, 7001)
+        .unwrap()
+        .1;
+    assert_ne!(returns, other, "another seed, other episodes");
+}
+
 /// A freshly initialised PPO network for `env` (weights do not matter for these checks).
 fn fresh(env: &str, seed: u64) -> Box<dyn Policy> {
     Box::new(

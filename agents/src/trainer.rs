@@ -114,7 +114,8 @@ pub struct EvalStats {
 }
 
 /// Runs `episodes` deterministic episodes (argmax / mean action) of `policy` on env `env_id`;
-/// episode `k` is reset with `SeedStream(seed, "eval").get(k)`.
+/// episode `k` is reset with [`SeedStream::eval_episodes`]`(seed).get(k)`, the episodes
+/// `feint_attacks::evaluate` plays for the same seed.
 ///
 /// # Errors
 /// An unknown env or a rejected action.
@@ -125,7 +126,7 @@ pub fn evaluate_policy(
     seed: u64,
 ) -> Result<(EvalStats, Vec<f64>), AgentError> {
     let mut env = feint_envs::make(env_id)?;
-    let seeds = SeedStream::new(seed, "eval");
+    let seeds = SeedStream::eval_episodes(seed);
     let mut returns = Vec::with_capacity(episodes);
     for k in 0..episodes {
         let mut obs = env.reset(seeds.get(k as u64));

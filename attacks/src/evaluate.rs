@@ -155,7 +155,7 @@ struct Running {
 /// next unstarted episode.
 ///
 /// Episode `k` (whichever slot runs it) resets the env with
-/// `SeedStream(seed, "eval-episodes").get(k)` and draws every attack random choice from its
+/// [`SeedStream::eval_episodes`]`(seed).get(k)` and draws every attack random choice from its
 /// own generator seeded with `SeedStream(seed, "attack").get(k)`, and rows of a batch are
 /// independent, so the result is a pure function of its inputs and the same for every
 /// number of slots. Returns and lengths are in episode order. `envs` should carry their time
@@ -178,7 +178,7 @@ pub fn evaluate_vectorized(
         !envs.is_empty(),
         "evaluate_vectorized needs at least one env"
     );
-    let env_seeds = SeedStream::new(seed, "eval-episodes");
+    let env_seeds = SeedStream::eval_episodes(seed);
     let attack_seeds = SeedStream::new(seed, "attack");
     let mut results: Vec<Option<(f64, usize)>> = vec![None; episodes];
     let mut stats = EpisodeStats::default();

@@ -43,6 +43,13 @@ impl SeedStream {
         mix(self.base ^ mix(k.wrapping_add(self.seed)))
     }
 
+    /// The episode seeds of every evaluation under experiment seed `seed`: `feint eval`, the
+    /// zoo's evaluation and attack evaluations all reset episode `k` with
+    /// `SeedStream::eval_episodes(seed).get(k)`, so one seed means the same episodes in each.
+    pub fn eval_episodes(seed: u64) -> Self {
+        Self::new(seed, "eval-episodes")
+    }
+
     /// A sub-stream, e.g. one per vector-env slot.
     pub fn child(&self, name: &str) -> Self {
         Self::new(self.base, name)

@@ -309,7 +309,7 @@ pub fn random_policy_returns(
 ) -> Result<EpisodeStats, ZooError> {
     use rand::SeedableRng;
     let mut e = feint_envs::make(env).map_err(feint_agents::AgentError::from)?;
-    let seeds = feint_envs::SeedStream::new(seed, "eval-episodes");
+    let seeds = feint_envs::SeedStream::eval_episodes(seed);
     let mut rng =
         rand_chacha::ChaCha8Rng::seed_from_u64(feint_envs::derive_seed(seed, "random-policy", 0));
     let mut stats = EpisodeStats::default();
@@ -501,7 +501,8 @@ pub fn readme(records: &[EntryRecord]) -> String {
         "# The victim zoo\n\n\
          Trained by `cargo run --release --bin experiment -- zoo` from `experiments/configs/zoo.ron`.\n\
          Returns are deterministic evaluations (mean action / argmax) over {episodes} episodes\n\
-         (seed {ZOO_EVAL_SEED}), mean ± std; the random policy samples the action space uniformly.\n\
+         (seed {ZOO_EVAL_SEED}; `feint eval --checkpoint DIR --episodes {episodes} --seed {ZOO_EVAL_SEED}` plays the\n\
+         same episodes), mean ± std; the random policy samples the action space uniformly.\n\
          Deceptive policies are stage 1 of the two-stage attack (trained on −r); attacks use the median seed.\n\
          Training wall times are one thread on the 2-core reference machine, in minutes.\n\n{}",
         crate::plot::markdown_table(
