@@ -49,6 +49,10 @@ pub struct RunOptions {
     pub progress: bool,
     /// Title of the progress bar.
     pub title: String,
+    /// The order cells are started in, a permutation of their indices (`None`: input
+    /// order). Starting the longest cells first keeps both cores busy to the end instead of
+    /// leaving one idle behind a long last cell.
+    pub start_order: Option<Vec<usize>>,
 }
 
 /// Worker threads to use by default: the machine's cores.
@@ -89,6 +93,21 @@ pub fn run_cells<C: Cell>(
             bar.println(line);
         }
     };
+    let order: Vec<usize> = match &opts.start_order {
+        Some(o) => {
+            let mut sorted = o.clone();
+            sorted.sort_unstable();
+            if !sorted.iter().copied().eq(0..cells.len()) {
+                return Err(format!(
+                    "{}: start order is not a permutation of the {} cells",
+                    opts.title,
+                    cells.len()
+                ));
+            }
+            o.clone()
+        }
+        None => (0..cells.len()).collect(),
+    };
     let next = AtomicUsize::new(0);
     let results: Mutex<Vec<Option<C::Output>>> =
         Mutex::new((0..cells.len()).map(|_| None).collect());
@@ -97,8 +116,10 @@ pub fn run_cells<C: Cell>(
         if failure.lock().expect("no poisoned lock").is_some() {
             return;
         }
-        let i = next.fetch_add(1, Ordering::SeqCst);
-        let Some(cell) = cells.get(i) else { return };
+        let Some(&i) = order.get(next.fetch_add(1, Ordering::SeqCst)) else {
+            return;
+        };
+        let cell = &cells[i];
         let r = cache
             .get_or_compute::<_, _, Failure>(
                 cell.kind(),
@@ -181,6 +202,7 @@ mod tests {
             threads: 2,
             progress: false,
             title: "t".into(),
+            start_order: None,
         };
         let cells: Vec<Square> = (0..8).map(Square).collect();
         assert_eq!(
@@ -194,6 +216,52 @@ mod tests {
         assert_eq!(COMPUTED.load(Ordering::SeqCst) - before, 2);
         let err = run_cells(&[Square(13)], &cache, &opts).unwrap_err();
         assert_eq!(err, "square 13: unlucky");
+        let bad = RunOptions {
+            start_order: Some(vec![0, 0]),
+            ..opts
+        };
+        assert!(run_cells(&[Square(1), Square(2)], &cache, &bad)
+            .unwrap_err()
+            .contains("not a permutation"));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    static STARTED: Mutex<Vec<u64>> = Mutex::new(Vec::new());
+
+    #[derive(Serialize)]
+    struct Logged(u64);
+
+    impl Cell for Logged {
+        type Output = u64;
+        fn kind(&self) -> &'static str {
+            "logged-test"
+        }
+        fn label(&self) -> String {
+            format!("logged {}", self.0)
+        }
+        fn compute(&self) -> Result<u64, String> {
+            STARTED.lock().unwrap().push(self.0);
+            Ok(self.0 + 100)
+        }
+        fn summary(&self, out: &u64) -> String {
+            out.to_string()
+        }
+    }
+
+    #[test]
+    fn start_order_decides_when_cells_run_not_where_results_go() {
+        let dir = std::env::temp_dir().join(format!("feint-runner-order-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let opts = RunOptions {
+            threads: 1,
+            progress: false,
+            title: "t".into(),
+            start_order: Some(vec![2, 0, 3, 1]),
+        };
+        let cells: Vec<Logged> = (0..4).map(Logged).collect();
+        let out = run_cells(&cells, &Cache::new(&dir), &opts).unwrap();
+        assert_eq!(out, vec![100, 101, 102, 103]);
+        assert_eq!(*STARTED.lock().unwrap(), vec![2, 0, 3, 1]);
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

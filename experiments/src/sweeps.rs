@@ -218,6 +218,7 @@ pub fn run_sweep(ctx: &Context, only_env: Option<&str>) -> Result<Vec<PathBuf>, 
         threads: ctx.threads,
         progress: true,
         title: "eps sweep".into(),
+        start_order: Some(crate::tables::longest_first(&cells)),
     };
     let results = crate::runner::run_cells(&cells, &ctx.cache, &opts)?;
     let mut written = Vec::new();

@@ -443,6 +443,20 @@ pub fn column_cells(
         .collect()
 }
 
+/// The order to start `cells` in: the learned attacks first (their training dominates a
+/// cell's time; "Optimal", the longest, before the others), then the rest in input order. A
+/// long cell started last would leave the other core idle until it finished.
+pub fn longest_first(cells: &[EvalCell]) -> Vec<usize> {
+    let rank = |c: &EvalCell| match c.attack.as_ref().map(|a| a.attack) {
+        Some(AttackName::Optimal) => 0,
+        Some(a) if a.is_learned() => 1,
+        _ => 2,
+    };
+    let mut order: Vec<usize> = (0..cells.len()).collect();
+    order.sort_by_key(|&i| rank(&cells[i]));
+    order
+}
+
 /// Where a run reads and writes, and how.
 #[derive(Debug, Clone)]
 pub struct Context {
@@ -494,6 +508,7 @@ pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, S
         threads: ctx.threads,
         progress: true,
         title: format!("table {name}"),
+        start_order: Some(longest_first(&cells)),
     };
     let results = crate::runner::run_cells(&cells, &ctx.cache, &opts)?;
     let mut algos: Vec<Algo> = Vec::new();
