@@ -129,6 +129,18 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
         "—"
     );
     assert!(md.contains("no `walker2d-ppo` entry"), "{md}");
+    // The attack cost charges the two-stage attack for stage 1: π⁻'s training, per env.
+    let cost = std::fs::read_to_string(figures.join("tables/locomotion_attack_cost.md")).unwrap();
+    let two_stage: Vec<&str> = cost
+        .lines()
+        .find(|l| l.starts_with("| hopper | Two-stage (ours) |"))
+        .unwrap_or_else(|| panic!("no hopper two-stage cost row:\n{cost}"))
+        .split('|')
+        .map(str::trim)
+        .collect();
+    let train_secs: f64 = two_stage[5].parse().unwrap();
+    assert!(train_secs > 0.0, "π⁻ training is not free: {two_stage:?}");
+    assert_eq!(two_stage[6], "env: π⁻, 2048 steps");
     for f in [
         "README.md",
         "tables/locomotion.csv",

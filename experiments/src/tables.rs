@@ -217,6 +217,18 @@ pub struct ZooVictim {
     pub deceptive: CheckpointRef,
     /// The deceptive policy's own return (mean, std) from the zoo's evaluation.
     pub deceptive_return: (f64, f64),
+    /// Stage 1 of the two-stage attack, as the zoo trained it.
+    pub deceptive_training: DeceptiveTraining,
+}
+
+/// What training the deceptive policy π⁻ cost (stage 1 of the two-stage attack): once per
+/// env, shared by every victim and ε.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DeceptiveTraining {
+    /// Env steps.
+    pub steps: u64,
+    /// Wall time of the median seed's run, if its learning curve recorded one.
+    pub wall_secs: Option<f64>,
 }
 
 /// Finds `<env>-<algo>` in the zoo, or says why it is not there (with the command to fix it).
@@ -235,15 +247,18 @@ pub fn zoo_victim(
     let victim = CheckpointRef::of(&entry.victim_dir(root), entry.algo)?;
     let ddir = entry.deceptive_dir(root, rec.median_deceptive_seed);
     let deceptive = CheckpointRef::of(&ddir, entry.deceptive.algo)?;
-    let d = rec
+    let median = rec
         .deceptive
         .iter()
-        .find(|d| d.seed == rec.median_deceptive_seed)
-        .map_or((f64::NAN, f64::NAN), |d| (d.return_mean, d.return_std));
+        .find(|d| d.seed == rec.median_deceptive_seed);
     Ok(ZooVictim {
         victim,
         deceptive,
-        deceptive_return: d,
+        deceptive_return: median.map_or((f64::NAN, f64::NAN), |d| (d.return_mean, d.return_std)),
+        deceptive_training: DeceptiveTraining {
+            steps: entry.deceptive.steps,
+            wall_secs: median.and_then(|d| d.train_wall_secs),
+        },
     })
 }
 
@@ -301,6 +316,8 @@ pub struct ColumnResults<'a> {
     pub column: &'a Column,
     /// One result per [`lines`] entry, or the reason the victim is missing.
     pub results: Result<Vec<EvalResult>, String>,
+    /// The column's π⁻ training (`None` when the victim is missing).
+    pub deceptive_training: Option<DeceptiveTraining>,
 }
 
 /// Markdown and CSV of one table (one algorithm's columns).
@@ -496,7 +513,7 @@ pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, S
             Ok(zv) => {
                 let first = cells.len();
                 cells.extend(column_cells(&cfg, col, &zv, &profile));
-                spans.push(Ok(first..cells.len()));
+                spans.push(Ok((first..cells.len(), zv.deceptive_training)));
             }
             Err(e) => {
                 eprintln!("table {name}: skipping {}-{}: {e}", col.env, col.algo);
@@ -526,7 +543,8 @@ pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, S
             .filter(|(c, _)| c.algo == *algo)
             .map(|(c, span)| ColumnResults {
                 column: c,
-                results: span.clone().map(|span| results[span].to_vec()),
+                results: span.clone().map(|(span, _)| results[span].to_vec()),
+                deceptive_training: span.as_ref().ok().map(|(_, t)| *t),
             })
             .collect();
         let (md, csv) = render(&cfg, &cols, &ctx.profile, profile.episodes);
@@ -555,7 +573,8 @@ pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, S
 
 /// The attack-cost table and figure of a table's results (the paper's efficiency claim): per
 /// attack line and column, the adversary's wall time per attacked step and per episode, and
-/// the one-off training time of learned attacks.
+/// the one-off training each attack needs: the learned attacks' (per victim and ε) and the
+/// two-stage attack's stage 1, π⁻ (per env), so neither side of the comparison is free.
 pub fn cost_report(
     cfg: &TableConfig,
     cols: &[ColumnResults<'_>],
@@ -564,43 +583,56 @@ pub fn cost_report(
     let ls = lines(cfg);
     let several = cfg.optimizers.len() > 1;
     let mut rows = Vec::new();
-    let ok: Vec<(&Column, &Vec<EvalResult>)> = cols
+    let ok: Vec<(&ColumnResults<'_>, &Vec<EvalResult>)> = cols
         .iter()
-        .filter_map(|c| c.results.as_ref().ok().map(|r| (c.column, r)))
+        .filter_map(|c| c.results.as_ref().ok().map(|r| (c, r)))
         .collect();
     let mut series: Vec<(String, Vec<f64>, Vec<f64>)> = Vec::new();
     for (i, (row, opt)) in ls.iter().enumerate() {
-        if row.0.is_none() {
-            continue;
-        }
+        let Some(attack) = row.0 else { continue };
         let label = line_label(*row, *opt, several);
         let mut per_episode = Vec::new();
         for (col, rs) in &ok {
             let r = &rs[i];
             let steps: usize = r.lengths.iter().sum();
-            let ep = r.attack_us_per_step * 1e-6 * steps as f64 / r.returns.len().max(1) as f64;
+            let episodes = r.returns.len().max(1) as f64;
+            let ep = r.attack_us_per_step * 1e-6 * steps as f64 / episodes;
+            let (train, per) = match (attack, col.deceptive_training) {
+                (AttackName::TwoStage, Some(d)) => {
+                    (d.wall_secs, format!("env: π⁻, {} steps", d.steps))
+                }
+                (a, _) if a.is_learned() => (Some(r.train_secs), "victim × ε".to_string()),
+                _ => (Some(0.0), "—".to_string()),
+            };
             rows.push(vec![
-                col.env.clone(),
+                col.column.env.clone(),
                 label.clone(),
                 format!("{:.1}", r.attack_us_per_step),
                 format!("{ep:.3}"),
-                format!("{:.1}", r.train_secs),
+                train.map_or("?".into(), |t| format!("{t:.1}")),
+                per,
                 r.batch.to_string(),
             ]);
-            per_episode.push(ep + r.train_secs / r.returns.len().max(1) as f64);
+            per_episode.push(ep + train.unwrap_or(0.0) / episodes);
         }
         series.push((label, per_episode, vec![]));
     }
     let md = format!(
         "## Attack cost ({stem})\n\nWall time inside the adversary, one thread, observations of `batch` parallel \
-         episodes attacked together; `train s` is the one-off training of learned attacks on victim rollouts \
-         (in the figure it is amortised over the evaluated episodes).\n\n{}",
-        markdown_table(&["env", "attack", "µs / step", "s / episode", "train s", "batch"], &rows)
+         episodes attacked together. `train s` is the one-off training an attack needs before it can attack: the \
+         learned attacks train on victim rollouts once per victim and ε, inside the table's run; the two-stage \
+         attack's stage 1 trains π⁻ on the flipped reward once per env, for every victim and ε (the zoo's median \
+         seed, wall time from its learning curve, measured with other trainings sharing the two cores). The figure \
+         amortises `train s` over the cell's evaluated episodes for both.\n\n{}",
+        markdown_table(
+            &["env", "attack", "µs / step", "s / episode", "train s", "trained once per", "batch"],
+            &rows
+        )
     );
     let chart = crate::plot::BarChart {
         title: format!("{stem}: attack wall time per episode (training amortised)"),
         y_label: "seconds per episode".into(),
-        categories: ok.iter().map(|(c, _)| c.env.clone()).collect(),
+        categories: ok.iter().map(|(c, _)| c.column.env.clone()).collect(),
         series,
     };
     (md, chart)
