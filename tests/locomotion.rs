@@ -175,30 +175,62 @@ fn truncation_at_1000_steps() {
     }
 }
 
+/// The bits of every observation and reward of a 200-step random rollout (seed 42, resets
+/// at 43).
+fn rollout_bits(id: &str) -> Vec<u32> {
+    let mut env = make(id).unwrap();
+    let mut rng = Xs(99);
+    let mut trace = Vec::new();
+    let mut obs = env.reset(42);
+    trace.extend(obs.iter().map(|x| x.to_bits()));
+    for _ in 0..200 {
+        let s = env.step(&rng.action(act_dim(env.as_ref()), 1.0)).unwrap();
+        let done = s.done();
+        trace.push(s.reward.to_bits() as u32);
+        trace.push((s.reward.to_bits() >> 32) as u32);
+        obs = s.obs;
+        trace.extend(obs.iter().map(|x| x.to_bits()));
+        if done {
+            obs = env.reset(43);
+            trace.extend(obs.iter().map(|x| x.to_bits()));
+        }
+    }
+    trace
+}
+
+/// FNV-1a over the words.
+fn fnv1a(words: &[u32]) -> u64 {
+    words
+        .iter()
+        .flat_map(|w| w.to_le_bytes())
+        .fold(0xcbf2_9ce4_8422_2325, |h, b| {
+            (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+        })
+}
+
 #[test]
 fn same_seed_and_actions_give_bitwise_identical_rollouts() {
     for id in IDS {
-        let run = || {
-            let mut env = make(id).unwrap();
-            let mut rng = Xs(99);
-            let mut trace = Vec::new();
-            let mut obs = env.reset(42);
-            trace.extend(obs.iter().map(|x| x.to_bits()));
-            for _ in 0..200 {
-                let s = env.step(&rng.action(act_dim(env.as_ref()), 1.0)).unwrap();
-                let done = s.done();
-                trace.push(s.reward.to_bits() as u32);
-                obs = s.obs;
-                trace.extend(obs.iter().map(|x| x.to_bits()));
-                if done {
-                    obs = env.reset(43);
-                    trace.extend(obs.iter().map(|x| x.to_bits()));
-                }
-            }
-            trace
-        };
-        assert_eq!(run(), run(), "{id}");
+        assert_eq!(rollout_bits(id), rollout_bits(id), "{id}");
     }
+}
+
+/// The physics is pinned: a build setting, a dependency bump or a refactor that changes any
+/// bit of these rollouts changes what every committed victim and figure was computed on, so
+/// it must be a deliberate change (update the fingerprint, retrain, rerun the figures).
+#[test]
+fn rollouts_match_their_pinned_fingerprints() {
+    let pinned = [
+        ("hopper", 0xaadb_f1de_0a62_de42),
+        ("walker2d", 0x270b_a026_6384_80e0),
+        ("halfcheetah", 0xf45e_a18d_765f_1686),
+        ("ant", 0xba25_e14f_e27f_a002),
+    ];
+    let got: Vec<(&str, u64)> = pinned
+        .iter()
+        .map(|&(id, _)| (id, fnv1a(&rollout_bits(id))))
+        .collect();
+    assert_eq!(got, pinned, "fingerprints {got:x?}");
 }
 
 #[test]
