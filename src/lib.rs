@@ -10,6 +10,31 @@ pub use feint_attacks as attacks;
 pub use feint_envs as envs;
 pub use feint_experiments as experiments;
 
+/// Tunes glibc's allocator for the pixel networks' large, short-lived tensors; the binaries
+/// call it first thing. By default glibc serves every block above 128 KiB with a fresh
+/// `mmap` and returns freed heap to the kernel, so each minibatch pays page faults on
+/// memory it just freed (perf on `feint train --algo ppo --env pong`: 15–20% of the time in
+/// the kernel's page-fault path). Raising both thresholds keeps that memory in the process.
+/// It changes where memory comes from, never a computed number. Elsewhere it does nothing.
+pub fn tune_allocator() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        // glibc <malloc.h>: M_TRIM_THRESHOLD = -1, M_MMAP_THRESHOLD = -3. 32 MiB is the
+        // largest mmap threshold glibc accepts on 64-bit targets.
+        const M_TRIM_THRESHOLD: std::ffi::c_int = -1;
+        const M_MMAP_THRESHOLD: std::ffi::c_int = -3;
+        extern "C" {
+            fn mallopt(param: std::ffi::c_int, value: std::ffi::c_int) -> std::ffi::c_int;
+        }
+        // SAFETY: mallopt only adjusts allocator parameters; it is called before any other
+        // thread exists, and a rejected value (return 0) leaves the default in place.
+        unsafe {
+            mallopt(M_MMAP_THRESHOLD, 32 << 20);
+            mallopt(M_TRIM_THRESHOLD, 1 << 30);
+        }
+    }
+}
+
 /// The names most programs need.
 pub mod prelude {
     pub use feint_agents::{Policy, PolicyOutput};

@@ -5,6 +5,7 @@
 use clap::Parser;
 
 fn main() {
+    feint::tune_allocator();
     let args = feint_experiments::cli::Args::parse();
     if let Err(e) = feint_experiments::cli::run(&args) {
         eprintln!("error: {e:#}");

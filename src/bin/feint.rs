@@ -194,6 +194,7 @@ fn attack(a: AttackArgs) -> anyhow::Result<()> {
 }
 
 fn main() {
+    feint::tune_allocator();
     // Errors are messages for the user (file, field, fix), never backtraces.
     if let Err(e) = run() {
         eprintln!("error: {e:#}");
