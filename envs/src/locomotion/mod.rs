@@ -55,7 +55,8 @@
 //! limit the "actuator" would brake in both directions instead of pushing one way.) Only
 //! robot–floor contacts (Hopper's rare self-contacts are dropped too); pair friction is the
 //! max, as MuJoCo. `enhanced-determinism` makes runs bitwise repeatable; each reset rebuilds
-//! the world.
+//! the world. A fingerprint of one random rollout per env is pinned in the cross-crate tests,
+//! so no build setting, dependency bump or refactor changes the physics unnoticed.
 //!
 //! **Deviations, and why.**
 //! - Planar armature (joint-space rotor inertia in MuJoCo) has no maximal-coordinate
@@ -74,7 +75,9 @@
 //!   < 1e-3 (tested). On the floor the Ant stays finite and sane (see the tests).
 //! - MuJoCo's soft contacts (solref/solimp) and RK4 are not reproduced: rapier's defaults are
 //!   used (limits too, except the Ant's). The Ant's reset quaternion is normalised immediately (Gymnasium shows
-//!   the non-unit noisy one in the first observation).
+//!   the non-unit noisy one in the first observation). One measured consequence: a Walker2d
+//!   given zero actions falls after 77.2 steps on average (seeds 0–9) against Gymnasium's
+//!   115.8 ± 16.8; the hip and knee start at their 0 limit, which rapier holds rigidly.
 //! - The Ant's 27-dim observation and reward follow the project spec (v4-style, no contact
 //!   forces or contact cost), not v5's 105-dim default.
 
