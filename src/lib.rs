@@ -13,8 +13,9 @@ pub use feint_experiments as experiments;
 /// Tunes glibc's allocator for the pixel networks' large, short-lived tensors; the binaries
 /// call it first thing. By default glibc serves every block above 128 KiB with a fresh
 /// `mmap` and returns freed heap to the kernel, so each minibatch pays page faults on
-/// memory it just freed (perf on `feint train --algo ppo --env pong`: 15–20% of the time in
-/// the kernel's page-fault path). Raising both thresholds keeps that memory in the process.
+/// memory it just freed (`feint train --algo ppo --env pong`, 16k steps: 9.6 of 24.2 CPU
+/// seconds were system time, which perf puts in the kernel's page-fault path; 0.1 s with
+/// this). Raising both thresholds keeps that memory in the process.
 /// It changes where memory comes from, never a computed number. Elsewhere it does nothing.
 pub fn tune_allocator() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
