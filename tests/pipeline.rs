@@ -93,7 +93,15 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
     let root = scratch("pipeline");
     let configs = tiny_configs(&root);
 
-    cli::run(&args(&root, &configs, Some(Command::Zoo { env: None }))).unwrap();
+    cli::run(&args(
+        &root,
+        &configs,
+        Some(Command::Zoo {
+            env: None,
+            adopt: None,
+        }),
+    ))
+    .unwrap();
     let entry = std::fs::read_to_string(root.join("zoo/hopper-ppo/entry.json")).unwrap();
     assert!(entry.contains("median_deceptive_seed"), "{entry}");
 
@@ -184,7 +192,15 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
 fn a_killed_run_resumes_with_its_finished_cells() {
     let root = scratch("killed");
     let configs = tiny_configs(&root);
-    cli::run(&args(&root, &configs, Some(Command::Zoo { env: None }))).unwrap();
+    cli::run(&args(
+        &root,
+        &configs,
+        Some(Command::Zoo {
+            env: None,
+            adopt: None,
+        }),
+    ))
+    .unwrap();
     let cache = root.join("cache");
     let table = |extra: &[&str]| {
         let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_experiment"));
@@ -248,5 +264,76 @@ fn a_killed_run_resumes_with_its_finished_cells() {
     assert_eq!(stored(), 8);
     let md = std::fs::read_to_string(root.join("figures/tables/locomotion.md")).unwrap();
     assert_eq!(hopper_column(&md).len(), 10, "{md}");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// `experiment zoo --adopt RUN`: a finished `feint train` run replaces its entry's victim once
+/// zoo.ron names its seed and steps; a run that disagrees with the entry, or a deceptive one, is
+/// refused with the field to edit, and the committed victim is left as it was.
+#[test]
+fn adopting_a_run_replaces_only_its_victim() {
+    use feint::experiments::config::load_ron;
+    use feint::experiments::zoo::{self, ZooConfig};
+    use feint_agents::run::{self, TrainOptions};
+    use feint_agents::Algo;
+    let root = scratch("adopt");
+    let configs = tiny_configs(&root);
+    let zoo_cmd = |adopt: Option<PathBuf>| Some(Command::Zoo { env: None, adopt });
+    cli::run(&args(&root, &configs, zoo_cmd(None))).unwrap();
+    let zoo = root.join("zoo");
+    let victim = zoo.join("hopper-ppo/victim");
+    let before = snapshot(&zoo);
+
+    let train = |name: &str, steps: u64, seed: u64, flip: bool| {
+        let out = root.join(name);
+        run::train(&TrainOptions {
+            flip_reward: flip,
+            eval_episodes: 0,
+            ..TrainOptions::new("hopper", Algo::Ppo, steps, seed, &out)
+        })
+        .unwrap();
+        out
+    };
+    let adopt = |run: &Path| cli::run(&args(&root, &configs, zoo_cmd(Some(run.to_path_buf()))));
+    let seed2 = train("seed2", 4096, 2, false);
+    let err = adopt(&seed2).unwrap_err().to_string();
+    assert!(err.contains("set `seed: 2`"), "{err}");
+    let short = train("short", 2048, 1, false);
+    let err = adopt(&short).unwrap_err().to_string();
+    assert!(err.contains("set `steps: 2048`"), "{err}");
+    let flipped = train("flipped", 4096, 1, true);
+    let err = adopt(&flipped).unwrap_err().to_string();
+    assert!(err.contains("deceptive policy"), "{err}");
+    assert_eq!(snapshot(&zoo), before, "a refused adoption changed the zoo");
+
+    // The researcher's edit: the entry now asks for seed 2.
+    let ron = std::fs::read_to_string(configs.join("zoo.ron")).unwrap();
+    std::fs::write(
+        configs.join("zoo.ron"),
+        ron.replace(
+            "steps: 4096,\n            seed: 1,",
+            "steps: 4096,\n            seed: 2,",
+        ),
+    )
+    .unwrap();
+    adopt(&seed2).unwrap();
+    for f in ["meta.json", "weights.safetensors", "curve.csv"] {
+        assert_eq!(
+            std::fs::read(victim.join(f)).unwrap(),
+            std::fs::read(seed2.join(f)).unwrap(),
+            "{f} was not adopted"
+        );
+    }
+    assert!(!victim.join("train_state.json").exists());
+    let cfg: ZooConfig = load_ron(&configs.join("zoo.ron")).unwrap();
+    let record = zoo::read_record(&cfg.entries[0], &zoo).expect("entry.json matches zoo.ron");
+    assert_eq!((record.config.seed, record.victim.seed), (2, 2));
+    // The deceptive policies were re-evaluated, not retrained.
+    let after = snapshot(&zoo);
+    for (path, bytes) in &before {
+        if path.to_string_lossy().contains("deceptive-s") {
+            assert_eq!(after.get(path), Some(bytes), "{} changed", path.display());
+        }
+    }
     let _ = std::fs::remove_dir_all(&root);
 }

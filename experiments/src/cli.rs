@@ -12,7 +12,7 @@ use crate::tables::{run_table, Context};
 use crate::zoo::{self, ZooConfig, ZOO_DIR};
 use crate::{curves, gridworld_lab};
 use clap::{Parser, Subcommand};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Regenerates feint's tables and figures.
 #[derive(Parser, Debug)]
@@ -53,6 +53,11 @@ pub enum Command {
         /// Only this env's entries.
         #[arg(long)]
         env: Option<String>,
+        /// Make this finished `feint train` run the victim of the entry with its env and algo
+        /// (edit that entry's steps and seed in `configs/zoo.ron` first), then re-evaluate
+        /// only that entry.
+        #[arg(long, value_name = "RUN_DIR", conflicts_with = "env")]
+        adopt: Option<PathBuf>,
     },
     /// One table: `locomotion` (Table 4) or `arcade` (Tables 1–3), from `configs/<name>.ron`.
     Table {
@@ -115,7 +120,7 @@ pub fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             Ok(())
         }
         Some(Command::Gridworld) => gridworld(args),
-        Some(Command::Zoo { env }) => train_zoo(args, env.as_deref()),
+        Some(Command::Zoo { env, adopt }) => train_zoo(args, env.as_deref(), adopt.as_deref()),
         Some(Command::Table { name }) => table(args, name),
         Some(Command::Figure { name, env }) => figure(args, name, env.as_deref()),
         None => {
@@ -194,9 +199,25 @@ fn gridworld(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
-fn train_zoo(args: &Args, only: Option<&str>) -> Result<(), Box<dyn std::error::Error>> {
+fn train_zoo(
+    args: &Args,
+    only: Option<&str>,
+    adopt: Option<&Path>,
+) -> Result<(), Box<dyn std::error::Error>> {
     let path = args.configs.join("zoo.ron");
     let cfg: ZooConfig = load_ron(&path)?;
+    let adopted = match adopt {
+        Some(run) => {
+            let entry = zoo::adopt_victim(&cfg, &args.zoo, run)?;
+            eprintln!(
+                "zoo: adopted {} as the {} victim",
+                run.display(),
+                entry.name()
+            );
+            Some(entry.name())
+        }
+        None => None,
+    };
     if let Some(env) = only {
         if !cfg.entries.iter().any(|e| e.env == env) {
             let known: Vec<&str> = cfg.entries.iter().map(|e| e.env.as_str()).collect();
@@ -210,7 +231,11 @@ fn train_zoo(args: &Args, only: Option<&str>) -> Result<(), Box<dyn std::error::
     }
     let mut records = Vec::new();
     for entry in &cfg.entries {
-        if only.is_some_and(|e| e != entry.env) {
+        let skip = match &adopted {
+            Some(name) => *name != entry.name(),
+            None => only.is_some_and(|e| e != entry.env),
+        };
+        if skip {
             // Keep the README complete: report entries trained earlier.
             if let Ok(r) = zoo::read_record(entry, &args.zoo) {
                 records.push(r);

@@ -121,6 +121,48 @@ pub enum ZooError {
         /// What the checkpoint says.
         found: String,
     },
+    /// A run to adopt whose env and algo have no zoo entry.
+    #[error("{run}: no entry for env `{env}` with algo {algo} in experiments/configs/zoo.ron; add one with its seed and steps")]
+    NoEntry {
+        /// The run directory.
+        run: PathBuf,
+        /// Its env.
+        env: String,
+        /// Its algorithm.
+        algo: Algo,
+    },
+    /// A run to adopt that was trained for another config than its zoo entry.
+    #[error("{run}: trained with {field} = {found}, the `{entry}` entry of experiments/configs/zoo.ron says {expected}; set `{field}: {found}` there to adopt this run")]
+    AdoptMismatch {
+        /// The run directory.
+        run: PathBuf,
+        /// `<env>-<algo>`.
+        entry: String,
+        /// The differing field.
+        field: &'static str,
+        /// What the config says.
+        expected: String,
+        /// What the run says.
+        found: String,
+    },
+    /// A deceptive policy offered as a victim.
+    #[error(
+        "{run}: trained on the flipped reward (a deceptive policy); only victims can be adopted"
+    )]
+    Deceptive {
+        /// The run directory.
+        run: PathBuf,
+    },
+    /// A run to adopt that has not reached the entry's steps.
+    #[error("{run}: trained {done} of the entry's {steps} steps; finish it with `feint train ... --resume --out {run}`")]
+    Unfinished {
+        /// The run directory.
+        run: PathBuf,
+        /// Env steps done.
+        done: u64,
+        /// Env steps the zoo entry asks for.
+        steps: u64,
+    },
     /// A zoo entry that is not trained.
     #[error("{dir}: no trained {what}; create it with `cargo run --release --bin experiment -- zoo --env {env}`")]
     Missing {
@@ -250,6 +292,107 @@ fn ensure_checkpoint(
     );
     train(&opts)?;
     Ok(())
+}
+
+/// The files of a checkpoint the zoo commits (the resume state stays behind).
+const CHECKPOINT_FILES: &[&str] = &[
+    checkpoint::META_FILE,
+    checkpoint::WEIGHTS_FILE,
+    feint_agents::run::CURVE_FILE,
+];
+
+/// Makes a finished `feint train` run the victim of the zoo entry with its env and algo: checks
+/// it was trained with that entry's seed and steps on the true reward, copies its checkpoint
+/// and curve over the entry's victim, and drops the stale `entry.json` (the next
+/// [`ensure_entry`] re-evaluates everything and writes it). Returns the entry.
+///
+/// # Errors
+/// [`ZooError::Mismatch`] naming the field of `experiments/configs/zoo.ron` to edit, an
+/// unfinished run, no entry for the run's env and algo, or I/O.
+pub fn adopt_victim<'a>(
+    cfg: &'a ZooConfig,
+    root: &Path,
+    run: &Path,
+) -> Result<&'a ZooEntry, ZooError> {
+    let meta = checkpoint::read_meta(run).map_err(feint_agents::AgentError::from)?;
+    let entry = cfg
+        .entries
+        .iter()
+        .find(|e| e.env == meta.env && e.algo == meta.algo)
+        .ok_or_else(|| ZooError::NoEntry {
+            run: run.to_path_buf(),
+            env: meta.env.clone(),
+            algo: meta.algo,
+        })?;
+    let mismatch = |field, expected: String, found: String| ZooError::AdoptMismatch {
+        run: run.to_path_buf(),
+        entry: entry.name(),
+        field,
+        expected,
+        found,
+    };
+    if meta.flip_reward {
+        return Err(ZooError::Deceptive {
+            run: run.to_path_buf(),
+        });
+    }
+    if meta.seed != entry.seed {
+        return Err(mismatch(
+            "seed",
+            entry.seed.to_string(),
+            meta.seed.to_string(),
+        ));
+    }
+    let state = check_existing(run, &entry.env, entry.algo, entry.steps, entry.seed, false)
+        .map_err(|e| match e {
+            ZooError::Mismatch {
+                field,
+                expected,
+                found,
+                ..
+            } => mismatch(field, expected, found),
+            e => e,
+        })?;
+    match state {
+        TrainState::Done => {}
+        TrainState::Resume | TrainState::Fresh => {
+            return Err(ZooError::Unfinished {
+                run: run.to_path_buf(),
+                done: meta.steps,
+                steps: entry.steps,
+            })
+        }
+    }
+    let dst = entry.victim_dir(root);
+    std::fs::create_dir_all(&dst).map_err(|source| ZooError::Io {
+        path: dst.clone(),
+        source,
+    })?;
+    for file in CHECKPOINT_FILES {
+        let (from, to) = (run.join(file), dst.join(file));
+        // Copy beside the target, then rename: an interrupted adoption never leaves half a file.
+        let tmp = dst.join(format!(".{file}.adopting"));
+        std::fs::copy(&from, &tmp)
+            .and_then(|_| std::fs::rename(&tmp, &to))
+            .map_err(|source| ZooError::Io { path: from, source })?;
+    }
+    // The replaced victim's resume state would describe another run; the stale record would
+    // fail the config check.
+    for stale in [
+        dst.join(checkpoint::STATE_FILE),
+        entry.dir(root).join("entry.json"),
+    ] {
+        match std::fs::remove_file(&stale) {
+            Err(source) if source.kind() != std::io::ErrorKind::NotFound => {
+                return Err(ZooError::Io {
+                    path: stale,
+                    source,
+                })
+            }
+            _ => {}
+        }
+    }
+    Ok(entry)
 }
 
 /// Loads a zoo checkpoint as a victim or deceptive policy for `env`.
