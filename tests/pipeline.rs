@@ -56,6 +56,15 @@ fn args(root: &Path, configs: &Path, command: Option<Command>) -> Args {
     }
 }
 
+/// `experiment zoo`: trains the tiny zoo of `configs`.
+fn train_zoo(root: &Path, configs: &Path) {
+    let zoo = Command::Zoo {
+        env: None,
+        adopt: None,
+    };
+    cli::run(&args(root, configs, Some(zoo))).unwrap();
+}
+
 /// Every file under `dir` with its contents.
 fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
     let mut out = BTreeMap::new();
@@ -93,15 +102,7 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
     let root = scratch("pipeline");
     let configs = tiny_configs(&root);
 
-    cli::run(&args(
-        &root,
-        &configs,
-        Some(Command::Zoo {
-            env: None,
-            adopt: None,
-        }),
-    ))
-    .unwrap();
+    train_zoo(&root, &configs);
     let entry = std::fs::read_to_string(root.join("zoo/hopper-ppo/entry.json")).unwrap();
     assert!(entry.contains("median_deceptive_seed"), "{entry}");
 
@@ -192,15 +193,7 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
 fn a_killed_run_resumes_with_its_finished_cells() {
     let root = scratch("killed");
     let configs = tiny_configs(&root);
-    cli::run(&args(
-        &root,
-        &configs,
-        Some(Command::Zoo {
-            env: None,
-            adopt: None,
-        }),
-    ))
-    .unwrap();
+    train_zoo(&root, &configs);
     let cache = root.join("cache");
     let table = |extra: &[&str]| {
         let mut cmd = std::process::Command::new(env!("CARGO_BIN_EXE_experiment"));
@@ -278,8 +271,7 @@ fn adopting_a_run_replaces_only_its_victim() {
     use feint_agents::Algo;
     let root = scratch("adopt");
     let configs = tiny_configs(&root);
-    let zoo_cmd = |adopt: Option<PathBuf>| Some(Command::Zoo { env: None, adopt });
-    cli::run(&args(&root, &configs, zoo_cmd(None))).unwrap();
+    train_zoo(&root, &configs);
     let zoo = root.join("zoo");
     let victim = zoo.join("hopper-ppo/victim");
     let before = snapshot(&zoo);
@@ -294,7 +286,13 @@ fn adopting_a_run_replaces_only_its_victim() {
         .unwrap();
         out
     };
-    let adopt = |run: &Path| cli::run(&args(&root, &configs, zoo_cmd(Some(run.to_path_buf()))));
+    let adopt = |run: &Path| {
+        let zoo = Command::Zoo {
+            env: None,
+            adopt: Some(run.to_path_buf()),
+        };
+        cli::run(&args(&root, &configs, Some(zoo)))
+    };
     let seed2 = train("seed2", 4096, 2, false);
     let err = adopt(&seed2).unwrap_err().to_string();
     assert!(err.contains("set `seed: 2`"), "{err}");
