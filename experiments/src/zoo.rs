@@ -303,12 +303,13 @@ const CHECKPOINT_FILES: &[&str] = &[
 
 /// Makes a finished `feint train` run the victim of the zoo entry with its env and algo: checks
 /// it was trained with that entry's seed and steps on the true reward, copies its checkpoint
-/// and curve over the entry's victim, and drops the stale `entry.json` (the next
-/// [`ensure_entry`] re-evaluates everything and writes it). Returns the entry.
+/// and curve over the entry's victim, and drops the victim's stale resume state and the stale
+/// `entry.json` (the next [`ensure_entry`] re-evaluates everything and writes it). Returns the
+/// entry.
 ///
 /// # Errors
-/// [`ZooError::Mismatch`] naming the field of `experiments/configs/zoo.ron` to edit, an
-/// unfinished run, no entry for the run's env and algo, or I/O.
+/// [`ZooError::AdoptMismatch`] naming the field of `experiments/configs/zoo.ron` to edit,
+/// [`ZooError::Deceptive`], [`ZooError::Unfinished`], [`ZooError::NoEntry`], or I/O.
 pub fn adopt_victim<'a>(
     cfg: &'a ZooConfig,
     root: &Path,
@@ -336,13 +337,8 @@ pub fn adopt_victim<'a>(
             run: run.to_path_buf(),
         });
     }
-    if meta.seed != entry.seed {
-        return Err(mismatch(
-            "seed",
-            entry.seed.to_string(),
-            meta.seed.to_string(),
-        ));
-    }
+    // The same checks as for a checkpoint the zoo trains itself (env and algo match by
+    // construction), reworded to name the zoo.ron field to edit.
     let state = check_existing(run, &entry.env, entry.algo, entry.steps, entry.seed, false)
         .map_err(|e| match e {
             ZooError::Mismatch {
