@@ -296,6 +296,9 @@ fn adopting_a_run_replaces_only_its_victim() {
     let seed2 = train("seed2", 4096, 2, false);
     let err = adopt(&seed2).unwrap_err().to_string();
     assert!(err.contains("set `seed: 2`"), "{err}");
+    // It names the config actually read, not the default path.
+    let config = configs.join("zoo.ron");
+    assert!(err.contains(&config.display().to_string()), "{err}");
     let short = train("short", 2048, 1, false);
     let err = adopt(&short).unwrap_err().to_string();
     assert!(err.contains("set `steps: 2048`"), "{err}");

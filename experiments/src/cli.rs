@@ -208,7 +208,7 @@ fn train_zoo(
     let cfg: ZooConfig = load_ron(&path)?;
     let adopted = match adopt {
         Some(run) => {
-            let entry = zoo::adopt_victim(&cfg, &args.zoo, run)?;
+            let entry = zoo::adopt_victim(&cfg, &path, &args.zoo, run)?;
             eprintln!(
                 "zoo: adopted {} as the {} victim",
                 run.display(),

@@ -122,21 +122,23 @@ pub enum ZooError {
         found: String,
     },
     /// A run to adopt whose env and algo have no zoo entry.
-    #[error("{run}: no entry for env `{env}` with algo {algo} in experiments/configs/zoo.ron; add one with its seed and steps")]
+    #[error("{run}: no entry for env `{env}` with algo {algo} in {config}; add one with its seed and steps")]
     NoEntry {
         /// The run directory.
         run: PathBuf,
+        /// The zoo config file.
+        config: PathBuf,
         /// Its env.
         env: String,
         /// Its algorithm.
         algo: Algo,
     },
     /// A run to adopt that was trained for another config than its zoo entry.
-    #[error("{run}: trained with {field} = {found}, the `{entry}` entry of experiments/configs/zoo.ron says {expected}; set `{field}: {found}` there to adopt this run")]
+    #[error("{run}: trained with {field} = {found}, {entry} says {expected}; set `{field}: {found}` there to adopt this run")]
     AdoptMismatch {
         /// The run directory.
         run: PathBuf,
-        /// `<env>-<algo>`.
+        /// Where the entry is: ``the `<env>-<algo>` entry of <zoo config file>``.
         entry: String,
         /// The differing field.
         field: &'static str,
@@ -308,10 +310,11 @@ const CHECKPOINT_FILES: &[&str] = &[
 /// entry.
 ///
 /// # Errors
-/// [`ZooError::AdoptMismatch`] naming the field of `experiments/configs/zoo.ron` to edit,
+/// [`ZooError::AdoptMismatch`] naming the field of `cfg` (read from `cfg_path`) to edit,
 /// [`ZooError::Deceptive`], [`ZooError::Unfinished`], [`ZooError::NoEntry`], or I/O.
 pub fn adopt_victim<'a>(
     cfg: &'a ZooConfig,
+    cfg_path: &Path,
     root: &Path,
     run: &Path,
 ) -> Result<&'a ZooEntry, ZooError> {
@@ -322,12 +325,13 @@ pub fn adopt_victim<'a>(
         .find(|e| e.env == meta.env && e.algo == meta.algo)
         .ok_or_else(|| ZooError::NoEntry {
             run: run.to_path_buf(),
+            config: cfg_path.to_path_buf(),
             env: meta.env.clone(),
             algo: meta.algo,
         })?;
     let mismatch = |field, expected: String, found: String| ZooError::AdoptMismatch {
         run: run.to_path_buf(),
-        entry: entry.name(),
+        entry: format!("the `{}` entry of {}", entry.name(), cfg_path.display()),
         field,
         expected,
         found,
