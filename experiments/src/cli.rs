@@ -256,6 +256,11 @@ fn train_zoo(
                 dir.file_name()
                     .map_or(String::new(), |f| f.to_string_lossy().into_owned())
             );
+            // The committed curve: DQN's per-update rows would make it 100+ MB.
+            curves::thin_curve(
+                &dir.join(feint_agents::run::CURVE_FILE),
+                curves::CURVE_THIN_STEPS,
+            )?;
             curves::write_run_curve(&dir, &title)?;
         }
         eprintln!(

@@ -58,6 +58,91 @@ pub fn train_wall_secs(path: &Path) -> Option<f64> {
     any.then_some(total)
 }
 
+/// Env steps between the kept rows of a per-update metric in a thinned curve.
+pub const CURVE_THIN_STEPS: u64 = 1000;
+
+/// Thins a `curve.csv` in place for committing: keeps every episode row (`charts/episodic_*`)
+/// and, of every other metric, its first and last rows and one row per `gap` env steps
+/// between. A kept `charts/SPS` row becomes the mean rate over the rows it stands for, so
+/// [`train_wall_secs`] is unchanged. DQN logs every update (4 env steps): its 3M-step curve
+/// is 146 MB as trained and ≈ 1 MB thinned, with the same learning curve. Idempotent; returns
+/// whether the file changed (a curve already spaced ≥ `gap` is left byte-identical).
+///
+/// # Errors
+/// An unreadable or unwritable file, or a malformed row (naming the file and line).
+pub fn thin_curve(path: &Path, gap: u64) -> Result<bool, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut lines = text.lines();
+    let header = lines.next().unwrap_or_default();
+    let mut rows = Vec::new();
+    for (i, line) in lines.enumerate() {
+        let mut parts = line.splitn(3, ',');
+        let (Some(step), Some(metric), Some(value)) = (parts.next(), parts.next(), parts.next())
+        else {
+            return Err(format!(
+                "{}:{}: expected `global_step,metric,value`",
+                path.display(),
+                i + 2
+            ));
+        };
+        let step: u64 = step
+            .parse()
+            .map_err(|e| format!("{}:{}: global_step: {e}", path.display(), i + 2))?;
+        rows.push((step, metric, value, line));
+    }
+    let mut last_of = std::collections::HashMap::new();
+    for (i, r) in rows.iter().enumerate() {
+        last_of.insert(r.1, i);
+    }
+    let mut out = String::with_capacity(text.len() / 8);
+    out.push_str(header);
+    out.push('\n');
+    let mut kept_at: std::collections::HashMap<&str, u64> = std::collections::HashMap::new();
+    // The SPS rows since the last kept one: Σ Δsteps / SPS, as `train_wall_secs` sums it.
+    let (mut secs, mut n, mut prev_sps_step, mut kept_sps_step) = (0.0, 0usize, 0u64, 0u64);
+    let mut dropped = false;
+    for (i, &(step, metric, value, line)) in rows.iter().enumerate() {
+        let is_sps = metric == "charts/SPS";
+        if is_sps {
+            if let Ok(sps) = value.parse::<f64>() {
+                if sps > 0.0 {
+                    secs += (step - prev_sps_step) as f64 / sps;
+                }
+            }
+            prev_sps_step = step;
+            n += 1;
+        }
+        let keep = metric.starts_with("charts/episodic_")
+            || last_of[metric] == i
+            || kept_at
+                .get(metric)
+                .is_none_or(|&k| step.saturating_sub(k) >= gap);
+        if !keep {
+            dropped = true;
+            continue;
+        }
+        kept_at.insert(metric, step);
+        if is_sps && n > 1 && secs > 0.0 {
+            let mean = (step - kept_sps_step) as f64 / secs;
+            out.push_str(&format!("{step},charts/SPS,{mean}\n"));
+        } else {
+            out.push_str(line);
+            out.push('\n');
+        }
+        if is_sps {
+            (secs, n, kept_sps_step) = (0.0, 0, step);
+        }
+    }
+    if !dropped {
+        return Ok(false);
+    }
+    let tmp = path.with_extension("csv.thinning");
+    std::fs::write(&tmp, out)
+        .and_then(|()| std::fs::rename(&tmp, path))
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(true)
+}
+
 /// One series: returns binned into `bins` equal step ranges (empty bins skipped).
 pub fn binned(label: &str, returns: &[(f64, f64)], bins: usize) -> Series {
     let max = returns.iter().map(|r| r.0).fold(0.0, f64::max).max(1.0);
@@ -117,6 +202,73 @@ pub fn write_run_curve(dir: &Path, title: &str) -> Result<(), String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A fresh `curve.csv` path in its own temporary directory.
+    fn scratch(name: &str) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("feint-curve-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir.join("curve.csv")
+    }
+
+    /// A DQN-like curve: metrics every 4 steps, an episode every 500.
+    fn dense_curve(steps: u64) -> String {
+        let mut s = String::from("global_step,metric,value\n");
+        for step in (4..=steps).step_by(4) {
+            if step % 500 == 0 {
+                s.push_str(&format!("{step},charts/episodic_return,{}\n", step / 10));
+                s.push_str(&format!("{step},charts/episodic_length,500\n"));
+            }
+            s.push_str(&format!("{step},losses/td_loss,{}\n", 1.0 / step as f64));
+            let sps = 300.0 + (step % 7) as f64 * 25.0;
+            s.push_str(&format!("{step},charts/SPS,{sps}\n"));
+        }
+        s
+    }
+
+    #[test]
+    fn thinning_keeps_episodes_and_wall_time_and_is_idempotent() {
+        let path = scratch("idempotent");
+        std::fs::write(&path, dense_curve(100_000)).unwrap();
+        let wall = train_wall_secs(&path).unwrap();
+        let returns = read_returns(&path).unwrap();
+        assert!(thin_curve(&path, 1000).unwrap());
+        let text = std::fs::read_to_string(&path).unwrap();
+        // 200 episodes × 2 rows, and per metric rows at 4, 1004, …, 99004 and the last, 100000.
+        let count = |m: &str| text.lines().filter(|l| l.contains(m)).count();
+        assert_eq!(count("charts/episodic_"), 400);
+        assert_eq!(count("losses/td_loss"), 101);
+        assert_eq!(count("charts/SPS"), 101);
+        assert_eq!(read_returns(&path).unwrap(), returns);
+        let thinned = train_wall_secs(&path).unwrap();
+        assert!((thinned - wall).abs() < 1e-9 * wall, "{thinned} vs {wall}");
+        assert!(!thin_curve(&path, 1000).unwrap());
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), text);
+    }
+
+    #[test]
+    fn a_curve_already_sparser_than_the_gap_is_left_byte_identical() {
+        let path = scratch("sparse");
+        let text = "global_step,metric,value\n2048,losses/value_loss,0.5\n2048,charts/SPS,900.25\n\
+                    4096,losses/value_loss,0.25\n4096,charts/SPS,901\n";
+        std::fs::write(&path, text).unwrap();
+        assert!(!thin_curve(&path, 1000).unwrap());
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), text);
+    }
+
+    #[test]
+    fn thinning_a_malformed_row_names_the_line() {
+        let path = scratch("malformed");
+        std::fs::write(
+            &path,
+            "global_step,metric,value\n4,charts/SPS,1\nx,charts/SPS,1\n",
+        )
+        .unwrap();
+        let err = thin_curve(&path, 1000).unwrap_err();
+        assert!(
+            err.ends_with(":3: global_step: invalid digit found in string"),
+            "{err}"
+        );
+    }
 
     #[test]
     fn bins_average_the_returns_in_each_step_range() {
