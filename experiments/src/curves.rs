@@ -7,6 +7,23 @@ use std::path::Path;
 /// Bins of a learning curve.
 pub const CURVE_BINS: usize = 50;
 
+/// The `(global_step, metric, value)` fields of row `line` (1-based, for the error) of the
+/// curve at `path`.
+fn split_row<'a>(
+    path: &Path,
+    line_no: usize,
+    line: &'a str,
+) -> Result<(&'a str, &'a str, &'a str), String> {
+    let mut parts = line.splitn(3, ',');
+    match (parts.next(), parts.next(), parts.next()) {
+        (Some(step), Some(metric), Some(value)) => Ok((step, metric, value)),
+        _ => Err(format!(
+            "{}:{line_no}: expected `global_step,metric,value`",
+            path.display()
+        )),
+    }
+}
+
 /// `(global_step, episodic_return)` pairs of a `curve.csv`.
 ///
 /// # Errors
@@ -15,15 +32,7 @@ pub fn read_returns(path: &Path) -> Result<Vec<(f64, f64)>, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let mut out = Vec::new();
     for (i, line) in text.lines().enumerate().skip(1) {
-        let mut parts = line.split(',');
-        let (Some(step), Some(metric), Some(value)) = (parts.next(), parts.next(), parts.next())
-        else {
-            return Err(format!(
-                "{}:{}: expected `global_step,metric,value`",
-                path.display(),
-                i + 1
-            ));
-        };
+        let (step, metric, value) = split_row(path, i + 1, line)?;
         if metric != "charts/episodic_return" {
             continue;
         }
@@ -76,15 +85,7 @@ pub fn thin_curve(path: &Path, gap: u64) -> Result<bool, String> {
     let header = lines.next().unwrap_or_default();
     let mut rows = Vec::new();
     for (i, line) in lines.enumerate() {
-        let mut parts = line.splitn(3, ',');
-        let (Some(step), Some(metric), Some(value)) = (parts.next(), parts.next(), parts.next())
-        else {
-            return Err(format!(
-                "{}:{}: expected `global_step,metric,value`",
-                path.display(),
-                i + 2
-            ));
-        };
+        let (step, metric, value) = split_row(path, i + 2, line)?;
         let step: u64 = step
             .parse()
             .map_err(|e| format!("{}:{}: global_step: {e}", path.display(), i + 2))?;
