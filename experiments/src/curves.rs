@@ -74,7 +74,7 @@ pub const CURVE_THIN_STEPS: u64 = 1000;
 /// and, of every other metric, its first and last rows and one row per `gap` env steps
 /// between. A kept `charts/SPS` row becomes the mean rate over the rows it stands for, so
 /// [`train_wall_secs`] is unchanged. DQN logs every update (4 env steps): its 3M-step curve
-/// is 146 MB as trained and ≈ 1 MB thinned, with the same learning curve. Idempotent; returns
+/// is 146 MB as trained and 0.7 MB thinned, with the same learning curve. Idempotent; returns
 /// whether the file changed (a curve already spaced ≥ `gap` is left byte-identical).
 ///
 /// # Errors
