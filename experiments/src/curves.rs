@@ -49,22 +49,38 @@ pub fn read_returns(path: &Path) -> Result<Vec<(f64, f64)>, String> {
 /// iterations), so it survives `--resume`; `None` without SPS rows.
 pub fn train_wall_secs(path: &Path) -> Option<f64> {
     let text = std::fs::read_to_string(path).ok()?;
-    let (mut last, mut total, mut any) = (0.0, 0.0, false);
+    let (mut clock, mut total, mut any) = (SpsClock::default(), 0.0, false);
     for line in text.lines().skip(1) {
         let mut p = line.split(',');
         let (Some(step), Some("charts/SPS"), Some(v)) = (p.next(), p.next(), p.next()) else {
             continue;
         };
-        let (Ok(step), Ok(sps)) = (step.parse::<f64>(), v.parse::<f64>()) else {
+        let (Ok(step), Ok(sps)) = (step.parse(), v.parse()) else {
             continue;
         };
-        if sps > 0.0 {
-            total += (step - last) / sps;
+        if let Some(secs) = clock.secs(step, sps) {
+            total += secs;
             any = true;
         }
-        last = step;
     }
     any.then_some(total)
+}
+
+/// The wall time the `charts/SPS` rows of a curve stand for, row by row: Δsteps since the
+/// previous SPS row over the row's rate (unparsable rows are skipped by the callers).
+#[derive(Debug, Default)]
+struct SpsClock {
+    last_step: f64,
+}
+
+impl SpsClock {
+    /// The seconds of the SPS row at `step` with rate `sps`; `None` for a rate that is not
+    /// positive (the row still marks the step).
+    fn secs(&mut self, step: f64, sps: f64) -> Option<f64> {
+        let dt = step - self.last_step;
+        self.last_step = step;
+        (sps > 0.0).then(|| dt / sps)
+    }
 }
 
 /// Env steps between the kept rows of a per-update metric in a thinned curve.
@@ -99,18 +115,15 @@ pub fn thin_curve(path: &Path, gap: u64) -> Result<bool, String> {
     out.push_str(header);
     out.push('\n');
     let mut kept_at: std::collections::HashMap<&str, u64> = std::collections::HashMap::new();
-    // The SPS rows since the last kept one: Σ Δsteps / SPS, as `train_wall_secs` sums it.
-    let (mut secs, mut n, mut prev_sps_step, mut kept_sps_step) = (0.0, 0usize, 0u64, 0u64);
+    // The SPS rows since the last kept one: their count and the seconds they stand for.
+    let (mut clock, mut secs, mut n, mut kept_sps_step) = (SpsClock::default(), 0.0, 0usize, 0u64);
     let mut dropped = false;
     for (i, &(step, metric, value, line)) in rows.iter().enumerate() {
         let is_sps = metric == "charts/SPS";
         if is_sps {
-            if let Ok(sps) = value.parse::<f64>() {
-                if sps > 0.0 {
-                    secs += (step - prev_sps_step) as f64 / sps;
-                }
+            if let Ok(sps) = value.parse() {
+                secs += clock.secs(step as f64, sps).unwrap_or(0.0);
             }
-            prev_sps_step = step;
             n += 1;
         }
         let keep = metric.starts_with("charts/episodic_")
