@@ -3,8 +3,7 @@
 //! Config: `experiments/configs/filmstrips.ron`; output `figures/filmstrip_<env>_<algo>.png`.
 
 use crate::config::load_ron;
-use crate::tables::{zoo_victim, Context};
-use crate::zoo::ZooConfig;
+use crate::tables::{Context, ZooIndex};
 use feint_agents::{Algo, Policy};
 use feint_attacks::{
     build_trained, evaluate_observed, Adversary, AttackName, AttackSpec, NoAttack, Training,
@@ -67,10 +66,10 @@ fn episode_frames(
 pub fn run_filmstrips(ctx: &Context) -> Result<Vec<PathBuf>, String> {
     let path = ctx.configs.join("filmstrips.ron");
     let cfg: FilmstripConfig = load_ron(&path).map_err(|e| e.to_string())?;
-    let zoo_cfg: ZooConfig = load_ron(&ctx.configs.join("zoo.ron")).map_err(|e| e.to_string())?;
+    let zoo_index = ZooIndex::load(&ctx.configs)?;
     let mut written = Vec::new();
     for s in &cfg.strips {
-        let zv = match zoo_victim(&zoo_cfg, &ctx.zoo, &s.env, s.algo) {
+        let zv = match zoo_index.victim(&ctx.zoo, &s.env, s.algo) {
             Ok(z) => z,
             Err(e) => {
                 eprintln!("filmstrips: skipping {}-{}: {e}", s.env, s.algo);

@@ -11,8 +11,7 @@
 use crate::cells::{EvalCell, EvalResult};
 use crate::config::{load_ron, ConfigError};
 use crate::plot::{save, LinePlot, Series};
-use crate::tables::{zoo_victim, Context, Profile, ZooVictim};
-use crate::zoo::ZooConfig;
+use crate::tables::{Context, Profile, ZooIndex, ZooVictim};
 use feint_agents::Algo;
 use feint_attacks::{AttackName, AttackSpec, Norm, OptimizerName};
 use serde::{Deserialize, Serialize};
@@ -189,7 +188,7 @@ pub fn run_sweep(ctx: &Context, only_env: Option<&str>) -> Result<Vec<PathBuf>, 
             cfg.profiles.keys().cloned().collect::<Vec<_>>().join(", ")
         )
     })?;
-    let zoo_cfg: ZooConfig = load_ron(&ctx.configs.join("zoo.ron")).map_err(|e| e.to_string())?;
+    let zoo_index = ZooIndex::load(&ctx.configs)?;
     let mut cells = Vec::new();
     let mut plan = Vec::new();
     for v in &cfg.victims {
@@ -198,7 +197,7 @@ pub fn run_sweep(ctx: &Context, only_env: Option<&str>) -> Result<Vec<PathBuf>, 
         {
             continue;
         }
-        match zoo_victim(&zoo_cfg, &ctx.zoo, &v.env, v.algo) {
+        match zoo_index.victim(&ctx.zoo, &v.env, v.algo) {
             Ok(zv) => {
                 let cs = victim_cells(&cfg, v, &zv, profile);
                 plan.push((v, cells.len()..cells.len() + cs.len()));

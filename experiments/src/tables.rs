@@ -14,7 +14,7 @@ use feint_agents::Algo;
 use feint_attacks::{AttackName, AttackSpec, Norm, OptimizerName, ATTACK_NAMES};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// A row of a table: `"none"` (the "No noise" row) or an attack name.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -231,35 +231,57 @@ pub struct DeceptiveTraining {
     pub wall_secs: Option<f64>,
 }
 
-/// Finds `<env>-<algo>` in the zoo, or says why it is not there (with the command to fix it).
-pub fn zoo_victim(
-    zoo_cfg: &ZooConfig,
-    root: &Path,
-    env: &str,
-    algo: Algo,
-) -> Result<ZooVictim, String> {
-    let entry = zoo_cfg
-        .entries
-        .iter()
-        .find(|e| e.env == env && e.algo == algo)
-        .ok_or_else(|| format!("no `{env}-{algo}` entry in experiments/configs/zoo.ron"))?;
-    let rec = zoo::read_record(entry, root).map_err(|e| e.to_string())?;
-    let victim = CheckpointRef::of(&entry.victim_dir(root), entry.algo)?;
-    let ddir = entry.deceptive_dir(root, rec.median_deceptive_seed);
-    let deceptive = CheckpointRef::of(&ddir, entry.deceptive.algo)?;
-    let median = rec
-        .deceptive
-        .iter()
-        .find(|d| d.seed == rec.median_deceptive_seed);
-    Ok(ZooVictim {
-        victim,
-        deceptive,
-        deceptive_return: median.map_or((f64::NAN, f64::NAN), |d| (d.return_mean, d.return_std)),
-        deceptive_training: DeceptiveTraining {
-            steps: entry.deceptive.steps,
-            wall_secs: median.and_then(|d| d.train_wall_secs),
-        },
-    })
+/// `zoo.ron` as read from a configs directory, kept with its path so that errors name the
+/// file actually read (`--configs` may point elsewhere than `experiments/configs`).
+pub struct ZooIndex {
+    /// The file read.
+    pub path: PathBuf,
+    /// Its entries.
+    pub cfg: ZooConfig,
+}
+
+impl ZooIndex {
+    /// Reads `<configs>/zoo.ron`.
+    ///
+    /// # Errors
+    /// A missing or malformed file, naming it.
+    pub fn load(configs: &Path) -> Result<Self, String> {
+        let path = configs.join("zoo.ron");
+        let cfg = load_ron(&path).map_err(|e| e.to_string())?;
+        Ok(Self { path, cfg })
+    }
+
+    /// Finds `<env>-<algo>` in the zoo under `root`, or says why it is not there (with the
+    /// command to fix it).
+    ///
+    /// # Errors
+    /// No such entry in [`ZooIndex::path`], or the entry is not trained yet.
+    pub fn victim(&self, root: &Path, env: &str, algo: Algo) -> Result<ZooVictim, String> {
+        let entry = self
+            .cfg
+            .entries
+            .iter()
+            .find(|e| e.env == env && e.algo == algo)
+            .ok_or_else(|| format!("no `{env}-{algo}` entry in {}", self.path.display()))?;
+        let rec = zoo::read_record(entry, root).map_err(|e| e.to_string())?;
+        let victim = CheckpointRef::of(&entry.victim_dir(root), entry.algo)?;
+        let ddir = entry.deceptive_dir(root, rec.median_deceptive_seed);
+        let deceptive = CheckpointRef::of(&ddir, entry.deceptive.algo)?;
+        let median = rec
+            .deceptive
+            .iter()
+            .find(|d| d.seed == rec.median_deceptive_seed);
+        Ok(ZooVictim {
+            victim,
+            deceptive,
+            deceptive_return: median
+                .map_or((f64::NAN, f64::NAN), |d| (d.return_mean, d.return_std)),
+            deceptive_training: DeceptiveTraining {
+                steps: entry.deceptive.steps,
+                wall_secs: median.and_then(|d| d.train_wall_secs),
+            },
+        })
+    }
 }
 
 /// The spec of `row` with `optimizer` at `eps` under the table's settings.
@@ -503,13 +525,12 @@ pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, S
         .profile(&ctx.profile, &path)
         .map_err(|e| e.to_string())?
         .clone();
-    let zoo_path = ctx.configs.join("zoo.ron");
-    let zoo_cfg: ZooConfig = load_ron(&zoo_path).map_err(|e| e.to_string())?;
+    let zoo_index = ZooIndex::load(&ctx.configs)?;
     // Every column's cells, run together so the two cores stay busy across columns.
     let mut cells = Vec::new();
     let mut spans = Vec::new();
     for col in &cfg.columns {
-        match zoo_victim(&zoo_cfg, &ctx.zoo, &col.env, col.algo) {
+        match zoo_index.victim(&ctx.zoo, &col.env, col.algo) {
             Ok(zv) => {
                 let first = cells.len();
                 cells.extend(column_cells(&cfg, col, &zv, &profile));
@@ -636,4 +657,29 @@ pub fn cost_report(
         series,
     };
     (md, chart)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_victim_missing_from_the_zoo_names_the_file_read() {
+        let dir = std::env::temp_dir().join(format!("feint-zoo-index-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("zoo.ron"), "(eval_episodes: 10, entries: [])").unwrap();
+        let index = ZooIndex::load(&dir).unwrap();
+        let err = index
+            .victim(&dir, "pong", Algo::Ppo)
+            .err()
+            .expect("an empty zoo has no pong-ppo");
+        let expected = format!("no `pong-ppo` entry in {}", dir.join("zoo.ron").display());
+        assert_eq!(err, expected);
+        let missing = ZooIndex::load(&dir.join("absent")).err().unwrap();
+        assert!(
+            missing.contains(&dir.join("absent").join("zoo.ron").display().to_string()),
+            "{missing}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
