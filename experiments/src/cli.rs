@@ -4,12 +4,12 @@
 //! of the paper's protocol are not built yet (rather than faking them).
 
 use crate::cache::Cache;
-use crate::config::{load_ron, CONFIG_DIR};
+use crate::config::CONFIG_DIR;
 use crate::filmstrips::run_filmstrips;
 use crate::runner::default_threads;
 use crate::sweeps::run_sweep;
-use crate::tables::{run_table, Context};
-use crate::zoo::{self, ZooConfig, ZOO_DIR};
+use crate::tables::{run_table, Context, ZooIndex};
+use crate::zoo::{self, ZOO_DIR};
 use crate::{curves, gridworld_lab};
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
@@ -204,8 +204,7 @@ fn train_zoo(
     only: Option<&str>,
     adopt: Option<&Path>,
 ) -> Result<(), Box<dyn std::error::Error>> {
-    let path = args.configs.join("zoo.ron");
-    let cfg: ZooConfig = load_ron(&path)?;
+    let ZooIndex { path, cfg } = ZooIndex::load(&args.configs)?;
     let adopted = match adopt {
         Some(run) => {
             let entry = zoo::adopt_victim(&cfg, &path, &args.zoo, run)?;

@@ -50,9 +50,8 @@ pub fn read_returns(path: &Path) -> Result<Vec<(f64, f64)>, String> {
 pub fn train_wall_secs(path: &Path) -> Option<f64> {
     let text = std::fs::read_to_string(path).ok()?;
     let (mut clock, mut total, mut any) = (SpsClock::default(), 0.0, false);
-    for line in text.lines().skip(1) {
-        let mut p = line.split(',');
-        let (Some(step), Some("charts/SPS"), Some(v)) = (p.next(), p.next(), p.next()) else {
+    for (i, line) in text.lines().enumerate().skip(1) {
+        let Ok((step, "charts/SPS", v)) = split_row(path, i + 1, line) else {
             continue;
         };
         let (Ok(step), Ok(sps)) = (step.parse(), v.parse()) else {
