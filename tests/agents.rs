@@ -99,6 +99,45 @@ fn resumed_runs_end_where_uninterrupted_runs_do() {
 }
 
 #[test]
+fn dqn_curve_writes_its_metrics_every_hundred_steps_and_every_episode() {
+    let dir = tmp("dqn-curve");
+    let steps = 1500;
+    let opts = TrainOptions {
+        eval_episodes: 0,
+        checkpoint_every: Some(550),
+        ..TrainOptions::new("cartpole", Algo::Dqn, steps, 1, &dir)
+    };
+    run::train(&opts).unwrap();
+    let curve = std::fs::read_to_string(dir.join(run::CURVE_FILE)).unwrap();
+    let steps_of = |metric: &str| -> Vec<u64> {
+        curve
+            .lines()
+            .skip(1)
+            .filter(|l| l.split(',').nth(1) == Some(metric))
+            .map(|l| l.split(',').next().unwrap().parse().unwrap())
+            .collect()
+    };
+    // DQN iterates 4 steps at a time: one row per crossed hundred, one per checkpoint (550,
+    // 1100) and the last step, instead of one per iteration (375).
+    let mut expected: Vec<u64> = (1..=15).map(|k| k * 100).collect();
+    expected.extend([552, 1104]);
+    expected.sort_unstable();
+    assert_eq!(steps_of("charts/SPS"), expected);
+    assert_eq!(steps_of("charts/epsilon"), expected);
+    // Every episode is still recorded: one env, so their lengths add up to the step the last
+    // one ended at.
+    let length_sum: u64 = curve
+        .lines()
+        .filter(|l| l.split(',').nth(1) == Some("charts/episodic_length"))
+        .map(|l| l.split(',').nth(2).unwrap().parse::<u64>().unwrap())
+        .sum();
+    let ends = steps_of("charts/episodic_return");
+    assert!(ends.len() > 10, "{} episodes in {steps} steps", ends.len());
+    assert_eq!(Some(&length_sum), ends.last());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn cli_train_writes_curve_and_eval_reads_checkpoint() {
     let dir = tmp("cli");
     let opts = TrainOptions {

@@ -327,7 +327,8 @@ fn adopting_a_run_replaces_only_its_victim() {
     }
     assert!(!victim.join("train_state.json").exists());
     let cfg: ZooConfig = load_ron(&configs.join("zoo.ron")).unwrap();
-    let record = zoo::read_record(&cfg.entries[0], &zoo).expect("entry.json matches zoo.ron");
+    let record = zoo::read_record(&cfg.entries[0], &configs.join("zoo.ron"), &zoo)
+        .expect("entry.json matches zoo.ron");
     assert_eq!((record.config.seed, record.victim.seed), (2, 2));
     // The deceptive policies were re-evaluated, not retrained.
     let after = snapshot(&zoo);

@@ -1,6 +1,6 @@
 //! The pixel encoder of the arcade games, on stable dfdx 0.13 (whose `Conv2D` needs nightly).
 //!
-//! A convolution here is **im2col → `Linear<K, F>`**: [`im2col`] is a small custom tape op that
+//! A convolution here is **im2col → `Linear<K, F>`**: `im2col` is a small custom tape op that
 //! lays every receptive field out as a row (forward: copy the contiguous runs of each patch;
 //! backward: scatter-add them back), and a plain dfdx `Linear` multiplies the rows by the
 //! filters. The parameters are ordinary `Linear`s, so our [`crate::nn::Optim`], gradient
@@ -16,7 +16,7 @@
 //! frames 3.5× smaller than Atari's 84 × 84, whose games are far simpler than Atari's.
 //!
 //! Layouts: the env's frames are CHW; the first conv's output rows are `(position, filter)`, so
-//! the second conv reads an HWC image. [`Geom`] knows both: in CHW a patch is `c · k` runs of
+//! the second conv reads an HWC image. `Geom` knows both: in CHW a patch is `c · k` runs of
 //! `k` floats, in HWC `k` runs of `k · c` floats.
 
 use crate::nn::{orthogonal, Dev, ACT_MAX};

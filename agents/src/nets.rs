@@ -1,7 +1,7 @@
 //! The network of a policy, chosen from the env's observation shape: the 64-64 tanh MLPs of
 //! [`crate::nn`] for vectors, the conv torso of [`crate::conv`] for `[4, 48, 48]` frames.
 //!
-//! [`AcNet`] (PPO, A2C) and [`QFn`] (DQN) hide which one a trainer or policy holds: they take
+//! `AcNet` (PPO, A2C) and `QFn` (DQN) hide which one a trainer or policy holds: they take
 //! prepared input rows (normalised and padded to [`Arch::input_width`]) and return
 //! `ACT_MAX`-wide outputs, with and without a tape, and input gradients for the attacks.
 
@@ -25,7 +25,7 @@ pub(crate) type AcLossGrad<'a> = dyn FnMut(&[f32], &[f32]) -> (Vec<f32>, Vec<f32
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Arch {
-    /// 64-64 tanh MLPs on (padded) vectors of at most [`OBS_MAX`] floats.
+    /// 64-64 tanh MLPs on (padded) vectors of at most `OBS_MAX` floats.
     Mlp,
     /// The conv torso on `[4, 48, 48]` frames in `[0, 1]`.
     Pixel,

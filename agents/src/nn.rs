@@ -5,11 +5,11 @@
 //! - [`QNet`]: a 64-64 tanh MLP with one output per action (DQN).
 //! - Orthogonal init (gain √2 hidden, 0.01 policy head, 1 value head, zero biases), as
 //!   CleanRL's `layer_init`.
-//! - Global-norm gradient clipping ([`clip_grad_norm`]; dfdx has none), written with a
+//! - Global-norm gradient clipping (`clip_grad_norm`; dfdx has none), written with a
 //!   `TensorVisitor`, and our own Adam and RMSprop ([`Optim`]) whose state can be saved, so a
 //!   resumed run continues bit for bit (dfdx's optimizers keep their moments private).
 //!
-//! Layer sizes are const generics in dfdx, so every vector network takes [`OBS_MAX`] inputs
+//! Layer sizes are const generics in dfdx, so every vector network takes `OBS_MAX` inputs
 //! and has [`ACT_MAX`] action outputs: observations are zero-padded and surplus outputs are
 //! masked. Padding leaves the function and the init unchanged in distribution (a subset of
 //! orthonormal columns, or rows, is still orthonormal) and costs a few percent of the 64×64

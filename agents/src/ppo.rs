@@ -437,7 +437,7 @@ impl Ppo {
     /// registry, so it cannot resume them (it fails with an unknown-env error naming `name`).
     ///
     /// # Errors
-    /// A bad config or an observation wider than [`OBS_MAX`].
+    /// A bad config or an observation wider than `OBS_MAX`.
     pub fn from_factory(
         name: &str,
         factory: &crate::rollout::EnvFactory,

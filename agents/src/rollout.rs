@@ -42,7 +42,7 @@ pub(crate) struct EnvPoolState {
     history: Vec<Vec<SavedAction>>,
 }
 
-/// Builds one env; what [`EnvPool::from_factory`] and `Ppo::from_factory` take.
+/// Builds one env; what `EnvPool::from_factory` and `Ppo::from_factory` take.
 pub type EnvFactory = dyn Fn() -> Box<dyn Env> + Send + Sync;
 
 /// `n` envs stepped together.

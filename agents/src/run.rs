@@ -4,6 +4,10 @@
 //! A run directory holds the checkpoint (see [`crate::checkpoint`]) and `curve.csv`, the
 //! learning curve in long form: `global_step,metric,value` rows with CleanRL's keys
 //! (`charts/episodic_return`, `charts/episodic_length`, `charts/SPS`, `losses/...`).
+//! Every episode gets its rows; the other metrics are written at most once per
+//! [`METRIC_EVERY`] env steps, as CleanRL's DQN does (its update every 4 steps would
+//! otherwise write 146 MB over 3M steps), with `charts/SPS` the mean rate since the previous
+//! such row.
 //! A checkpoint is written every `checkpoint_every` env steps (on an iteration boundary) and
 //! at the end; `--resume` reloads it, drops curve rows past it, and continues: the result is
 //! the one the uninterrupted run reaches (only `charts/SPS`, a wall-clock rate, differs).
@@ -21,6 +25,12 @@ use std::time::Instant;
 
 /// The learning-curve file inside a run directory.
 pub const CURVE_FILE: &str = "curve.csv";
+
+/// Env steps between the per-iteration metric rows (losses, `charts/SPS`, …) of a curve: an
+/// iteration's metrics are written when it crosses a multiple of this, and at the end. PPO's
+/// iterations (≥ 2048 steps) are all written; A2C's (40–80 steps) every second or third;
+/// DQN's (4–10 steps) one in 10–25.
+pub const METRIC_EVERY: u64 = 100;
 
 /// What `feint train` does.
 #[derive(Debug, Clone, PartialEq)]
@@ -251,12 +261,20 @@ pub fn train(opts: &TrainOptions) -> Result<TrainSummary, AgentError> {
             }
             recent.push_back(*ret);
         }
-        let dt = last_t.elapsed().as_secs_f64().max(1e-9);
-        let sps = (log.global_step - last_step) as f64 / dt;
-        last_t = Instant::now();
-        last_step = log.global_step;
-        for (k, v) in log.metrics.iter().chain(&[("charts/SPS", sps)]) {
-            rows.push_str(&format!("{},{k},{v}\n", log.global_step));
+        let checkpoint_due = log.global_step - last_ckpt >= every && log.global_step < total;
+        // A row at each checkpoint too, so a resumed curve's SPS rows still add up to its
+        // wall time.
+        if log.global_step / METRIC_EVERY > last_step / METRIC_EVERY
+            || log.global_step >= total
+            || checkpoint_due
+        {
+            let dt = last_t.elapsed().as_secs_f64().max(1e-9);
+            let sps = (log.global_step - last_step) as f64 / dt;
+            last_t = Instant::now();
+            last_step = log.global_step;
+            for (k, v) in log.metrics.iter().chain(&[("charts/SPS", sps)]) {
+                rows.push_str(&format!("{},{k},{v}\n", log.global_step));
+            }
         }
         curve
             .write_all(rows.as_bytes())
@@ -266,7 +284,7 @@ pub fn train(opts: &TrainOptions) -> Result<TrainSummary, AgentError> {
             bar.set_message(format!("return {m:.1}"));
         }
         bar.set_position(log.global_step);
-        if log.global_step - last_ckpt >= every && log.global_step < total {
+        if checkpoint_due {
             curve.flush().map_err(io_err(&curve_path))?;
             trainer.save(&opts.out, None)?;
             last_ckpt = log.global_step;

@@ -236,12 +236,12 @@ fn train_zoo(
         };
         if skip {
             // Keep the README complete: report entries trained earlier.
-            if let Ok(r) = zoo::read_record(entry, &args.zoo) {
+            if let Ok(r) = zoo::read_record(entry, &path, &args.zoo) {
                 records.push(r);
             }
             continue;
         }
-        let r = zoo::ensure_entry(entry, &args.zoo, cfg.eval_episodes, true)?;
+        let r = zoo::ensure_entry(entry, &path, &args.zoo, cfg.eval_episodes, true)?;
         for dir in std::iter::once(entry.victim_dir(&args.zoo)).chain(
             entry
                 .deceptive
@@ -255,11 +255,6 @@ fn train_zoo(
                 dir.file_name()
                     .map_or(String::new(), |f| f.to_string_lossy().into_owned())
             );
-            // The committed curve: DQN's per-update rows would make it 100+ MB.
-            curves::thin_curve(
-                &dir.join(feint_agents::run::CURVE_FILE),
-                curves::CURVE_THIN_STEPS,
-            )?;
             curves::write_run_curve(&dir, &title)?;
         }
         eprintln!(

@@ -88,8 +88,9 @@ pub const CURVE_THIN_STEPS: u64 = 1000;
 /// Thins a `curve.csv` in place for committing: keeps every episode row (`charts/episodic_*`)
 /// and, of every other metric, its first and last rows and one row per `gap` env steps
 /// between. A kept `charts/SPS` row becomes the mean rate over the rows it stands for, so
-/// [`train_wall_secs`] is unchanged. DQN logs every update (4 env steps): its 3M-step curve
-/// is 146 MB as trained and 0.7 MB thinned, with the same learning curve. Idempotent; returns
+/// [`train_wall_secs`] is unchanged. A 3M-step DQN curve logged every update (4 env steps,
+/// before [`feint_agents::run::METRIC_EVERY`]) is 146 MB as trained and 0.7 MB thinned, with
+/// the same learning curve; logged every 100 steps it is still ≈ 6 MB. Idempotent; returns
 /// whether the file changed (a curve already spaced ≥ `gap` is left byte-identical).
 ///
 /// # Errors

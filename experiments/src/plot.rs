@@ -302,7 +302,7 @@ impl Figure for BarChart {
     }
 }
 
-/// An arrow between two cells of a [`GridPicture`] (`(row, col)`), or a loop mark where
+/// An arrow between two cells of a [`GridPanel`] (`(row, col)`), or a loop mark where
 /// `from == to`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Arrow {

@@ -263,7 +263,7 @@ impl ZooIndex {
             .iter()
             .find(|e| e.env == env && e.algo == algo)
             .ok_or_else(|| format!("no `{env}-{algo}` entry in {}", self.path.display()))?;
-        let rec = zoo::read_record(entry, root).map_err(|e| e.to_string())?;
+        let rec = zoo::read_record(entry, &self.path, root).map_err(|e| e.to_string())?;
         let victim = CheckpointRef::of(&entry.victim_dir(root), entry.algo)?;
         let ddir = entry.deceptive_dir(root, rec.median_deceptive_seed);
         let deceptive = CheckpointRef::of(&ddir, entry.deceptive.algo)?;

@@ -110,10 +110,12 @@ pub enum ZooError {
     #[error(transparent)]
     Attack(#[from] feint_attacks::AttackError),
     /// A checkpoint trained for another config.
-    #[error("{dir}: checkpoint was trained with {field} = {found}, the zoo config says {expected}; delete the directory to retrain it, or fix experiments/configs/zoo.ron")]
+    #[error("{dir}: checkpoint was trained with {field} = {found}, {config} says {expected}; delete the directory to retrain it, or fix {config}")]
     Mismatch {
         /// The checkpoint.
         dir: PathBuf,
+        /// The zoo config file that asks for something else.
+        config: PathBuf,
         /// The differing field.
         field: &'static str,
         /// What the config says.
@@ -175,6 +177,9 @@ pub enum ZooError {
         /// Env id.
         env: String,
     },
+    /// A learning curve that cannot be thinned for committing (names the file and line).
+    #[error("{0}")]
+    Curve(String),
     /// I/O.
     #[error("{path}: {source}")]
     Io {
@@ -212,14 +217,26 @@ enum TrainState {
     Fresh,
 }
 
-fn check_existing(
-    dir: &Path,
-    env: &str,
+/// What one zoo checkpoint must have been trained with.
+#[derive(Debug, Clone, Copy)]
+struct CheckpointSpec<'a> {
+    env: &'a str,
     algo: Algo,
     steps: u64,
     seed: u64,
     flip: bool,
-) -> Result<TrainState, ZooError> {
+}
+
+/// Whether the checkpoint in `dir` is done, resumable or absent; a mismatch with `spec` (from
+/// the zoo config `config`) is an error naming both.
+fn check_existing(dir: &Path, spec: CheckpointSpec, config: &Path) -> Result<TrainState, ZooError> {
+    let CheckpointSpec {
+        env,
+        algo,
+        steps,
+        seed,
+        flip,
+    } = spec;
     let meta = match checkpoint::read_meta(dir) {
         Ok(m) => m,
         Err(_) if !dir.join("meta.json").exists() => return Ok(TrainState::Fresh),
@@ -227,6 +244,7 @@ fn check_existing(
     };
     let mismatch = |field, expected: String, found: String| ZooError::Mismatch {
         dir: dir.to_path_buf(),
+        config: config.to_path_buf(),
         field,
         expected,
         found,
@@ -268,17 +286,21 @@ fn check_existing(
 /// Trains (or resumes, or leaves alone) one checkpoint.
 fn ensure_checkpoint(
     dir: &Path,
-    env: &str,
-    algo: Algo,
-    steps: u64,
-    seed: u64,
-    flip: bool,
+    spec: CheckpointSpec,
+    config: &Path,
     progress: bool,
 ) -> Result<(), ZooError> {
-    let state = check_existing(dir, env, algo, steps, seed, flip)?;
+    let state = check_existing(dir, spec, config)?;
     if state == TrainState::Done {
         return Ok(());
     }
+    let CheckpointSpec {
+        env,
+        algo,
+        steps,
+        seed,
+        flip,
+    } = spec;
     let mut opts = TrainOptions::new(env, algo, steps, seed, dir);
     opts.flip_reward = flip;
     opts.resume = state == TrainState::Resume;
@@ -343,16 +365,22 @@ pub fn adopt_victim<'a>(
     }
     // The same checks as for a checkpoint the zoo trains itself (env and algo match by
     // construction), reworded to name the zoo.ron field to edit.
-    let state = check_existing(run, &entry.env, entry.algo, entry.steps, entry.seed, false)
-        .map_err(|e| match e {
-            ZooError::Mismatch {
-                field,
-                expected,
-                found,
-                ..
-            } => mismatch(field, expected, found),
-            e => e,
-        })?;
+    let spec = CheckpointSpec {
+        env: &entry.env,
+        algo: entry.algo,
+        steps: entry.steps,
+        seed: entry.seed,
+        flip: false,
+    };
+    let state = check_existing(run, spec, cfg_path).map_err(|e| match e {
+        ZooError::Mismatch {
+            field,
+            expected,
+            found,
+            ..
+        } => mismatch(field, expected, found),
+        e => e,
+    })?;
     match state {
         TrainState::Done => {}
         TrainState::Resume | TrainState::Fresh => {
@@ -474,31 +502,34 @@ pub fn random_policy_returns(
     Ok(stats)
 }
 
-/// Trains whatever of `entry` is missing (victim, then each deceptive seed), evaluates
-/// everything and writes `entry.json`. Returns the record.
+/// Trains whatever of `entry` (read from the zoo config `config`) is missing (victim, then
+/// each deceptive seed), thins each learning curve for committing
+/// ([`crate::curves::thin_curve`]), evaluates everything and writes `entry.json`. Returns the
+/// record.
 ///
 /// # Errors
-/// Training, checkpoint, mismatch or I/O errors.
+/// Training, checkpoint, mismatch (naming `config`), curve or I/O errors.
 pub fn ensure_entry(
     entry: &ZooEntry,
+    config: &Path,
     root: &Path,
     eval_episodes: usize,
     progress: bool,
 ) -> Result<EntryRecord, ZooError> {
-    match read_record(entry, root) {
+    match read_record(entry, config, root) {
         Ok(_) | Err(ZooError::Missing { .. }) => {}
         Err(e) => return Err(e),
     }
     let vdir = entry.victim_dir(root);
-    ensure_checkpoint(
-        &vdir,
-        &entry.env,
-        entry.algo,
-        entry.steps,
-        entry.seed,
-        false,
-        progress,
-    )?;
+    let victim_spec = CheckpointSpec {
+        env: &entry.env,
+        algo: entry.algo,
+        steps: entry.steps,
+        seed: entry.seed,
+        flip: false,
+    };
+    ensure_checkpoint(&vdir, victim_spec, config, progress)?;
+    let vcurve = thinned_curve(&vdir)?;
     let victim = load(&vdir, &entry.env, entry.algo, "victim")?;
     let rel = format!("{}/victim", entry.name());
     let victim_rec = eval_record(
@@ -507,20 +538,20 @@ pub fn ensure_entry(
         victim.as_ref(),
         &entry.env,
         eval_episodes,
-        crate::curves::train_wall_secs(&vdir.join(feint_agents::run::CURVE_FILE)),
+        crate::curves::train_wall_secs(&vcurve),
     )?;
     let mut deceptive = Vec::new();
     for &seed in &entry.deceptive.seeds {
         let d = entry.deceptive_dir(root, seed);
-        ensure_checkpoint(
-            &d,
-            &entry.env,
-            entry.deceptive.algo,
-            entry.deceptive.steps,
+        let spec = CheckpointSpec {
+            env: &entry.env,
+            algo: entry.deceptive.algo,
+            steps: entry.deceptive.steps,
             seed,
-            true,
-            progress,
-        )?;
+            flip: true,
+        };
+        ensure_checkpoint(&d, spec, config, progress)?;
+        let curve = thinned_curve(&d)?;
         let p = load(&d, &entry.env, entry.deceptive.algo, "deceptive policy")?;
         let rel = format!("{}/deceptive-s{seed}", entry.name());
         deceptive.push(eval_record(
@@ -529,7 +560,7 @@ pub fn ensure_entry(
             p.as_ref(),
             &entry.env,
             eval_episodes,
-            crate::curves::train_wall_secs(&d.join(feint_agents::run::CURVE_FILE)),
+            crate::curves::train_wall_secs(&curve),
         )?);
     }
     let median_deceptive_seed = median_seed(&deceptive);
@@ -554,6 +585,15 @@ pub fn ensure_entry(
     Ok(record)
 }
 
+/// Thins the learning curve of the checkpoint in `dir` for committing (DQN's per-update rows
+/// would make it 100+ MB) before anything reads it, so the wall time recorded from it is the
+/// committed curve's. Returns its path.
+fn thinned_curve(dir: &Path) -> Result<PathBuf, ZooError> {
+    let path = dir.join(feint_agents::run::CURVE_FILE);
+    crate::curves::thin_curve(&path, crate::curves::CURVE_THIN_STEPS).map_err(ZooError::Curve)?;
+    Ok(path)
+}
+
 /// The median of the deceptive policies by their own return (ties by seed); with an even
 /// count, the lower middle one. The first seed if there are none.
 pub fn median_seed(records: &[PolicyRecord]) -> u64 {
@@ -566,11 +606,13 @@ pub fn median_seed(records: &[PolicyRecord]) -> u64 {
     v.get((v.len().max(1) - 1) / 2).map_or(0, |r| r.seed)
 }
 
-/// Reads `entry.json` of a trained entry.
+/// Reads `entry.json` of a trained entry, checking it was trained for `entry` as the zoo
+/// config `config` lists it.
 ///
 /// # Errors
-/// [`ZooError::Missing`] if the entry was never trained, I/O or parse errors otherwise.
-pub fn read_record(entry: &ZooEntry, root: &Path) -> Result<EntryRecord, ZooError> {
+/// [`ZooError::Missing`] if the entry was never trained, [`ZooError::Mismatch`] (naming
+/// `config`) if it was trained for another config, I/O or parse errors otherwise.
+pub fn read_record(entry: &ZooEntry, config: &Path, root: &Path) -> Result<EntryRecord, ZooError> {
     let path = entry.dir(root).join("entry.json");
     let text = std::fs::read_to_string(&path).map_err(|source| {
         if source.kind() == std::io::ErrorKind::NotFound {
@@ -593,6 +635,7 @@ pub fn read_record(entry: &ZooEntry, root: &Path) -> Result<EntryRecord, ZooErro
     if rec.config != *entry {
         return Err(ZooError::Mismatch {
             dir: entry.dir(root),
+            config: config.to_path_buf(),
             field: "config",
             expected: format!("{entry:?}"),
             found: format!("{:?}", rec.config),
@@ -713,5 +756,50 @@ mod tests {
             .expect("no checkpoint there");
         let msg = err.to_string();
         assert!(msg.contains("experiment -- zoo --env hopper"), "{msg}");
+    }
+
+    #[test]
+    fn a_record_for_another_config_names_the_config_read() {
+        let trained = ZooEntry {
+            env: "pong".into(),
+            algo: Algo::Dqn,
+            steps: 10,
+            seed: 1,
+            deceptive: DeceptiveSpec {
+                algo: Algo::A2c,
+                steps: 10,
+                seeds: vec![1],
+            },
+        };
+        let root =
+            std::env::temp_dir().join(format!("feint-zoo-test-record-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        std::fs::create_dir_all(trained.dir(&root)).unwrap();
+        let record = EntryRecord {
+            config: trained.clone(),
+            victim: rec(1, 0.0),
+            deceptive: vec![rec(1, 0.0)],
+            median_deceptive_seed: 1,
+            random: rec(0, 0.0),
+        };
+        std::fs::write(
+            trained.dir(&root).join("entry.json"),
+            serde_json::to_string(&record).unwrap(),
+        )
+        .unwrap();
+        let config = root.join("elsewhere").join("zoo.ron");
+        assert_eq!(read_record(&trained, &config, &root).unwrap(), record);
+        let asked = ZooEntry {
+            seed: 2,
+            ..trained.clone()
+        };
+        let msg = read_record(&asked, &config, &root).unwrap_err().to_string();
+        let _ = std::fs::remove_dir_all(&root);
+        let config = config.display().to_string();
+        assert!(
+            msg.contains(&format!("{config} says")) && msg.ends_with(&format!("or fix {config}")),
+            "{msg}"
+        );
+        assert!(!msg.contains("experiments/configs"), "{msg}");
     }
 }

@@ -16,7 +16,7 @@
 //! which a 6-row pyramid, a 6 × 6 invader grid and a 5-beam playfield stay legible; objects
 //! move about 1 px a frame, so a skip of 2 keeps motion visible between stacked frames.
 //!
-//! The shared machinery lives here once: the frame buffer and its drawing ([`Canvas`]),
+//! The shared machinery lives here once: the frame buffer and its drawing (`Canvas`),
 //! frame stacking, frame skip and sticky actions ([`ArcadeEnv`]). Each game is one file with
 //! its rules, its scripted player and its tests: [`pong`], [`space_invaders`], [`qbert`],
 //! [`beam_rider`].

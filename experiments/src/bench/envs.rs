@@ -49,7 +49,7 @@ fn median(x: &[f64]) -> f64 {
 /// halfcheetah steps/s over eight 2 s runs on an idle machine), so one window is too noisy.
 const WINDOWS: usize = 5;
 
-/// Prints `env=<id> steps_per_sec=<N>` (the median of [`WINDOWS`] one-second windows) for
+/// Prints `env=<id> steps_per_sec=<N>` (the median of five one-second windows, `WINDOWS`) for
 /// every registered env whose id contains `filter`; the windows' range goes to stderr.
 pub fn bench_envs(filter: Option<&str>) {
     for id in env_ids() {
