@@ -227,6 +227,29 @@ struct CheckpointSpec<'a> {
     flip: bool,
 }
 
+impl ZooEntry {
+    /// The victim's training config (true reward).
+    fn victim_spec(&self) -> CheckpointSpec<'_> {
+        CheckpointSpec {
+            env: &self.env,
+            algo: self.algo,
+            steps: self.steps,
+            seed: self.seed,
+            flip: false,
+        }
+    }
+    /// The training config of the deceptive policy of `seed` (flipped reward).
+    fn deceptive_spec(&self, seed: u64) -> CheckpointSpec<'_> {
+        CheckpointSpec {
+            env: &self.env,
+            algo: self.deceptive.algo,
+            steps: self.deceptive.steps,
+            seed,
+            flip: true,
+        }
+    }
+}
+
 /// Whether the checkpoint in `dir` is done, resumable or absent; a mismatch with `spec` (from
 /// the zoo config `config`) is an error naming both.
 fn check_existing(dir: &Path, spec: CheckpointSpec, config: &Path) -> Result<TrainState, ZooError> {
@@ -294,24 +317,19 @@ fn ensure_checkpoint(
     if state == TrainState::Done {
         return Ok(());
     }
-    let CheckpointSpec {
-        env,
-        algo,
-        steps,
-        seed,
-        flip,
-    } = spec;
-    let mut opts = TrainOptions::new(env, algo, steps, seed, dir);
-    opts.flip_reward = flip;
+    let mut opts = TrainOptions::new(spec.env, spec.algo, spec.steps, spec.seed, dir);
+    opts.flip_reward = spec.flip;
     opts.resume = state == TrainState::Resume;
     opts.progress = progress;
     opts.eval_episodes = 0;
     eprintln!(
-        "zoo: {} {} on {env} ({} steps, seed {seed}{}) → {}",
+        "zoo: {} {} on {} ({} steps, seed {}{}) → {}",
         if opts.resume { "resuming" } else { "training" },
-        algo,
-        steps,
-        if flip { ", flipped reward" } else { "" },
+        spec.algo,
+        spec.env,
+        spec.steps,
+        spec.seed,
+        if spec.flip { ", flipped reward" } else { "" },
         dir.display()
     );
     train(&opts)?;
@@ -365,14 +383,7 @@ pub fn adopt_victim<'a>(
     }
     // The same checks as for a checkpoint the zoo trains itself (env and algo match by
     // construction), reworded to name the zoo.ron field to edit.
-    let spec = CheckpointSpec {
-        env: &entry.env,
-        algo: entry.algo,
-        steps: entry.steps,
-        seed: entry.seed,
-        flip: false,
-    };
-    let state = check_existing(run, spec, cfg_path).map_err(|e| match e {
+    let state = check_existing(run, entry.victim_spec(), cfg_path).map_err(|e| match e {
         ZooError::Mismatch {
             field,
             expected,
@@ -521,14 +532,7 @@ pub fn ensure_entry(
         Err(e) => return Err(e),
     }
     let vdir = entry.victim_dir(root);
-    let victim_spec = CheckpointSpec {
-        env: &entry.env,
-        algo: entry.algo,
-        steps: entry.steps,
-        seed: entry.seed,
-        flip: false,
-    };
-    ensure_checkpoint(&vdir, victim_spec, config, progress)?;
+    ensure_checkpoint(&vdir, entry.victim_spec(), config, progress)?;
     let vcurve = thinned_curve(&vdir)?;
     let victim = load(&vdir, &entry.env, entry.algo, "victim")?;
     let rel = format!("{}/victim", entry.name());
@@ -543,14 +547,7 @@ pub fn ensure_entry(
     let mut deceptive = Vec::new();
     for &seed in &entry.deceptive.seeds {
         let d = entry.deceptive_dir(root, seed);
-        let spec = CheckpointSpec {
-            env: &entry.env,
-            algo: entry.deceptive.algo,
-            steps: entry.deceptive.steps,
-            seed,
-            flip: true,
-        };
-        ensure_checkpoint(&d, spec, config, progress)?;
+        ensure_checkpoint(&d, entry.deceptive_spec(seed), config, progress)?;
         let curve = thinned_curve(&d)?;
         let p = load(&d, &entry.env, entry.deceptive.algo, "deceptive policy")?;
         let rel = format!("{}/deceptive-s{seed}", entry.name());
