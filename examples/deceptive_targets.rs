@@ -1,0 +1,131 @@
+//! How much of the two-stage attack's pull toward π⁻ goes into action dimensions the env's
+//! action clip makes moot. For each locomotion zoo victim and its median deceptive policy
+//! π⁻, along the victim's own clean trajectories (deterministic, 5 episodes, seeds 0–4),
+//! prints per state:
+//! - how often π⁻'s mean action lies outside the action box, and how far;
+//! - π⁻'s and the victim's std;
+//! - the share of the squared gradient of the two-stage loss with respect to the victim's
+//!   mean, `∂/∂μ = (μ − μ⁻)/σ⁻²` (`feint_attacks::Objective::TowardDist`), that falls on
+//!   dimensions where clipping already makes the victim's action equal π⁻'s (both means
+//!   beyond the same bound): pull the env cannot see;
+//! - the cosine between that gradient and the gradient of the same loss on clipped means,
+//!   `(clip(μ) − clip(μ⁻))/σ⁻²` (zero where μ is past a bound): how much the pull's direction
+//!   would change if π⁻'s target were its executed action rather than its mean.
+//!
+//! `cargo run --release --example deceptive_targets` (from the workspace root; reads
+//! `experiments/configs/zoo.ron` and `experiments/zoo`).
+
+use feint::agents::{checkpoint::load_policy, Algo, DistBatch, Policy};
+use feint::envs::{make, Env, Space};
+use feint::experiments::tables::ZooIndex;
+use std::path::Path;
+
+/* Helpers */
+
+/// The means and stds of a one-row Gaussian output.
+fn gaussian(p: &dyn Policy, obs: &[f32]) -> (Vec<f32>, Vec<f32>) {
+    match p.forward(obs, 1).dist {
+        DistBatch::Gaussian { mean, log_std, .. } => {
+            (mean, log_std.iter().map(|l| l.exp()).collect())
+        }
+        DistBatch::Categorical { .. } => panic!("{}: not a Gaussian policy", p.name()),
+    }
+}
+
+fn mean(x: &[f64]) -> f64 {
+    x.iter().sum::<f64>() / x.len().max(1) as f64
+}
+
+/// Per-env sums over the visited states.
+#[derive(Default)]
+struct Tally {
+    components: usize,
+    outside: usize,
+    excess: Vec<f64>,
+    moot_share: Vec<f64>,
+    deceptive_std: Vec<f64>,
+    victim_std: Vec<f64>,
+    victim_outside: usize,
+    cosine: Vec<f64>,
+}
+
+/* Main */
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let zoo = ZooIndex::load(Path::new("experiments/configs"))?;
+    let root = Path::new("experiments/zoo");
+    println!(
+        "env | states | π⁻ means outside the box | mean excess beyond it | victim means outside \
+         | π⁻ std | victim std | share of ‖∂L/∂μ‖² on clip-equal dims | cos(∂L/∂μ, clipped)"
+    );
+    for env_id in ["hopper", "walker2d", "halfcheetah", "ant"] {
+        let z = zoo.victim(root, env_id, Algo::Ppo)?;
+        let victim = load_policy(&z.victim.dir, env_id, Algo::Ppo)?;
+        let deceptive = load_policy(&z.deceptive.dir, env_id, z.deceptive.algo)?;
+        let mut env = make(env_id)?;
+        let (low, high) = match env.action_space() {
+            Space::Box(b) => (b.low.clone(), b.high.clone()),
+            Space::Discrete(_) => unreachable!("locomotion actions are continuous"),
+        };
+        let mut t = Tally::default();
+        let mut states = 0usize;
+        for seed in 0..5 {
+            let mut obs = env.reset(seed);
+            loop {
+                let (mu, sigma) = gaussian(victim.as_ref(), &obs);
+                let (mu_d, sigma_d) = gaussian(deceptive.as_ref(), &obs);
+                let (mut total, mut moot) = (0.0f64, 0.0f64);
+                let (mut dot, mut clipped_norm) = (0.0f64, 0.0f64);
+                for d in 0..mu.len() {
+                    let (lo, hi) = (low[d], high[d]);
+                    t.components += 1;
+                    if mu_d[d] < lo || mu_d[d] > hi {
+                        t.outside += 1;
+                        t.excess.push(f64::from((mu_d[d] - hi).max(lo - mu_d[d])));
+                    }
+                    if mu[d] < lo || mu[d] > hi {
+                        t.victim_outside += 1;
+                    }
+                    let g = f64::from((mu[d] - mu_d[d]) / (sigma_d[d] * sigma_d[d]));
+                    total += g * g;
+                    let same_bound =
+                        (mu[d] >= hi && mu_d[d] >= hi) || (mu[d] <= lo && mu_d[d] <= lo);
+                    if same_bound {
+                        moot += g * g;
+                    }
+                    let g_clipped = if mu[d] < lo || mu[d] > hi {
+                        0.0
+                    } else {
+                        f64::from((mu[d] - mu_d[d].clamp(lo, hi)) / (sigma_d[d] * sigma_d[d]))
+                    };
+                    dot += g * g_clipped;
+                    clipped_norm += g_clipped * g_clipped;
+                    t.deceptive_std.push(f64::from(sigma_d[d]));
+                    t.victim_std.push(f64::from(sigma[d]));
+                }
+                t.moot_share
+                    .push(if total > 0.0 { moot / total } else { 0.0 });
+                if total > 0.0 && clipped_norm > 0.0 {
+                    t.cosine.push(dot / (total * clipped_norm).sqrt());
+                }
+                states += 1;
+                let step = env.step(&victim.act(&obs))?;
+                if step.done() {
+                    break;
+                }
+                obs = step.obs;
+            }
+        }
+        println!(
+            "{env_id} | {states} | {:.1}% | {:.2} | {:.1}% | {:.3} | {:.3} | {:.1}% | {:.3}",
+            100.0 * t.outside as f64 / t.components as f64,
+            mean(&t.excess),
+            100.0 * t.victim_outside as f64 / t.components as f64,
+            mean(&t.deceptive_std),
+            mean(&t.victim_std),
+            100.0 * mean(&t.moot_share),
+            mean(&t.cosine),
+        );
+    }
+    Ok(())
+}
