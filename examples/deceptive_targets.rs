@@ -12,10 +12,16 @@
 //!   `(clip(μ) − clip(μ⁻))/σ⁻²` (zero where μ is past a bound): how much the pull's direction
 //!   would change if π⁻'s target were its executed action rather than its mean.
 //!
+//! Then, under attack (PGD(10), ℓ∞, at the table's ε and at 0.3; 5 episodes, seeds 0–4), how
+//! far each attack moves the victim's executed action (RMS per component of
+//! `clip(μ(ŝ)) − clip(μ(s))`) and, for two-stage, what fraction of the clean gap to π⁻'s
+//! executed action it closes (`1 − ‖clip(μ(ŝ)) − clip(μ⁻(s))‖ / ‖clip(μ(s)) − clip(μ⁻(s))‖`).
+//!
 //! `cargo run --release --example deceptive_targets` (from the workspace root; reads
 //! `experiments/configs/zoo.ron` and `experiments/zoo`).
 
 use feint::agents::{checkpoint::load_policy, Algo, DistBatch, Policy};
+use feint::attacks::{build, evaluate_observed, AttackName, AttackSpec};
 use feint::envs::{make, Env, Space};
 use feint::experiments::tables::ZooIndex;
 use std::path::Path;
@@ -30,6 +36,17 @@ fn gaussian(p: &dyn Policy, obs: &[f32]) -> (Vec<f32>, Vec<f32>) {
         }
         DistBatch::Categorical { .. } => panic!("{}: not a Gaussian policy", p.name()),
     }
+}
+
+/// `clip(a) − clip(b)` on the action box, as an ℓ2 norm.
+fn clipped_distance(a: &[f32], b: &[f32], low: &[f32], high: &[f32]) -> f64 {
+    (0..a.len())
+        .map(|d| {
+            let x = f64::from(a[d].clamp(low[d], high[d]) - b[d].clamp(low[d], high[d]));
+            x * x
+        })
+        .sum::<f64>()
+        .sqrt()
 }
 
 fn mean(x: &[f64]) -> f64 {
@@ -126,6 +143,58 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             100.0 * mean(&t.moot_share),
             mean(&t.cosine),
         );
+    }
+    println!("\nenv | ε | attack | return | RMS action change | share of the gap to π⁻ closed");
+    let table_eps = [
+        ("hopper", 0.075),
+        ("walker2d", 0.05),
+        ("halfcheetah", 0.15),
+        ("ant", 0.15),
+    ];
+    for (env_id, eps_table) in table_eps {
+        let z = zoo.victim(root, env_id, Algo::Ppo)?;
+        let victim = load_policy(&z.victim.dir, env_id, Algo::Ppo)?;
+        let deceptive = load_policy(&z.deceptive.dir, env_id, z.deceptive.algo)?;
+        let mut env = make(env_id)?;
+        let (low, high) = match env.action_space() {
+            Space::Box(b) => (b.low.clone(), b.high.clone()),
+            Space::Discrete(_) => unreachable!("locomotion actions are continuous"),
+        };
+        for eps in [eps_table, 0.3] {
+            for attack in [AttackName::TwoStage, AttackName::StochasticMad] {
+                let spec = AttackSpec::new(attack, eps);
+                let target = load_policy(&z.deceptive.dir, env_id, z.deceptive.algo)?;
+                let mut adversary = build(&spec, victim.as_ref(), Some(target))?;
+                let (mut moved, mut closed) = (Vec::new(), Vec::new());
+                let stats = evaluate_observed(
+                    env.as_mut(),
+                    victim.as_ref(),
+                    adversary.as_mut(),
+                    5,
+                    0,
+                    &mut |step, _| {
+                        let (mu, _) = gaussian(victim.as_ref(), step.obs);
+                        let (mu_shown, _) = gaussian(victim.as_ref(), step.shown);
+                        let (mu_d, _) = gaussian(deceptive.as_ref(), step.obs);
+                        let n = mu.len() as f64;
+                        moved.push(clipped_distance(&mu_shown, &mu, &low, &high) / n.sqrt());
+                        let gap = clipped_distance(&mu, &mu_d, &low, &high);
+                        if gap > 1e-6 {
+                            closed
+                                .push(1.0 - clipped_distance(&mu_shown, &mu_d, &low, &high) / gap);
+                        }
+                    },
+                )?;
+                println!(
+                    "{env_id} | {eps} | {} | {:.0} ± {:.0} | {:.3} | {:.1}%",
+                    spec.label(),
+                    stats.mean_return(),
+                    stats.std_return(),
+                    mean(&moved),
+                    100.0 * mean(&closed),
+                );
+            }
+        }
     }
     Ok(())
 }
