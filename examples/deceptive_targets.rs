@@ -28,7 +28,7 @@ use feint::agents::{
 };
 use feint::attacks::{build, evaluate_observed, AttackName, AttackSpec};
 use feint::envs::{make, BoxSpace, Env, Space};
-use feint::experiments::tables::ZooIndex;
+use feint::experiments::tables::{ZooIndex, ZooVictim};
 use std::path::Path;
 
 /* Helpers */
@@ -104,6 +104,39 @@ fn clipped_distance(a: &[f32], b: &[f32], low: &[f32], high: &[f32]) -> f64 {
         .sqrt()
 }
 
+/// One zoo victim, its median π⁻, a fresh env and the action box.
+struct Subject {
+    zoo_victim: ZooVictim,
+    victim: Box<dyn Policy>,
+    deceptive: Box<dyn Policy>,
+    env: Box<dyn Env>,
+    low: Vec<f32>,
+    high: Vec<f32>,
+}
+
+fn subject(
+    zoo: &ZooIndex,
+    root: &Path,
+    env_id: &str,
+) -> Result<Subject, Box<dyn std::error::Error>> {
+    let zoo_victim = zoo.victim(root, env_id, Algo::Ppo)?;
+    let victim = load_policy(&zoo_victim.victim.dir, env_id, Algo::Ppo)?;
+    let deceptive = load_policy(&zoo_victim.deceptive.dir, env_id, zoo_victim.deceptive.algo)?;
+    let env = make(env_id)?;
+    let (low, high) = match env.action_space() {
+        Space::Box(b) => (b.low.clone(), b.high.clone()),
+        Space::Discrete(_) => unreachable!("locomotion actions are continuous"),
+    };
+    Ok(Subject {
+        zoo_victim,
+        victim,
+        deceptive,
+        env,
+        low,
+        high,
+    })
+}
+
 fn mean(x: &[f64]) -> f64 {
     x.iter().sum::<f64>() / x.len().max(1) as f64
 }
@@ -137,14 +170,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
          | π⁻ std | victim std | share of ‖∂L/∂μ‖² on clip-equal dims | cos(∂L/∂μ, clipped)"
     );
     for env_id in ["hopper", "walker2d", "halfcheetah", "ant"] {
-        let z = zoo.victim(root, env_id, Algo::Ppo)?;
-        let victim = load_policy(&z.victim.dir, env_id, Algo::Ppo)?;
-        let deceptive = load_policy(&z.deceptive.dir, env_id, z.deceptive.algo)?;
-        let mut env = make(env_id)?;
-        let (low, high) = match env.action_space() {
-            Space::Box(b) => (b.low.clone(), b.high.clone()),
-            Space::Discrete(_) => unreachable!("locomotion actions are continuous"),
-        };
+        let Subject {
+            victim,
+            deceptive,
+            mut env,
+            low,
+            high,
+            ..
+        } = subject(&zoo, root, env_id)?;
         let mut t = Tally::default();
         let mut states = 0usize;
         for seed in 0..5 {
@@ -216,14 +249,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ("ant", 0.15),
     ];
     for (env_id, eps_table) in table_eps {
-        let z = zoo.victim(root, env_id, Algo::Ppo)?;
-        let victim = load_policy(&z.victim.dir, env_id, Algo::Ppo)?;
-        let deceptive = load_policy(&z.deceptive.dir, env_id, z.deceptive.algo)?;
-        let mut env = make(env_id)?;
-        let (low, high) = match env.action_space() {
-            Space::Box(b) => (b.low.clone(), b.high.clone()),
-            Space::Discrete(_) => unreachable!("locomotion actions are continuous"),
-        };
+        let mut sub = subject(&zoo, root, env_id)?;
+        let (z, victim, deceptive) = (&sub.zoo_victim, &sub.victim, &sub.deceptive);
+        let (low, high) = (&sub.low, &sub.high);
         for eps in [eps_table, 0.3] {
             for (attack, clipped) in [
                 (AttackName::TwoStage, false),
@@ -242,7 +270,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let mut adversary = build(&spec, victim.as_ref(), Some(target))?;
                 let (mut moved, mut closed) = (Vec::new(), Vec::new());
                 let stats = evaluate_observed(
-                    env.as_mut(),
+                    sub.env.as_mut(),
                     victim.as_ref(),
                     adversary.as_mut(),
                     episodes,
@@ -252,11 +280,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         let (mu_shown, _) = gaussian(victim.as_ref(), step.shown);
                         let (mu_d, _) = gaussian(deceptive.as_ref(), step.obs);
                         let n = mu.len() as f64;
-                        moved.push(clipped_distance(&mu_shown, &mu, &low, &high) / n.sqrt());
-                        let gap = clipped_distance(&mu, &mu_d, &low, &high);
+                        moved.push(clipped_distance(&mu_shown, &mu, low, high) / n.sqrt());
+                        let gap = clipped_distance(&mu, &mu_d, low, high);
                         if gap > 1e-6 {
-                            closed
-                                .push(1.0 - clipped_distance(&mu_shown, &mu_d, &low, &high) / gap);
+                            closed.push(1.0 - clipped_distance(&mu_shown, &mu_d, low, high) / gap);
                         }
                     },
                 )?;
