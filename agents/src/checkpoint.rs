@@ -25,6 +25,9 @@ pub const META_FILE: &str = "meta.json";
 pub const WEIGHTS_FILE: &str = "weights.safetensors";
 /// The trainer state `--resume` reads.
 pub const STATE_FILE: &str = "train_state.json";
+/// Every file of a checkpoint that only `--resume` reads (a policy loads from meta and
+/// weights alone): the trainer state, and DQN's target network and pixel replay rows.
+pub const RESUME_FILES: [&str; 3] = [STATE_FILE, crate::dqn::TARGET_FILE, crate::dqn::REPLAY_FILE];
 
 /// An action space as stored in metadata.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

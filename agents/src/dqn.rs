@@ -281,10 +281,10 @@ struct DqnState {
 }
 
 /// The target network's file in a DQN checkpoint.
-const TARGET_FILE: &str = "target.safetensors";
+pub const TARGET_FILE: &str = "target.safetensors";
 /// The byte rows of a pixel replay buffer in a DQN checkpoint: the filled observations, then
 /// the filled next observations, `len × obs_dim` bytes each.
-const REPLAY_FILE: &str = "replay.bin";
+pub const REPLAY_FILE: &str = "replay.bin";
 
 /// A DQN run.
 pub struct Dqn {

@@ -249,7 +249,7 @@ pub fn train(opts: &TrainOptions) -> Result<TrainSummary, AgentError> {
     let mut recent: VecDeque<f64> = VecDeque::with_capacity(20);
     let mut last_ckpt = trainer.global_step();
     let mut last_t = Instant::now();
-    let mut last_step = trainer.global_step();
+    let mut last_row_step = trainer.global_step();
     while trainer.global_step() < total {
         let log = trainer.iterate()?;
         let mut rows = String::new();
@@ -264,14 +264,14 @@ pub fn train(opts: &TrainOptions) -> Result<TrainSummary, AgentError> {
         let checkpoint_due = log.global_step - last_ckpt >= every && log.global_step < total;
         // A row at each checkpoint too, so a resumed curve's SPS rows still add up to its
         // wall time.
-        if log.global_step / METRIC_EVERY > last_step / METRIC_EVERY
+        if log.global_step / METRIC_EVERY > last_row_step / METRIC_EVERY
             || log.global_step >= total
             || checkpoint_due
         {
             let dt = last_t.elapsed().as_secs_f64().max(1e-9);
-            let sps = (log.global_step - last_step) as f64 / dt;
+            let sps = (log.global_step - last_row_step) as f64 / dt;
             last_t = Instant::now();
-            last_step = log.global_step;
+            last_row_step = log.global_step;
             for (k, v) in log.metrics.iter().chain(&[("charts/SPS", sps)]) {
                 rows.push_str(&format!("{},{k},{v}\n", log.global_step));
             }

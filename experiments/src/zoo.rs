@@ -262,7 +262,7 @@ fn check_existing(dir: &Path, spec: CheckpointSpec, config: &Path) -> Result<Tra
     } = spec;
     let meta = match checkpoint::read_meta(dir) {
         Ok(m) => m,
-        Err(_) if !dir.join("meta.json").exists() => return Ok(TrainState::Fresh),
+        Err(_) if !dir.join(checkpoint::META_FILE).exists() => return Ok(TrainState::Fresh),
         Err(e) => return Err(feint_agents::AgentError::from(e).into()),
     };
     let mismatch = |field, expected: String, found: String| ZooError::Mismatch {
@@ -415,12 +415,10 @@ pub fn adopt_victim<'a>(
             .and_then(|_| std::fs::rename(&tmp, &to))
             .map_err(|source| ZooError::Io { path: from, source })?;
     }
-    // The replaced victim's resume state would describe another run; the stale record would
-    // fail the config check.
-    for stale in [
-        dst.join(checkpoint::STATE_FILE),
-        entry.dir(root).join("entry.json"),
-    ] {
+    // The replaced victim's resume state (trainer state, DQN target net and replay) would
+    // describe another run; the stale record would fail the config check.
+    let resume_state = checkpoint::RESUME_FILES.iter().map(|f| dst.join(f));
+    for stale in resume_state.chain([entry.dir(root).join("entry.json")]) {
         match std::fs::remove_file(&stale) {
             Err(source) if source.kind() != std::io::ErrorKind::NotFound => {
                 return Err(ZooError::Io {
@@ -444,7 +442,7 @@ pub fn load(
     algo: Algo,
     what: &'static str,
 ) -> Result<Box<dyn Policy>, ZooError> {
-    if !dir.join("meta.json").exists() {
+    if !dir.join(checkpoint::META_FILE).exists() {
         return Err(ZooError::Missing {
             dir: dir.to_path_buf(),
             what,
@@ -582,8 +580,9 @@ pub fn ensure_entry(
     Ok(record)
 }
 
-/// Thins the learning curve of the checkpoint in `dir` for committing (DQN's per-update rows
-/// would make it 100+ MB) before anything reads it, so the wall time recorded from it is the
+/// Thins the learning curve of the checkpoint in `dir` for committing (a 3M-step DQN curve
+/// is ≈ 6 MB of metric rows, ≈ 0.5 MB thinned; curves written before metrics were logged
+/// every 100 steps were 100+ MB) before anything reads it, so the wall time recorded from it is the
 /// committed curve's. Returns its path.
 fn thinned_curve(dir: &Path) -> Result<PathBuf, ZooError> {
     let path = dir.join(feint_agents::run::CURVE_FILE);
