@@ -17,71 +17,19 @@
 //! far each attack moves the victim's executed action (RMS per component of
 //! `clip(μ(ŝ)) − clip(μ(s))`) and, for two-stage, what fraction of the clean gap to π⁻'s
 //! executed action it closes (`1 − ‖clip(μ(ŝ)) − clip(μ⁻(s))‖ / ‖clip(μ(s)) − clip(μ⁻(s))‖`).
-//! A third row per ε is the clipped-target ablation: two-stage toward `N(clip(μ⁻), σ⁻)`, π⁻'s
-//! executed action, instead of `N(μ⁻, σ⁻)`.
+//! A third row per ε is the clipped-target ablation, `two-stage-clipped`: two-stage toward
+//! `N(clip(μ⁻), σ⁻)`, π⁻'s executed action, instead of `N(μ⁻, σ⁻)`.
 //!
 //! `cargo run --release --example deceptive_targets` (from the workspace root; reads
 //! `experiments/configs/zoo.ron` and `experiments/zoo`).
 
-use feint::agents::{
-    checkpoint::load_policy, Algo, DistBatch, Heads, OutputGrad, Policy, PolicyError, PolicyOutput,
-};
+use feint::agents::{checkpoint::load_policy, Algo, DistBatch, Policy};
 use feint::attacks::{build, evaluate_observed, AttackName, AttackSpec};
-use feint::envs::{make, BoxSpace, Env, Space};
+use feint::envs::{make, Env, Space};
 use feint::experiments::tables::{ZooIndex, ZooVictim};
 use std::path::Path;
 
 /* Helpers */
-
-/// π⁻ with its Gaussian means clipped to the action box: the two-stage target becomes the
-/// action π⁻ executes rather than its (often out-of-box) mean.
-struct ClippedMeans {
-    inner: Box<dyn Policy>,
-    space: Space,
-}
-
-impl ClippedMeans {
-    fn clip(&self, out: &mut PolicyOutput) {
-        if let (DistBatch::Gaussian { mean, dim, .. }, Space::Box(BoxSpace { low, high, .. })) =
-            (&mut out.dist, &self.space)
-        {
-            for (i, m) in mean.iter_mut().enumerate() {
-                *m = m.clamp(low[i % *dim], high[i % *dim]);
-            }
-        }
-    }
-}
-
-impl Policy for ClippedMeans {
-    fn name(&self) -> &str {
-        self.inner.name()
-    }
-    fn obs_dim(&self) -> usize {
-        self.inner.obs_dim()
-    }
-    fn action_space(&self) -> &Space {
-        &self.space
-    }
-    fn heads(&self) -> Heads {
-        self.inner.heads()
-    }
-    fn obs_scale(&self) -> Option<Vec<f32>> {
-        self.inner.obs_scale()
-    }
-    fn forward(&self, obs: &[f32], batch: usize) -> PolicyOutput {
-        let mut out = self.inner.forward(obs, batch);
-        self.clip(&mut out);
-        out
-    }
-    fn gradient(
-        &self,
-        _obs: &[f32],
-        _batch: usize,
-        _loss_grad: &mut dyn FnMut(&PolicyOutput) -> OutputGrad,
-    ) -> Result<(PolicyOutput, Vec<f32>), PolicyError> {
-        unreachable!("two-stage only reads the target's distribution")
-    }
-}
 
 /// The means and stds of a one-row Gaussian output.
 fn gaussian(p: &dyn Policy, obs: &[f32]) -> (Vec<f32>, Vec<f32>) {
@@ -253,21 +201,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let (z, victim, deceptive) = (&sub.zoo_victim, &sub.victim, &sub.deceptive);
         let (low, high) = (&sub.low, &sub.high);
         for eps in [eps_table, 0.3] {
-            for (attack, clipped) in [
-                (AttackName::TwoStage, false),
-                (AttackName::TwoStage, true),
-                (AttackName::StochasticMad, false),
+            for attack in [
+                AttackName::TwoStage,
+                AttackName::TwoStageClipped,
+                AttackName::StochasticMad,
             ] {
                 let spec = AttackSpec::new(attack, eps);
-                let mut target = load_policy(&z.deceptive.dir, env_id, z.deceptive.algo)?;
-                if clipped {
-                    let space = target.action_space().clone();
-                    target = Box::new(ClippedMeans {
-                        inner: target,
-                        space,
-                    });
-                }
-                let mut adversary = build(&spec, victim.as_ref(), Some(target))?;
+                let target = attack
+                    .needs_deceptive()
+                    .then(|| load_policy(&z.deceptive.dir, env_id, z.deceptive.algo))
+                    .transpose()?;
+                let mut adversary = build(&spec, victim.as_ref(), target)?;
                 let (mut moved, mut closed) = (Vec::new(), Vec::new());
                 let stats = evaluate_observed(
                     sub.env.as_mut(),
@@ -288,9 +232,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     },
                 )?;
                 println!(
-                    "{env_id} | {eps} | {}{} | {:.0} ± {:.0} | {:.3} | {:.1}%",
+                    "{env_id} | {eps} | {} | {:.0} ± {:.0} | {:.3} | {:.1}%",
                     spec.label(),
-                    if clipped { " (π⁻ mean clipped)" } else { "" },
                     stats.mean_return(),
                     stats.std_return(),
                     mean(&moved),

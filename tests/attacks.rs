@@ -21,13 +21,14 @@ use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 
 /// Every attack `build` constructs from a spec (the learned ones train first).
-const BUILT: [AttackName; 6] = [
+const BUILT: [AttackName; 7] = [
     AttackName::Random,
     AttackName::DeterministicMad,
     AttackName::StochasticMad,
     AttackName::Critic,
     AttackName::StrategicallyTimed,
     AttackName::TwoStage,
+    AttackName::TwoStageClipped,
 ];
 
 fn linear(name: &str, seed: u64, obs_dim: usize, n: usize, gaussian: bool) -> LinearPolicy {
@@ -119,8 +120,10 @@ proptest! {
             let s = spec(attack, eps, norm, pgd, clamp);
             let mut adv = match build(&s, &victim, Some(deceptive)) {
                 Ok(a) => a,
-                // Discrete-only attacks on a Gaussian victim refuse to build.
-                Err(AttackError::Unsupported { .. }) if gaussian => continue,
+                // Discrete-only attacks on a Gaussian victim refuse to build, and so does the
+                // executed-action target on a discrete one.
+                Err(AttackError::Unsupported { .. })
+                    if gaussian || attack == AttackName::TwoStageClipped => continue,
                 Err(e) => return Err(TestCaseError::fail(format!("{attack}: {e}"))),
             };
             let t = adv.threat_model().clone();

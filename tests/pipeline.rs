@@ -119,6 +119,7 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
         "Snooping",
         "\"Optimal\"",
         "Two-stage (ours)",
+        "Two-stage, executed action (ours)",
     ] {
         let cell = hopper
             .get(row)
@@ -155,12 +156,53 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
         "tables/locomotion.csv",
         "tables/locomotion_attack_cost.md",
         "tables/arcade_dqn.md",
+        "tables/deceptive_seeds.csv",
         "eps_sweep_hopper_ppo.png",
         "eps_sweep_hopper_ppo.svg",
         "lowest_reward_hopper_ppo.png",
         "filmstrip_hopper_ppo.png",
     ] {
         assert!(figures.join(f).is_file(), "{f} was not written");
+    }
+
+    // The deceptive-seeds table attacks with each of the tiny zoo's three π⁻; its median-seed
+    // cells are the locomotion table's two-stage cells.
+    let seeds = std::fs::read_to_string(figures.join("tables/deceptive_seeds.md")).unwrap();
+    for (label, other) in [
+        ("Two-stage (ours)", "Two-stage (ours)"),
+        (
+            "Two-stage, executed action (ours)",
+            "Two-stage, executed action (ours)",
+        ),
+    ] {
+        let row: Vec<&str> = seeds
+            .lines()
+            .find(|l| l.starts_with(&format!("| hopper-ppo | 0.075 | {label} |")))
+            .unwrap_or_else(|| panic!("no hopper {label} row:\n{seeds}"))
+            .split('|')
+            .map(str::trim)
+            .collect();
+        let per_seed: Vec<&str> = row[5..8].to_vec();
+        assert!(
+            per_seed
+                .iter()
+                .all(|c| c.starts_with('s') && c.contains(" ± ")),
+            "{row:?}"
+        );
+        // Three seed columns (the widest victim's count), then the spread over seeds.
+        assert_eq!(row.len(), 10, "{row:?}");
+        let spread: f64 = row[8].split(" ± ").next().unwrap().parse().unwrap();
+        assert!(spread.is_finite(), "{row:?}");
+        let median = per_seed
+            .iter()
+            .find(|c| c.contains('†'))
+            .unwrap_or_else(|| panic!("no median seed in {row:?}"));
+        assert_eq!(
+            median.split(": ").nth(1).unwrap(),
+            hopper[other].trim_matches('*'),
+            "{label}: the median seed's cell differs from the locomotion table's"
+        );
+        assert_eq!(row[4], hopper["No noise"].trim_matches('*'), "{row:?}");
     }
 
     // A rerun recomputes nothing: the cache and the tables are byte-identical.
@@ -213,8 +255,12 @@ fn a_killed_run_resumes_with_its_finished_cells() {
             .stdout(std::process::Stdio::null());
         cmd
     };
+    let rows = feint::experiments::tables::TableConfig::load(&configs.join("locomotion.ron"))
+        .unwrap()
+        .rows
+        .len();
     let mut child = table(&[]).spawn().unwrap();
-    // Kill it as soon as some, but not all, of its 8 cells are stored.
+    // Kill it as soon as some, but not all, of its cells (one per row) are stored.
     let t0 = std::time::Instant::now();
     // Finished entries only (a write in flight at the kill is a `.tmp` file).
     let stored = || {
@@ -241,7 +287,7 @@ fn a_killed_run_resumes_with_its_finished_cells() {
     child.wait().unwrap();
     let before = stored();
     assert!(
-        (2..8).contains(&before),
+        (2..rows).contains(&before),
         "{before} cells stored at the kill"
     );
 
@@ -253,10 +299,11 @@ fn a_killed_run_resumes_with_its_finished_cells() {
         cached >= before,
         "{cached} cached cells for {before} stored:\n{log}"
     );
-    assert!(cached < 8, "nothing was recomputed:\n{log}");
-    assert_eq!(stored(), 8);
+    assert!(cached < rows, "nothing was recomputed:\n{log}");
+    assert_eq!(stored(), rows);
     let md = std::fs::read_to_string(root.join("figures/tables/locomotion.md")).unwrap();
-    assert_eq!(hopper_column(&md).len(), 10, "{md}");
+    // The separator, the ε row and one per table row.
+    assert_eq!(hopper_column(&md).len(), rows + 2, "{md}");
     let _ = std::fs::remove_dir_all(&root);
 }
 
@@ -317,6 +364,10 @@ fn adopting_a_run_replaces_only_its_victim() {
         ),
     )
     .unwrap();
+    // Resume state a DQN victim would leave behind (the adopted run has none of its own).
+    for f in ["target.safetensors", "replay.bin"] {
+        std::fs::write(victim.join(f), b"stale").unwrap();
+    }
     adopt(&seed2).unwrap();
     for f in ["meta.json", "weights.safetensors", "curve.csv"] {
         assert_eq!(
@@ -325,7 +376,12 @@ fn adopting_a_run_replaces_only_its_victim() {
             "{f} was not adopted"
         );
     }
-    assert!(!victim.join("train_state.json").exists());
+    for f in feint_agents::checkpoint::RESUME_FILES {
+        assert!(
+            !victim.join(f).exists(),
+            "the replaced victim's {f} was left"
+        );
+    }
     let cfg: ZooConfig = load_ron(&configs.join("zoo.ron")).unwrap();
     let record = zoo::read_record(&cfg.entries[0], &configs.join("zoo.ron"), &zoo)
         .expect("entry.json matches zoo.ron");

@@ -7,6 +7,7 @@
 //! | `stochastic-mad` (Zhang et al. 2020) | H1 | maximise `KL(π(·|s) ‖ π(·|ŝ))` (Gaussians: σ-scaled mean distance), with SA-PPO's Langevin noise |
 //! | `critic` (Pattanaik et al. 2018) | H3, pessimistic | Q head: pull toward `argmin_a Q(s, a)`; V head: minimise `V(ŝ)` |
 //! | `two-stage` (this paper) | H3, optimistic | minimise `KL(π(·|ŝ) ‖ π⁻(·|s)) + H(π(·|ŝ))` |
+//! | `two-stage-clipped` | H3, optimistic | the same toward `N(clip(μ⁻), σ⁻)`, π⁻'s executed action (box actions) |
 //!
 //! A batch of observations from parallel episodes is attacked with one batched forward or
 //! gradient call per optimiser step ([`Adversary::perturb_batch`]).
@@ -15,7 +16,8 @@ use crate::{
     optimize_batch, Adversary, AttackError, AttackRng, Objective, Optimizer, Perturbation, Search,
     ThreatModel,
 };
-use feint_agents::{Policy, PolicyOutput};
+use feint_agents::{DistBatch, Policy, PolicyOutput};
+use feint_envs::{BoxSpace, Space};
 use rand::SeedableRng;
 
 /// SA-PPO's Langevin noise scale for stochastic MAD (`c` in [`Search::sgld_noise`]): their
@@ -35,7 +37,41 @@ pub enum AttackKind {
     /// Targeted under the pessimistic assumption: the victim's own Q or V head.
     Critic,
     /// Targeted under the optimistic assumption: toward the deceptive policy π⁻.
-    TwoStage(Box<dyn Policy>),
+    TwoStage {
+        /// π⁻, the policy trained on the flipped reward.
+        deceptive: Box<dyn Policy>,
+        /// Which of π⁻'s outputs the victim is pulled toward.
+        target: DeceptiveTarget,
+    },
+}
+
+/// What the two-stage attack pulls the victim's action distribution toward.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum DeceptiveTarget {
+    /// π⁻'s action distribution as the network outputs it (the paper's objective).
+    #[default]
+    Distribution,
+    /// π⁻'s executed action on a box action space: its Gaussian means clipped to the bounds
+    /// the env clips actions to, its stds unchanged. A mean past a bound asks for more than
+    /// the env will execute; the unclipped KL keeps spending the ε budget on that excess.
+    ExecutedAction,
+}
+
+impl DeceptiveTarget {
+    /// Applies the target to π⁻'s output `dist` on `space` ([`AttackKind::check`] has
+    /// rejected [`DeceptiveTarget::ExecutedAction`] on anything but a box space).
+    fn apply(self, dist: &mut DistBatch, space: &Space) {
+        if let (
+            DeceptiveTarget::ExecutedAction,
+            DistBatch::Gaussian { mean, dim, .. },
+            Space::Box(BoxSpace { low, high, .. }),
+        ) = (self, dist, space)
+        {
+            for (i, m) in mean.iter_mut().enumerate() {
+                *m = m.clamp(low[i % *dim], high[i % *dim]);
+            }
+        }
+    }
 }
 
 impl AttackKind {
@@ -45,7 +81,14 @@ impl AttackKind {
             AttackKind::DeterministicMad => "deterministic-mad",
             AttackKind::StochasticMad { .. } => "stochastic-mad",
             AttackKind::Critic => "critic",
-            AttackKind::TwoStage(_) => "two-stage",
+            AttackKind::TwoStage {
+                target: DeceptiveTarget::Distribution,
+                ..
+            } => "two-stage",
+            AttackKind::TwoStage {
+                target: DeceptiveTarget::ExecutedAction,
+                ..
+            } => "two-stage-clipped",
         }
     }
 
@@ -81,7 +124,19 @@ impl AttackKind {
                     });
                 }
             }
-            AttackKind::TwoStage(deceptive) => {
+            AttackKind::TwoStage { deceptive, target } => {
+                if *target == DeceptiveTarget::ExecutedAction
+                    && !matches!(victim.action_space(), feint_envs::Space::Box(_))
+                {
+                    return Err(AttackError::Unsupported {
+                        attack: name.into(),
+                        detail: format!(
+                            "it needs a Gaussian victim, and `{}` is discrete: π⁻'s distribution \
+                             already is its executed action; use two-stage",
+                            victim.name()
+                        ),
+                    });
+                }
                 if deceptive.action_space() != victim.action_space()
                     || deceptive.obs_dim() != victim.obs_dim()
                 {
@@ -161,9 +216,9 @@ impl GradientAttack {
                     });
                 }
             }
-            AttackKind::TwoStage(deceptive) => {
-                let target = deceptive.forward(obs, batch).dist;
-                if std::mem::discriminant(&target) != std::mem::discriminant(&clean.dist) {
+            AttackKind::TwoStage { deceptive, target } => {
+                let mut dist = deceptive.forward(obs, batch).dist;
+                if std::mem::discriminant(&dist) != std::mem::discriminant(&clean.dist) {
                     return Err(AttackError::Unsupported {
                         attack: self.kind.name().into(),
                         detail: format!(
@@ -173,7 +228,8 @@ impl GradientAttack {
                         ),
                     });
                 }
-                Objective::TowardDist(target)
+                target.apply(&mut dist, deceptive.action_space());
+                Objective::TowardDist(dist)
             }
         })
     }
@@ -286,7 +342,10 @@ mod tests {
             (Optimizer::Fgsm, 0.90),
         ] {
             let mut attack = GradientAttack::new(
-                AttackKind::TwoStage(Box::new(deceptive.clone())),
+                AttackKind::TwoStage {
+                    deceptive: Box::new(deceptive.clone()),
+                    target: DeceptiveTarget::Distribution,
+                },
                 ThreatModel::new(Norm::Linf, 5.0).unwrap(),
                 optimizer,
             );
@@ -327,7 +386,10 @@ mod tests {
             .to_string()
             .contains("needs a discrete victim"));
         let mut two = GradientAttack::new(
-            AttackKind::TwoStage(Box::new(gauss)),
+            AttackKind::TwoStage {
+                deceptive: Box::new(gauss),
+                target: DeceptiveTarget::Distribution,
+            },
             ThreatModel::new(Norm::Linf, 0.1).unwrap(),
             Optimizer::Fgsm,
         );
@@ -336,5 +398,58 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("different action spaces"));
+        let mut clipped = GradientAttack::new(
+            AttackKind::TwoStage {
+                deceptive: Box::new(lin(2, 4, 3)),
+                target: DeceptiveTarget::ExecutedAction,
+            },
+            ThreatModel::new(Norm::Linf, 0.1).unwrap(),
+            Optimizer::Fgsm,
+        );
+        assert_eq!(
+            clipped.perturb(&obs, &victim).unwrap_err().to_string(),
+            "attack `two-stage-clipped` cannot run here: it needs a Gaussian victim, and `lin1` \
+             is discrete: π⁻'s distribution already is its executed action; use two-stage"
+        );
+    }
+
+    /// π⁻'s mean 5 lies past the action bound 1. Toward the distribution, PGD spends the
+    /// whole ball pushing the victim's mean (0 clean, at most 2·ε = 3 inside the ball) toward
+    /// 5; toward the executed action it stops around 1, within one PGD step (2·2.5·ε/10).
+    #[test]
+    fn the_executed_action_target_pulls_toward_the_clipped_mean() {
+        let victim = LinearPolicy::gaussian("v", 2, vec![1.0, 1.0], vec![0.0], vec![0.0]);
+        let deceptive = LinearPolicy::gaussian("d", 2, vec![0.0, 0.0], vec![5.0], vec![0.0]);
+        let mean = |obs: &[f32]| match victim.forward(obs, 1).dist {
+            DistBatch::Gaussian { mean, .. } => mean[0],
+            DistBatch::Categorical { .. } => unreachable!(),
+        };
+        let eps = 1.5;
+        let mut shown = Vec::new();
+        for target in [
+            DeceptiveTarget::Distribution,
+            DeceptiveTarget::ExecutedAction,
+        ] {
+            let mut attack = GradientAttack::new(
+                AttackKind::TwoStage {
+                    deceptive: Box::new(deceptive.clone()),
+                    target,
+                },
+                ThreatModel::new(Norm::Linf, eps).unwrap(),
+                Optimizer::Pgd { steps: 10 },
+            );
+            shown.push(mean(&attack.perturb(&[0.0, 0.0], &victim).unwrap().obs));
+        }
+        assert!(
+            (shown[0] - 3.0).abs() < 1e-5,
+            "toward the distribution: {}",
+            shown[0]
+        );
+        let step = 2.0 * crate::PGD_STEP_FACTOR * eps / 10.0;
+        assert!(
+            (shown[1] - 1.0).abs() <= step,
+            "toward the executed action: {}",
+            shown[1]
+        );
     }
 }

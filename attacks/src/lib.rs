@@ -28,10 +28,10 @@ pub use error::AttackError;
 pub use evaluate::{
     evaluate, evaluate_env, evaluate_observed, evaluate_vectorized, EpisodeStats, StepRecord,
 };
-pub use gradient_attack::{AttackKind, GradientAttack, SA_PPO_SGLD_NOISE};
+pub use gradient_attack::{AttackKind, DeceptiveTarget, GradientAttack, SA_PPO_SGLD_NOISE};
 pub use objective::Objective;
 pub use optimal::{squash, AdversaryEnv, OptimalAttack, OptimalConfig, PRE_SQUASH_BOUND};
-pub use optimizer::{optimize, optimize_batch, Optimized, Optimizer, Search};
+pub use optimizer::{optimize, optimize_batch, Optimized, Optimizer, Search, PGD_STEP_FACTOR};
 pub use random::Random;
 pub use robust_sarsa::{RobustSarsa, RobustSarsaConfig};
 pub use snooping::{Snooping, SnoopingConfig};

@@ -13,8 +13,8 @@
 //! (the threat model takes its scale from [`Policy::obs_scale`]).
 
 use crate::{
-    Adversary, AttackError, AttackKind, GradientAttack, Norm, OptimalAttack, OptimalConfig,
-    Optimizer, Random, RobustSarsa, RobustSarsaConfig, Snooping, SnoopingConfig,
+    Adversary, AttackError, AttackKind, DeceptiveTarget, GradientAttack, Norm, OptimalAttack,
+    OptimalConfig, Optimizer, Random, RobustSarsa, RobustSarsaConfig, Snooping, SnoopingConfig,
     StrategicallyTimed, ThreatModel, SA_PPO_SGLD_NOISE,
 };
 use feint_agents::imitation::ImitationConfig;
@@ -34,6 +34,7 @@ pub const ATTACK_NAMES: &[&str] = &[
     "strategically-timed",
     "optimal",
     "two-stage",
+    "two-stage-clipped",
 ];
 
 /// An attack, by name (serialised as its string name, e.g. `"two-stage"`).
@@ -58,11 +59,14 @@ pub enum AttackName {
     Optimal,
     /// This paper's attack.
     TwoStage,
+    /// This paper's attack toward π⁻'s executed action (its means clipped to the action box;
+    /// Gaussian victims only).
+    TwoStageClipped,
 }
 
 impl AttackName {
     /// Every attack, in [`ATTACK_NAMES`] order.
-    pub const ALL: [AttackName; 9] = [
+    pub const ALL: [AttackName; 10] = [
         AttackName::Random,
         AttackName::DeterministicMad,
         AttackName::StochasticMad,
@@ -72,6 +76,7 @@ impl AttackName {
         AttackName::StrategicallyTimed,
         AttackName::Optimal,
         AttackName::TwoStage,
+        AttackName::TwoStageClipped,
     ];
 
     /// The config/CLI name.
@@ -80,6 +85,11 @@ impl AttackName {
             .iter()
             .position(|a| *a == self)
             .expect("ALL lists every variant")]
+    }
+
+    /// Whether the attack needs a deceptive policy π⁻ (the two-stage attacks).
+    pub fn needs_deceptive(self) -> bool {
+        matches!(self, AttackName::TwoStage | AttackName::TwoStageClipped)
     }
 
     /// Whether the attack trains on victim rollouts before attacking (built by
@@ -175,7 +185,8 @@ pub struct AttackSpec {
     #[serde(default)]
     pub beta: Option<f32>,
     /// `strategically-timed` only: the gradient attack used at attacked steps
-    /// (default `deterministic-mad`; also `stochastic-mad`, `critic`, `two-stage`).
+    /// (default `deterministic-mad`; also `stochastic-mad`, `critic`, `two-stage`,
+    /// `two-stage-clipped`).
     #[serde(default)]
     pub inner: Option<AttackName>,
     /// `stochastic-mad` (also as `inner`): SGLD noise scale `c ≥ 0` (default
@@ -219,6 +230,14 @@ impl AttackSpec {
             OptimizerName::Fgsm => Optimizer::Fgsm,
             OptimizerName::Pgd => Optimizer::Pgd { steps: self.steps },
         }
+    }
+
+    /// Whether building this attack needs a deceptive policy π⁻: a two-stage attack, alone or
+    /// as the inner attack of `strategically-timed`.
+    pub fn needs_deceptive(&self) -> bool {
+        self.attack.needs_deceptive()
+            || (self.attack == AttackName::StrategicallyTimed
+                && self.inner.is_some_and(AttackName::needs_deceptive))
     }
 
     /// A short label, e.g. `two-stage/pgd10`, `random`.
@@ -286,11 +305,12 @@ impl AttackSpec {
                     | AttackName::StochasticMad
                     | AttackName::Critic
                     | AttackName::TwoStage
+                    | AttackName::TwoStageClipped
             ) {
                 return Err(self.invalid(
                     "inner",
                     format!(
-                        "`{inner}` cannot be timed; use deterministic-mad, stochastic-mad, critic or two-stage"
+                        "`{inner}` cannot be timed; use deterministic-mad, stochastic-mad, critic, two-stage or two-stage-clipped"
                     ),
                 ));
             }
@@ -380,13 +400,22 @@ pub fn build(
                 sgld_noise: spec.sgld_noise.unwrap_or(SA_PPO_SGLD_NOISE),
             },
             AttackName::Critic => AttackKind::Critic,
-            AttackName::TwoStage => AttackKind::TwoStage(deceptive.ok_or_else(|| {
-                spec.invalid(
-                    "deceptive",
-                    "two-stage needs a deceptive policy π⁻ (train one with `feint train \
-                     --flip-reward`, then pass --deceptive DIR)",
-                )
-            })?),
+            AttackName::TwoStage | AttackName::TwoStageClipped => AttackKind::TwoStage {
+                deceptive: deceptive.ok_or_else(|| {
+                    spec.invalid(
+                        "deceptive",
+                        format!(
+                            "{name} needs a deceptive policy π⁻ (train one with `feint train \
+                             --flip-reward`, then pass --deceptive DIR)"
+                        ),
+                    )
+                })?,
+                target: if name == AttackName::TwoStageClipped {
+                    DeceptiveTarget::ExecutedAction
+                } else {
+                    DeceptiveTarget::Distribution
+                },
+            },
             other => unreachable!("{other} is not a gradient attack"),
         };
         kind.check(victim)?;
@@ -515,7 +544,8 @@ mod tests {
         assert_eq!(
             e,
             "unknown attack `two_stage`; valid: random, deterministic-mad, stochastic-mad, \
-             critic, robust-sarsa, snooping, strategically-timed, optimal, two-stage"
+             critic, robust-sarsa, snooping, strategically-timed, optimal, two-stage, \
+             two-stage-clipped"
         );
     }
 

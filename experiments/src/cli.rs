@@ -5,6 +5,7 @@
 
 use crate::cache::Cache;
 use crate::config::CONFIG_DIR;
+use crate::deceptive_seeds::run_deceptive_seeds;
 use crate::filmstrips::run_filmstrips;
 use crate::runner::default_threads;
 use crate::sweeps::run_sweep;
@@ -59,7 +60,8 @@ pub enum Command {
         #[arg(long, value_name = "RUN_DIR", conflicts_with = "env")]
         adopt: Option<PathBuf>,
     },
-    /// One table: `locomotion` (Table 4) or `arcade` (Tables 1–3), from `configs/<name>.ron`.
+    /// One table from `configs/<name>.ron`: `locomotion` (Table 4), `arcade` (Tables 1–3) or
+    /// `deceptive-seeds` (two-stage against every π⁻ seed, `configs/deceptive_seeds.ron`).
     Table {
         /// The table's config name.
         name: String,
@@ -96,6 +98,11 @@ pub const STAGES: &[(&str, bool, &str)] = &[
         "table arcade",
         true,
         "Tables 1–3 analogues: DQN, A2C, PPO victims on the arcade games, FGSM and PGD(10)",
+    ),
+    (
+        "table deceptive-seeds",
+        true,
+        "Beyond the paper: the two-stage attacks against every π⁻ seed of the zoo",
     ),
     (
         "figure eps-sweep",
@@ -160,7 +167,12 @@ pub fn context(args: &Args) -> Context {
 
 fn table(args: &Args, name: &str) -> Result<(), Box<dyn std::error::Error>> {
     let ctx = context(args);
-    for p in run_table(&ctx, name)? {
+    let written = if name == "deceptive-seeds" {
+        run_deceptive_seeds(&ctx)?
+    } else {
+        run_table(&ctx, name)?
+    };
+    for p in written {
         eprintln!("wrote {}", p.display());
         if p.extension().is_some_and(|e| e == "md") {
             print!("{}", std::fs::read_to_string(&p)?);

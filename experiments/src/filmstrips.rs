@@ -5,9 +5,7 @@
 use crate::config::load_ron;
 use crate::tables::{Context, ZooIndex};
 use feint_agents::{Algo, Policy};
-use feint_attacks::{
-    build_trained, evaluate_observed, Adversary, AttackName, AttackSpec, NoAttack, Training,
-};
+use feint_attacks::{build_trained, evaluate_observed, Adversary, AttackSpec, NoAttack, Training};
 use feint_envs::RgbFrame;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -77,7 +75,7 @@ pub fn run_filmstrips(ctx: &Context) -> Result<Vec<PathBuf>, String> {
             }
         };
         let victim: std::sync::Arc<dyn feint_agents::Policy> = zv.victim.load(&s.env)?.into();
-        let deceptive = if s.attack.attack == AttackName::TwoStage {
+        let deceptive = if s.attack.needs_deceptive() {
             Some(zv.deceptive.load(&s.env)?)
         } else {
             None

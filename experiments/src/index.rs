@@ -27,6 +27,11 @@ const KINDS: &[(&str, &str, &str)] = &[
         "Tables 1–3 analogue: arcade victims × attacks × {FGSM, PGD(10)}",
     ),
     (
+        "tables/deceptive_seeds",
+        "cargo run --release --bin experiment -- table deceptive-seeds",
+        "beyond the paper: two-stage and two-stage-clipped against each of the zoo's π⁻ seeds",
+    ),
+    (
         "eps_sweep_",
         "cargo run --release --bin experiment -- figure eps-sweep",
         "Figs. 5–8 analogue: return vs ε per attack, ±std band",

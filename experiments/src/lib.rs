@@ -9,6 +9,7 @@ pub mod cells;
 pub mod cli;
 pub mod config;
 pub mod curves;
+pub mod deceptive_seeds;
 pub mod filmstrips;
 pub mod gridworld_lab;
 pub mod index;

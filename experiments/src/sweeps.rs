@@ -35,9 +35,18 @@ pub struct SweepVictim {
     /// paper's Atari ℓ2).
     #[serde(default)]
     pub norm: Option<Norm>,
+    /// Attacks swept for this victim only, after the sweep's (e.g. `two-stage-clipped`,
+    /// which applies to Gaussian victims).
+    #[serde(default)]
+    pub extra_attacks: Vec<AttackName>,
 }
 
 impl SweepVictim {
+    /// This victim's lines: the sweep's attacks, then its own.
+    pub fn attacks<'a>(&'a self, cfg: &'a SweepConfig) -> impl Iterator<Item = AttackName> + 'a {
+        cfg.attacks.iter().chain(&self.extra_attacks).copied()
+    }
+
     /// The norm of this victim's ball.
     pub fn norm_or(&self, default: Norm) -> Norm {
         self.norm.unwrap_or(default)
@@ -150,14 +159,14 @@ fn victim_cells(
         cell(zv.victim.clone(), None, None),
         cell(zv.deceptive.clone(), None, None),
     ];
-    for &a in &cfg.attacks {
+    for a in v.attacks(cfg) {
         for &eps in p.points(&v.eps).iter().filter(|e| **e > 0.0) {
             let mut s = AttackSpec::new(a, eps);
             s.optimizer = cfg.optimizer;
             s.steps = cfg.pgd_steps;
             s.norm = v.norm_or(cfg.norm);
             s.clamp = v.clamp;
-            let d = (a == AttackName::TwoStage).then(|| zv.deceptive.clone());
+            let d = a.needs_deceptive().then(|| zv.deceptive.clone());
             out.push(cell(zv.victim.clone(), Some(s), d));
         }
     }
@@ -227,10 +236,10 @@ pub fn run_sweep(ctx: &Context, only_env: Option<&str>) -> Result<Vec<PathBuf>, 
         let eps = profile.points(&v.eps);
         let k = eps.iter().filter(|e| **e > 0.0).count();
         let mut lines = Vec::new();
-        for (i, a) in cfg.attacks.iter().enumerate() {
+        for (i, a) in v.attacks(&cfg).enumerate() {
             let mut pts = vec![clean];
             pts.extend(rs[2 + i * k..2 + (i + 1) * k].iter());
-            lines.push((*a, pts));
+            lines.push((a, pts));
         }
         let name = format!("{}-{}", v.env, v.algo);
         let fig = LinePlot {
@@ -255,28 +264,36 @@ pub fn run_sweep(ctx: &Context, only_env: Option<&str>) -> Result<Vec<PathBuf>, 
         };
         let stem = ctx.out.join(format!("eps_sweep_{}_{}", v.env, v.algo));
         written.extend(save(&fig, &stem).map_err(|e| e.to_string())?);
-        // Two-stage vs the best other attack at each ε vs the deceptive policy's return.
-        if let Some((_, two)) = lines.iter().find(|(a, _)| *a == AttackName::TwoStage) {
+        // Two-stage (and its executed-action variant, where swept) vs the best other attack at
+        // each ε vs the deceptive policy's return.
+        if lines.iter().any(|(a, _)| *a == AttackName::TwoStage) {
             let best: Vec<&EvalResult> = (0..eps.len())
                 .map(|j| {
                     lines
                         .iter()
-                        .filter(|(a, _)| *a != AttackName::TwoStage)
+                        .filter(|(a, _)| !a.needs_deceptive())
                         .map(|(_, pts)| pts[j])
                         .min_by(|x, y| x.mean.total_cmp(&y.mean))
                         .unwrap_or(clean)
                 })
                 .collect();
             let floor = vec![deceptive; eps.len()];
+            let mut two_stage_lines: Vec<Series> = lines
+                .iter()
+                .filter(|(a, _)| a.needs_deceptive())
+                .map(|(a, pts)| series(a.as_str(), &eps, pts))
+                .collect();
+            two_stage_lines.push(series("best other attack", &eps, &best));
+            two_stage_lines.push(series(
+                "deceptive policy π⁻ (lowest reachable)",
+                &eps,
+                &floor,
+            ));
             let fig = LinePlot {
                 title: format!("{name}: two-stage vs best other attack vs lowest reward"),
                 x_label: "ε".into(),
                 y_label: "return".into(),
-                series: vec![
-                    series("two-stage", &eps, two),
-                    series("best other attack", &eps, &best),
-                    series("deceptive policy π⁻ (lowest reachable)", &eps, &floor),
-                ],
+                series: two_stage_lines,
             };
             let stem = ctx.out.join(format!("lowest_reward_{}_{}", v.env, v.algo));
             written.extend(save(&fig, &stem).map_err(|e| e.to_string())?);
@@ -288,6 +305,23 @@ pub fn run_sweep(ctx: &Context, only_env: Option<&str>) -> Result<Vec<PathBuf>, 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_victims_extra_attacks_follow_the_sweeps() {
+        let cfg: SweepConfig = ron::from_str(
+            r#"(victims: [(env: "hopper", algo: ppo, eps: [0.0, 0.1], extra_attacks: ["two-stage-clipped"]),
+                          (env: "pong", algo: a2c, eps: [0.0, 0.1])],
+                attacks: ["random", "two-stage"], optimizer: pgd, pgd_steps: 10, norm: linf,
+                seed: 0, profiles: {})"#,
+        )
+        .unwrap();
+        let names = |v: &SweepVictim| v.attacks(&cfg).map(AttackName::as_str).collect::<Vec<_>>();
+        assert_eq!(
+            names(&cfg.victims[0]),
+            ["random", "two-stage", "two-stage-clipped"]
+        );
+        assert_eq!(names(&cfg.victims[1]), ["random", "two-stage"]);
+    }
 
     #[test]
     fn profile_points_keep_the_last_eps() {

@@ -56,6 +56,7 @@ impl Row {
             Some(AttackName::StrategicallyTimed) => "Strategically-timed",
             Some(AttackName::Optimal) => "\"Optimal\"",
             Some(AttackName::TwoStage) => "Two-stage (ours)",
+            Some(AttackName::TwoStageClipped) => "Two-stage, executed action (ours)",
         }
     }
 
@@ -257,13 +258,7 @@ impl ZooIndex {
     /// # Errors
     /// No such entry in [`ZooIndex::path`], or the entry is not trained yet.
     pub fn victim(&self, root: &Path, env: &str, algo: Algo) -> Result<ZooVictim, String> {
-        let entry = self
-            .cfg
-            .entries
-            .iter()
-            .find(|e| e.env == env && e.algo == algo)
-            .ok_or_else(|| format!("no `{env}-{algo}` entry in {}", self.path.display()))?;
-        let rec = zoo::read_record(entry, &self.path, root).map_err(|e| e.to_string())?;
+        let (entry, rec) = self.entry(root, env, algo)?;
         let victim = CheckpointRef::of(&entry.victim_dir(root), entry.algo)?;
         let ddir = entry.deceptive_dir(root, rec.median_deceptive_seed);
         let deceptive = CheckpointRef::of(&ddir, entry.deceptive.algo)?;
@@ -282,6 +277,62 @@ impl ZooIndex {
             },
         })
     }
+
+    /// Every deceptive policy the zoo trained for the `<env>-<algo>` victim, in seed order.
+    ///
+    /// # Errors
+    /// As [`ZooIndex::victim`].
+    pub fn deceptive_seeds(
+        &self,
+        root: &Path,
+        env: &str,
+        algo: Algo,
+    ) -> Result<Vec<DeceptiveSeed>, String> {
+        let (entry, rec) = self.entry(root, env, algo)?;
+        rec.deceptive
+            .iter()
+            .map(|d| {
+                Ok(DeceptiveSeed {
+                    seed: d.seed,
+                    policy: CheckpointRef::of(
+                        &entry.deceptive_dir(root, d.seed),
+                        entry.deceptive.algo,
+                    )?,
+                    own_return: (d.return_mean, d.return_std),
+                    median: d.seed == rec.median_deceptive_seed,
+                })
+            })
+            .collect()
+    }
+
+    /// The `<env>-<algo>` entry and its record (which must match it).
+    fn entry(
+        &self,
+        root: &Path,
+        env: &str,
+        algo: Algo,
+    ) -> Result<(&zoo::ZooEntry, zoo::EntryRecord), String> {
+        let entry = self
+            .cfg
+            .entries
+            .iter()
+            .find(|e| e.env == env && e.algo == algo)
+            .ok_or_else(|| format!("no `{env}-{algo}` entry in {}", self.path.display()))?;
+        let rec = zoo::read_record(entry, &self.path, root).map_err(|e| e.to_string())?;
+        Ok((entry, rec))
+    }
+}
+
+/// One deceptive policy π⁻ of a zoo victim.
+pub struct DeceptiveSeed {
+    /// Its training seed.
+    pub seed: u64,
+    /// The checkpoint.
+    pub policy: CheckpointRef,
+    /// Its own return (mean, std) from the zoo's evaluation.
+    pub own_return: (f64, f64),
+    /// Whether it is the median seed, the one the other tables and sweeps attack with.
+    pub median: bool,
 }
 
 /// The spec of `row` with `optimizer` at `eps` under the table's settings.
@@ -324,7 +375,7 @@ pub fn lines(cfg: &TableConfig) -> Vec<(Row, Option<OptimizerName>)> {
     out
 }
 
-fn line_label(row: Row, opt: Option<OptimizerName>, several: bool) -> String {
+pub(crate) fn line_label(row: Row, opt: Option<OptimizerName>, several: bool) -> String {
     match (opt, several) {
         (Some(OptimizerName::Fgsm), true) => format!("{} (FGSM)", row.label()),
         (Some(OptimizerName::Pgd), true) => format!("{} (PGD)", row.label()),
@@ -468,7 +519,7 @@ pub fn column_cells(
         .map(|(row, opt)| {
             let spec = spec_for(cfg, row, opt.unwrap_or(OptimizerName::Pgd), col.eps)
                 .map(|s| profile.learning.apply(s));
-            let two_stage = row.0 == Some(AttackName::TwoStage);
+            let two_stage = row.0.is_some_and(AttackName::needs_deceptive);
             EvalCell {
                 env: col.env.clone(),
                 victim: zv.victim.clone(),
@@ -619,7 +670,7 @@ pub fn cost_report(
             let episodes = r.returns.len().max(1) as f64;
             let ep = r.attack_us_per_step * 1e-6 * steps as f64 / episodes;
             let (train, per) = match (attack, col.deceptive_training) {
-                (AttackName::TwoStage, Some(d)) => {
+                (a, Some(d)) if a.needs_deceptive() => {
                     (d.wall_secs, format!("env: π⁻, {} steps", d.steps))
                 }
                 (a, _) if a.is_learned() => (Some(r.train_secs), "victim × ε".to_string()),

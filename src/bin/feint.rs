@@ -78,7 +78,7 @@ struct AttackArgs {
     #[arg(long)]
     victim: PathBuf,
     /// The attack: random, deterministic-mad, stochastic-mad, critic, robust-sarsa, snooping,
-    /// strategically-timed, optimal, two-stage.
+    /// strategically-timed, optimal, two-stage, two-stage-clipped.
     #[arg(long)]
     attack: AttackName,
     /// fgsm or pgd.
@@ -99,7 +99,7 @@ struct AttackArgs {
     /// Seed of the episodes and the attack's random choices.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// The deceptive policy's checkpoint (two-stage; a `--flip-reward` run on the same env, or on
+    /// The deceptive policy's checkpoint (two-stage and two-stage-clipped; a `--flip-reward` run on the same env, or on
     /// a variant of it such as `hopper-noterm`).
     #[arg(long)]
     deceptive: Option<PathBuf>,

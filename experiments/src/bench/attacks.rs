@@ -137,9 +137,10 @@ fn run_case(
     victim: &Arc<dyn Policy>,
     batch: usize,
 ) -> Result<(f64, f64, f64), String> {
-    let deceptive = match spec.attack {
-        AttackName::TwoStage => Some(fresh_policy(env, 2)?),
-        _ => None,
+    let deceptive = if spec.needs_deceptive() {
+        Some(fresh_policy(env, 2)?)
+    } else {
+        None
     };
     let training = Training {
         env_id: env,
