@@ -226,6 +226,12 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
     assert_eq!(rerun.len(), cache.len());
     let again = std::fs::read_to_string(figures.join("tables/locomotion.md")).unwrap();
     assert_eq!(again, md);
+    // `experiment index` rewrites only the index, from the files already there.
+    std::fs::remove_file(figures.join("README.md")).unwrap();
+    cli::run(&args(&root, &configs, Some(Command::Index))).unwrap();
+    let index = std::fs::read_to_string(figures.join("README.md")).unwrap();
+    assert!(index.contains("[tables/deceptive_seeds.md]"), "{index}");
+    assert_eq!(snapshot(&root.join("cache")), rerun, "indexing ran cells");
     let _ = std::fs::remove_dir_all(&root);
 }
 

@@ -75,6 +75,10 @@ pub enum Command {
         #[arg(long)]
         env: Option<String>,
     },
+    /// Rewrites `<out>/README.md`, the index of the files in `<out>` followed by
+    /// `experiments/FINDINGS.md`, without running anything (after editing FINDINGS, or after
+    /// regenerating one stage).
+    Index,
     /// Lists the stages and whether each is available.
     List,
 }
@@ -127,6 +131,7 @@ pub fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             Ok(())
         }
         Some(Command::Gridworld) => gridworld(args),
+        Some(Command::Index) => index(args),
         Some(Command::Zoo { env, adopt }) => train_zoo(args, env.as_deref(), adopt.as_deref()),
         Some(Command::Table { name }) => table(args, name),
         Some(Command::Figure { name, env }) => figure(args, name, env.as_deref()),
@@ -141,8 +146,7 @@ pub fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             }
             figure(args, "eps-sweep", None)?;
             figure(args, "filmstrips", None)?;
-            crate::index::write_index(&args.out, &args.profile, std::path::Path::new(FINDINGS))?;
-            eprintln!("wrote {}", args.out.join("README.md").display());
+            index(args)?;
             for (name, ready, what) in STAGES {
                 if !ready {
                     eprintln!("skipped `{name}` ({what}): not built yet");
@@ -163,6 +167,12 @@ pub fn context(args: &Args) -> Context {
         cache: Cache::new(&args.cache),
         threads: args.threads.unwrap_or_else(default_threads),
     }
+}
+
+fn index(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
+    crate::index::write_index(&args.out, &args.profile, std::path::Path::new(FINDINGS))?;
+    eprintln!("wrote {}", args.out.join("README.md").display());
+    Ok(())
 }
 
 fn table(args: &Args, name: &str) -> Result<(), Box<dyn std::error::Error>> {
