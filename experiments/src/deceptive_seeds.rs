@@ -10,8 +10,8 @@
 use crate::cells::{EvalCell, EvalResult};
 use crate::plot::{csv_table, markdown_table, mean_std, write_atomic};
 use crate::tables::{
-    ball_text, line_label, lines, spec_for, Column, Context, DeceptiveSeed, Row, TableConfig,
-    ZooIndex,
+    ball_text, line_label, lines, optimizer_cell, spec_for, Column, Context, DeceptiveSeed, Row,
+    TableConfig, ZooIndex,
 };
 use feint_attacks::OptimizerName;
 use std::path::PathBuf;
@@ -171,8 +171,7 @@ fn render(
         rows.push(finish(own, &own_means));
         let mut at = plan.first + 1;
         for (row, opt) in attacks {
-            let attack = row.0.map_or("none", |a| a.as_str());
-            let o = opt.map_or("-".into(), |o| format!("{o:?}").to_lowercase());
+            let (attack, o) = (String::from(*row), optimizer_cell(*opt));
             let mut line = vec![
                 victim.clone(),
                 col.eps.to_string(),
@@ -185,7 +184,7 @@ fn render(
                 at += 1;
                 line.push(seed_cell(d, (r.mean, r.std)));
                 means.push(r.mean);
-                csv_rows.push(csv_row(col, attack, &o, col.eps, Some(d), r));
+                csv_rows.push(csv_row(col, &attack, &o, col.eps, Some(d), r));
             }
             rows.push(finish(line, &means));
         }

@@ -375,6 +375,11 @@ pub fn lines(cfg: &TableConfig) -> Vec<(Row, Option<OptimizerName>)> {
     out
 }
 
+/// A line's optimiser as its CSV cell: `fgsm`, `pgd`, or `-` for rows without one.
+pub(crate) fn optimizer_cell(opt: Option<OptimizerName>) -> String {
+    opt.map_or("-".into(), |o| format!("{o:?}").to_lowercase())
+}
+
 pub(crate) fn line_label(row: Row, opt: Option<OptimizerName>, several: bool) -> String {
     match (opt, several) {
         (Some(OptimizerName::Fgsm), true) => format!("{} (FGSM)", row.label()),
@@ -434,7 +439,7 @@ pub fn render(
                         c.column.env.clone(),
                         c.column.algo.to_string(),
                         String::from(*row),
-                        opt.map_or("-".into(), |o| format!("{o:?}").to_lowercase()),
+                        optimizer_cell(*opt),
                         if row.0.is_some() {
                             c.column.eps.to_string()
                         } else {
