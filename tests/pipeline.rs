@@ -189,10 +189,16 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
                 .all(|c| c.starts_with('s') && c.contains(" ± ")),
             "{row:?}"
         );
-        // Three seed columns (the widest victim's count), then the spread over seeds.
-        assert_eq!(row.len(), 10, "{row:?}");
+        // Three seed columns (the widest victim's count), the spread over seeds, then the
+        // seed picked on held-out episodes (the smoke profile picks on 2), shown with its
+        // evaluation-episode cell.
+        assert_eq!(row.len(), 11, "{row:?}");
         let spread: f64 = row[8].split(" ± ").next().unwrap().parse().unwrap();
         assert!(spread.is_finite(), "{row:?}");
+        assert!(
+            per_seed.contains(&row[9]),
+            "the pick is not a seed's cell: {row:?}"
+        );
         let median = per_seed
             .iter()
             .find(|c| c.contains('†'))
@@ -203,6 +209,27 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
             "{label}: the median seed's cell differs from the locomotion table's"
         );
         assert_eq!(row[4], hopper["No noise"].trim_matches('*'), "{row:?}");
+    }
+
+    // Per attack, the CSV gives every seed a held-out mean and marks exactly one picked.
+    let seeds_csv = std::fs::read_to_string(figures.join("tables/deceptive_seeds.csv")).unwrap();
+    let head: Vec<&str> = seeds_csv.lines().next().unwrap().split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
+    for attack in ["two-stage", "two-stage-clipped"] {
+        let rows: Vec<Vec<&str>> = seeds_csv
+            .lines()
+            .map(|l| l.split(',').collect::<Vec<_>>())
+            .filter(|r| r[col("env")] == "hopper" && r[col("attack")] == attack)
+            .collect();
+        assert_eq!(rows.len(), 3, "{attack}: {seeds_csv}");
+        assert!(
+            rows.iter().all(|r| r[col("held_out_mean")]
+                .parse::<f64>()
+                .is_ok_and(f64::is_finite)),
+            "{seeds_csv}"
+        );
+        let picked: Vec<_> = rows.iter().filter(|r| r[col("picked")] == "true").collect();
+        assert_eq!(picked.len(), 1, "{attack}: {seeds_csv}");
     }
 
     // A rerun recomputes nothing: the cache and the tables are byte-identical.

@@ -126,7 +126,7 @@ impl AttackKind {
             }
             AttackKind::TwoStage { deceptive, target } => {
                 if *target == DeceptiveTarget::ExecutedAction
-                    && !matches!(victim.action_space(), feint_envs::Space::Box(_))
+                    && !matches!(victim.action_space(), Space::Box(_))
                 {
                     return Err(AttackError::Unsupported {
                         attack: name.into(),

@@ -163,6 +163,11 @@ pub struct TableConfig {
     pub seed: u64,
     /// Named profiles (`quick`, `paper`, `smoke`).
     pub profiles: BTreeMap<String, Profile>,
+    /// The deceptive-seeds table only: held-out episodes per π⁻ seed, per profile name, on
+    /// which that table picks the seed whose attack leaves the victim the lowest return (a
+    /// profile not listed picks none). Other tables refuse it.
+    #[serde(default)]
+    pub selection_episodes: BTreeMap<String, usize>,
 }
 
 impl TableConfig {
@@ -190,6 +195,19 @@ impl TableConfig {
                     format!("{}: ε = {} must be finite and ≥ 0", c.env, c.eps),
                 ));
             }
+        }
+        if let Some(name) = cfg
+            .selection_episodes
+            .keys()
+            .find(|k| !cfg.profiles.contains_key(*k))
+        {
+            return Err(invalid(
+                "selection_episodes",
+                format!(
+                    "no profile `{name}`; this file defines: {}",
+                    cfg.profiles.keys().cloned().collect::<Vec<_>>().join(", ")
+                ),
+            ));
         }
         Ok(cfg)
     }
@@ -577,6 +595,13 @@ pub struct Context {
 pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, String> {
     let path = ctx.configs.join(format!("{name}.ron"));
     let cfg = TableConfig::load(&path).map_err(|e| e.to_string())?;
+    if !cfg.selection_episodes.is_empty() {
+        return Err(format!(
+            "{}: field `selection_episodes`: only the deceptive-seeds table picks a π⁻ seed; \
+             remove the field",
+            path.display()
+        ));
+    }
     let profile = cfg
         .profile(&ctx.profile, &path)
         .map_err(|e| e.to_string())?
@@ -737,5 +762,24 @@ mod tests {
             "{missing}"
         );
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_selection_for_an_unknown_profile_names_the_field_and_the_profiles() {
+        let committed = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/deceptive_seeds.ron");
+        let text = std::fs::read_to_string(&committed).unwrap();
+        let cfg = TableConfig::load(&committed).unwrap();
+        assert_eq!(cfg.selection_episodes.get("paper"), Some(&20));
+        let typo = text.replace("{\"smoke\": 2", "{\"smoek\": 2");
+        assert_ne!(typo, text, "the committed config lists a smoke selection");
+        let path = std::env::temp_dir().join(format!("feint-selection-{}.ron", std::process::id()));
+        std::fs::write(&path, typo).unwrap();
+        let err = TableConfig::load(&path).err().unwrap().to_string();
+        std::fs::remove_file(&path).unwrap();
+        assert!(err.contains("selection_episodes"), "{err}");
+        assert!(
+            err.contains("no profile `smoek`; this file defines: paper, quick, smoke"),
+            "{err}"
+        );
     }
 }
