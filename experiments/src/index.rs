@@ -29,7 +29,7 @@ const KINDS: &[(&str, &str, &str)] = &[
     (
         "tables/deceptive_seeds",
         "cargo run --release --bin experiment -- table deceptive-seeds",
-        "beyond the paper: two-stage and two-stage-clipped against each of the zoo's π⁻ seeds",
+        "beyond the paper: two-stage and two-stage-clipped against each of the zoo's π⁻ seeds, and the seed picked on held-out episodes",
     ),
     (
         "eps_sweep_",
