@@ -98,6 +98,10 @@ pub struct EntryRecord {
     pub median_deceptive_seed: u64,
     /// A uniformly random policy's return on the env, for scale.
     pub random: PolicyRecord,
+    /// An arcade game's scripted player on the same episodes, the bar the victims are
+    /// measured against (`None`: not an arcade game, or a record from before this field).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scripted: Option<PolicyRecord>,
 }
 
 /// Errors of the zoo.
@@ -511,6 +515,22 @@ pub fn random_policy_returns(
     Ok(stats)
 }
 
+/// Episode returns of an arcade game's scripted player (it reads the game's state, so it
+/// plays the unwrapped game, cut at the step limit the registry applies), on the episodes
+/// [`random_policy_returns`] plays for `seed`; `None` for an env that is not an arcade game.
+pub fn scripted_player_returns(env: &str, episodes: usize, seed: u64) -> Option<EpisodeStats> {
+    use feint_envs::arcade::{play_episode, ArcadeConfig, ArcadeEnv};
+    let mut game = ArcadeEnv::new(env, ArcadeConfig::default())?;
+    let seeds = feint_envs::SeedStream::eval_episodes(seed);
+    let mut stats = EpisodeStats::default();
+    for k in 0..episodes {
+        let (ret, len) = play_episode(&mut game, seeds.get(k as u64), None);
+        stats.returns.push(ret);
+        stats.lengths.push(len);
+    }
+    Some(stats)
+}
+
 /// Trains whatever of `entry` (read from the zoo config `config`) is missing (victim, then
 /// each deceptive seed), thins each learning curve for committing
 /// ([`crate::curves::thin_curve`]), evaluates everything and writes `entry.json`. Returns the
@@ -560,19 +580,22 @@ pub fn ensure_entry(
     }
     let median_deceptive_seed = median_seed(&deceptive);
     let r = random_policy_returns(&entry.env, eval_episodes, ZOO_EVAL_SEED)?;
+    let baseline = |s: EpisodeStats| PolicyRecord {
+        dir: String::new(),
+        seed: ZOO_EVAL_SEED,
+        return_mean: s.mean_return(),
+        return_std: s.std_return(),
+        episodes: eval_episodes,
+        train_wall_secs: None,
+    };
+    let scripted = scripted_player_returns(&entry.env, eval_episodes, ZOO_EVAL_SEED).map(baseline);
     let record = EntryRecord {
         config: entry.clone(),
         victim: victim_rec,
         deceptive,
         median_deceptive_seed,
-        random: PolicyRecord {
-            dir: String::new(),
-            seed: ZOO_EVAL_SEED,
-            return_mean: r.mean_return(),
-            return_std: r.std_return(),
-            episodes: eval_episodes,
-            train_wall_secs: None,
-        },
+        random: baseline(r),
+        scripted,
     };
     let path = entry.dir(root).join("entry.json");
     let text = serde_json::to_string_pretty(&record).expect("records serialise");
@@ -663,6 +686,9 @@ pub fn readme(records: &[EntryRecord]) -> String {
             r.config.steps.to_string(),
             crate::plot::mean_std(r.victim.return_mean, r.victim.return_std, 1),
             crate::plot::mean_std(r.random.return_mean, r.random.return_std, 1),
+            r.scripted.as_ref().map_or("—".into(), |p| {
+                crate::plot::mean_std(p.return_mean, p.return_std, 1)
+            }),
             wall(&r.victim),
             format!(
                 "{} × {} steps",
@@ -684,7 +710,8 @@ pub fn readme(records: &[EntryRecord]) -> String {
          Trained by `cargo run --release --bin experiment -- zoo` from `experiments/configs/zoo.ron`.\n\
          Returns are deterministic evaluations (mean action / argmax) over {episodes} episodes\n\
          (seed {ZOO_EVAL_SEED}; `feint eval --checkpoint DIR --episodes {episodes} --seed {ZOO_EVAL_SEED}` plays the\n\
-         same episodes), mean ± std; the random policy samples the action space uniformly.\n\
+         same episodes), mean ± std; the random policy samples the action space uniformly, and an\n\
+         arcade game's scripted player (which reads the game's state) plays the same episodes.\n\
          Deceptive policies are stage 1 of the two-stage attack (trained on −r); attacks use the median seed.\n\
          Training wall times are one thread on the 2-core reference machine, in minutes.\n\n{}",
         crate::plot::markdown_table(
@@ -694,6 +721,7 @@ pub fn readme(records: &[EntryRecord]) -> String {
                 "steps",
                 "victim return",
                 "random policy",
+                "scripted player",
                 "train min",
                 "deceptive",
                 "median deceptive return",
@@ -777,6 +805,7 @@ mod tests {
             deceptive: vec![rec(1, 0.0)],
             median_deceptive_seed: 1,
             random: rec(0, 0.0),
+            scripted: None,
         };
         std::fs::write(
             trained.dir(&root).join("entry.json"),
@@ -797,5 +826,31 @@ mod tests {
             "{msg}"
         );
         assert!(!msg.contains("experiments/configs"), "{msg}");
+    }
+
+    #[test]
+    fn the_scripted_player_plays_the_zoo_episodes_of_arcade_games_only() {
+        assert!(scripted_player_returns("hopper", 1, ZOO_EVAL_SEED).is_none());
+        // Pong's scripted player wins every point it can reach; on two zoo episodes it
+        // wins both games.
+        let pong = scripted_player_returns("pong", 2, ZOO_EVAL_SEED).unwrap();
+        assert_eq!(pong.returns.len(), 2);
+        assert!(pong.returns.iter().all(|&r| r > 0.0), "{:?}", pong.returns);
+        // The same seed plays the same episodes.
+        assert_eq!(
+            scripted_player_returns("pong", 2, ZOO_EVAL_SEED).unwrap(),
+            pong
+        );
+    }
+
+    #[test]
+    fn a_record_without_a_scripted_player_still_reads() {
+        let old = r#"{"dir":"","seed":0,"return_mean":0.0,"return_std":0.0,"episodes":1,"train_wall_secs":null}"#;
+        let json = format!(
+            r#"{{"config":{{"env":"hopper","algo":"ppo","steps":1,"seed":1,"deceptive":{{"algo":"ppo","steps":1,"seeds":[1]}}}},"victim":{old},"deceptive":[{old}],"median_deceptive_seed":1,"random":{old}}}"#
+        );
+        let record: EntryRecord = serde_json::from_str(&json).unwrap();
+        assert_eq!(record.scripted, None);
+        assert!(!serde_json::to_string(&record).unwrap().contains("scripted"));
     }
 }
