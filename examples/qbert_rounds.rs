@@ -11,12 +11,11 @@
 use feint::agents::checkpoint::{load_policy, read_meta};
 use feint::envs::arcade::{scripted_action, ArcadeConfig, ArcadeEnv};
 use feint::envs::{make, Action, Env, SeedStream};
+use feint::experiments::zoo::ZOO_EVAL_SEED;
 use std::path::PathBuf;
 
 /// Round bonus, as scored by the game (and ALE).
 const ROUND_BONUS: f64 = 3100.0;
-/// `feint eval`'s seed for the zoo's evaluations.
-const ZOO_EVAL_SEED: u64 = 7000;
 
 /// One episode's return, rounds cleared, length, and whether the time limit ended it.
 struct Episode {
@@ -73,7 +72,7 @@ fn report(name: &str, eps: &[Episode]) {
 }
 
 fn main() -> Result<(), String> {
-    let mut args = std::env::args().skip(1).peekable();
+    let mut args = std::env::args().skip(1);
     let mut episodes = 10;
     let mut dirs = Vec::new();
     while let Some(a) = args.next() {

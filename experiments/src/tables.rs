@@ -201,13 +201,7 @@ impl TableConfig {
             .keys()
             .find(|k| !cfg.profiles.contains_key(*k))
         {
-            return Err(invalid(
-                "selection_episodes",
-                format!(
-                    "no profile `{name}`; this file defines: {}",
-                    cfg.profiles.keys().cloned().collect::<Vec<_>>().join(", ")
-                ),
-            ));
+            return Err(invalid("selection_episodes", cfg.no_profile(name)));
         }
         Ok(cfg)
     }
@@ -220,11 +214,16 @@ impl TableConfig {
         self.profiles.get(name).ok_or_else(|| ConfigError::Invalid {
             path: path.to_path_buf(),
             field: "profiles".into(),
-            message: format!(
-                "no profile `{name}`; this file defines: {}",
-                self.profiles.keys().cloned().collect::<Vec<_>>().join(", ")
-            ),
+            message: self.no_profile(name),
         })
+    }
+
+    /// The message for a profile name this file does not define, listing the ones it does.
+    fn no_profile(&self, name: &str) -> String {
+        format!(
+            "no profile `{name}`; this file defines: {}",
+            self.profiles.keys().cloned().collect::<Vec<_>>().join(", ")
+        )
     }
 }
 
