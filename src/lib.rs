@@ -1,14 +1,33 @@
 //! feint: adversarial attacks on the observations of deep RL agents, in pure Rust.
 //!
 //! A facade over the workspace's crates: [`envs`] (environments), [`agents`] (policies and
-//! trainers), [`attacks`] (threat models, adversaries, evaluation) and [`experiments`]
-//! (tables, figures, benchmarks). The binaries `experiment`, `bench` and `feint` live here.
+//! trainers), [`attacks`] (threat models, adversaries, evaluation), [`experiments`]
+//! (tables, figures, benchmarks) and [`io`] (the one atomic file writer they all use). The binaries `experiment`, `bench` and `feint` live here.
 #![warn(missing_docs)]
 
 pub use feint_agents as agents;
 pub use feint_attacks as attacks;
 pub use feint_envs as envs;
 pub use feint_experiments as experiments;
+pub use feint_io as io;
+
+/// The message the binaries print for an error: its chain of causes joined by `: `, each cause
+/// left out when the message before it already says it (our errors name their cause in their
+/// own text, e.g. "checkpoint x/meta.json: cannot read: No such file or directory", which a
+/// plain chain would repeat).
+pub fn error_report(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut out = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        let text = c.to_string();
+        if !out.contains(&text) {
+            out.push_str(": ");
+            out.push_str(&text);
+        }
+        cause = c.source();
+    }
+    out
+}
 
 /// Tunes glibc's allocator for the pixel networks' large, short-lived tensors; the binaries
 /// call it first thing. By default glibc serves every block above 128 KiB with a fresh

@@ -116,9 +116,12 @@ proptest! {
         let norm = if l2 { Norm::L2 } else { Norm::Linf };
         let victim = linear("victim", seed, 4, 3, gaussian);
         for attack in BUILT {
-            let deceptive: Box<dyn Policy> = Box::new(linear("deceptive", seed ^ 1, 4, 3, gaussian));
             let s = spec(attack, eps, norm, pgd, clamp);
-            let mut adv = match build(&s, &victim, Some(deceptive)) {
+            // Only the attacks that use π⁻ take one (a stray one is refused).
+            let deceptive = s.needs_deceptive().then(|| {
+                Box::new(linear("deceptive", seed ^ 1, 4, 3, gaussian)) as Box<dyn Policy>
+            });
+            let mut adv = match build(&s, &victim, deceptive) {
                 Ok(a) => a,
                 // Discrete-only attacks on a Gaussian victim refuse to build, and so does the
                 // executed-action target on a discrete one.
@@ -254,7 +257,8 @@ fn vectorized_evaluation_does_not_depend_on_the_batch_size() {
     ];
     for s in cases {
         let run = |batch: usize| {
-            let mut adv = build(&s, victim.as_ref(), Some(fresh("cartpole", 2))).unwrap();
+            let deceptive = s.needs_deceptive().then(|| fresh("cartpole", 2));
+            let mut adv = build(&s, victim.as_ref(), deceptive).unwrap();
             let mut envs: Vec<Box<dyn Env>> = (0..batch)
                 .map(|_| feint::envs::make("cartpole").unwrap())
                 .collect();

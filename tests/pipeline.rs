@@ -295,12 +295,14 @@ fn a_killed_run_resumes_with_its_finished_cells() {
     let mut child = table(&[]).spawn().unwrap();
     // Kill it as soon as some, but not all, of its cells (one per row) are stored.
     let t0 = std::time::Instant::now();
-    // Finished entries only (a write in flight at the kill is a `.tmp` file).
+    // Finished entries only (a write in flight at the kill is a hidden temp file).
     let stored = || {
         std::fs::read_dir(&cache).map_or(0, |d| {
             d.filter(|e| {
-                e.as_ref()
-                    .is_ok_and(|e| e.path().extension().is_some_and(|x| x == "json"))
+                e.as_ref().is_ok_and(|e| {
+                    let p = e.path();
+                    p.extension().is_some_and(|x| x == "json") && !feint::io::is_temp_file(&p)
+                })
             })
             .count()
         })

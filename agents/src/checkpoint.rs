@@ -5,6 +5,12 @@
 //!
 //! [`load_policy`] checks the env and algo asked for against the metadata and reports any
 //! mismatch, missing file or truncated file as a [`CheckpointError`] naming it.
+//!
+//! Saving is one commit: every file is written to a temporary file beside it, hashed and
+//! synced, the files are renamed into place, and `meta.json` — the manifest, holding each
+//! file's SHA-256 — is renamed last. Loading checks each file it reads against the manifest,
+//! so a checkpoint torn by a kill mid-save, or a weights file copied in from another run, is
+//! an error naming the file rather than a silently mixed checkpoint.
 
 use crate::net_policy::{ActKind, Net, NetPolicy};
 use crate::nets::{AcNet, Arch, QFn};
@@ -14,7 +20,10 @@ use crate::trainer::{Algo, EvalStats};
 use crate::{CheckpointError, Policy};
 use feint_envs::{BoxSpace, Space};
 use rand::SeedableRng;
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// The metadata file's format version.
@@ -25,9 +34,14 @@ pub const META_FILE: &str = "meta.json";
 pub const WEIGHTS_FILE: &str = "weights.safetensors";
 /// The trainer state `--resume` reads.
 pub const STATE_FILE: &str = "train_state.json";
+/// DQN's target network (resume state).
+pub const TARGET_FILE: &str = "target.safetensors";
+/// DQN's pixel replay buffer (resume state): the filled observations, then the filled next
+/// observations, `len × obs_dim` bytes each.
+pub const REPLAY_FILE: &str = "replay.bin";
 /// Every file of a checkpoint that only `--resume` reads (a policy loads from meta and
 /// weights alone): the trainer state, and DQN's target network and pixel replay rows.
-pub const RESUME_FILES: [&str; 3] = [STATE_FILE, crate::dqn::TARGET_FILE, crate::dqn::REPLAY_FILE];
+pub const RESUME_FILES: [&str; 3] = [STATE_FILE, TARGET_FILE, REPLAY_FILE];
 
 /// An action space as stored in metadata.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -133,6 +147,10 @@ pub struct CheckpointMeta {
     pub crate_version: String,
     /// The trainer config, as JSON.
     pub config: serde_json::Value,
+    /// The manifest: SHA-256 (lower-case hex) of every other file of the checkpoint, by file
+    /// name. Filled in by the save; empty in checkpoints written before it was recorded.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub files: BTreeMap<String, String>,
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
@@ -142,30 +160,214 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
     }
 }
 
-/// Writes `meta.json` and the weights of `net` into `dir` (created if missing).
-pub(crate) fn write(dir: &Path, meta: &CheckpointMeta, net: &Net) -> Result<(), CheckpointError> {
-    std::fs::create_dir_all(dir).map_err(io(dir))?;
-    let w = dir.join(WEIGHTS_FILE);
-    let tmp = w.with_extension("tmp");
-    let r = match net {
-        Net::ActorCritic(n) => n.save(&tmp),
-        Net::Q(n) => n.save(&tmp),
-    };
-    r.map_err(|detail| CheckpointError::Corrupt {
-        path: w.clone(),
-        detail,
-    })?;
-    std::fs::rename(&tmp, &w).map_err(io(&w))?;
-    let m = dir.join(META_FILE);
-    let text = serde_json::to_string_pretty(meta).expect("metadata serialises");
-    write_atomic(&m, text.as_bytes()).map_err(io(&m))
+/// Lower-case hex SHA-256 of `bytes`.
+fn sha256_hex(bytes: &[u8]) -> String {
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
 }
 
-/// Writes via a temporary file and a rename, so an interrupted write leaves the old file.
-pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes)?;
-    std::fs::rename(&tmp, path)
+/// Writes one file's content to the (temporary) path it is given.
+type WriteTo<'a> = Box<dyn FnOnce(&Path) -> Result<(), String> + 'a>;
+
+/// One file of a checkpoint being saved: its name in the directory and how to write it.
+pub(crate) struct SaveFile<'a> {
+    name: &'static str,
+    write: WriteTo<'a>,
+}
+
+impl<'a> SaveFile<'a> {
+    /// `bytes` as file `name`.
+    pub(crate) fn bytes(name: &'static str, bytes: Vec<u8>) -> Self {
+        Self {
+            name,
+            write: Box::new(move |p| std::fs::write(p, bytes).map_err(|e| e.to_string())),
+        }
+    }
+    /// `value` as JSON file `name`.
+    pub(crate) fn json<T: Serialize>(name: &'static str, value: &T) -> Self {
+        Self::bytes(name, serde_json::to_vec(value).expect("state serialises"))
+    }
+    /// `net`'s weights as file `name`.
+    pub(crate) fn net(name: &'static str, net: &'a Net) -> Self {
+        Self {
+            name,
+            write: Box::new(move |p| match net {
+                Net::ActorCritic(n) => n.save(p),
+                Net::Q(n) => n.save(p),
+            }),
+        }
+    }
+    /// `q`'s weights (DQN's target network) as file `name`.
+    pub(crate) fn q(name: &'static str, q: &'a QFn) -> Self {
+        Self {
+            name,
+            write: Box::new(move |p| q.save(p)),
+        }
+    }
+}
+
+/// Saves a checkpoint into `dir` (created if missing) as one commit: `files` are written
+/// beside their targets, hashed and synced, renamed into place, and `meta.json` (with the
+/// hashes as its manifest, [`CheckpointMeta::files`]) goes last. If any file fails, no file
+/// of the previous checkpoint has been replaced.
+pub(crate) fn save(
+    dir: &Path,
+    meta: &CheckpointMeta,
+    files: Vec<SaveFile<'_>>,
+) -> Result<(), CheckpointError> {
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    let mut staged: Vec<(PathBuf, PathBuf)> = Vec::new();
+    let mut manifest = BTreeMap::new();
+    let mut stage = |f: SaveFile<'_>| -> Result<(), CheckpointError> {
+        let path = dir.join(f.name);
+        let tmp = feint_io::temp_path_beside(&path);
+        staged.push((tmp.clone(), path.clone()));
+        (f.write)(&tmp).map_err(|detail| CheckpointError::Write {
+            path: path.clone(),
+            detail,
+        })?;
+        let bytes = std::fs::read(&tmp).map_err(io(&tmp))?;
+        manifest.insert(f.name.to_string(), sha256_hex(&bytes));
+        Ok(())
+    };
+    let staged_all = files.into_iter().try_for_each(&mut stage).and_then(|()| {
+        // The manifest goes last, so it only ever vouches for files already in place.
+        let meta = CheckpointMeta {
+            files: manifest,
+            ..meta.clone()
+        };
+        let m = dir.join(META_FILE);
+        let tmp = feint_io::temp_path_beside(&m);
+        staged.push((tmp.clone(), m.clone()));
+        let text = serde_json::to_string_pretty(&meta).expect("metadata serialises");
+        std::fs::write(&tmp, text).map_err(|e| CheckpointError::Write {
+            path: m.clone(),
+            detail: e.to_string(),
+        })
+    });
+    let committed = staged_all.and_then(|()| {
+        feint_io::commit_all(&staged).map_err(|e| CheckpointError::Write {
+            path: dir.to_path_buf(),
+            detail: e.to_string(),
+        })
+    });
+    if committed.is_err() {
+        for (tmp, _) in &staged {
+            let _ = std::fs::remove_file(tmp);
+        }
+    }
+    committed
+}
+
+/// Reads file `name` of checkpoint `dir` and checks it against the manifest in `meta`.
+///
+/// # Errors
+/// [`CheckpointError::Io`] if it cannot be read, [`CheckpointError::Corrupt`] if its SHA-256
+/// is not the manifest's (a save interrupted between renames, or a file from another run).
+pub fn read_verified(
+    dir: &Path,
+    meta: &CheckpointMeta,
+    name: &str,
+) -> Result<Vec<u8>, CheckpointError> {
+    let path = dir.join(name);
+    let bytes = std::fs::read(&path).map_err(io(&path))?;
+    match meta.files.get(name) {
+        Some(want) if *want != sha256_hex(&bytes) => Err(CheckpointError::Corrupt {
+            path,
+            detail: format!(
+                "its SHA-256 is not the one {META_FILE} records: the checkpoint is torn (a save \
+                 was interrupted) or the file comes from another run; restore the whole \
+                 directory from one save, or retrain"
+            ),
+        }),
+        Some(_) => Ok(bytes),
+        None => {
+            unverified_notice(dir);
+            Ok(bytes)
+        }
+    }
+}
+
+/// Records the manifest of a checkpoint written before checksums were ([`CheckpointMeta::files`]
+/// empty): the SHA-256 of its weights and of whichever resume files it has, into `meta.json`
+/// (written atomically; nothing else in it changes). Run it on checkpoints you trust — it
+/// vouches for the files as they are now. Returns the files recorded.
+///
+/// # Errors
+/// A missing or unreadable checkpoint, or one that already has a manifest.
+pub fn record_checksums(dir: &Path) -> Result<Vec<String>, CheckpointError> {
+    let mut meta = read_meta(dir)?;
+    if !meta.files.is_empty() {
+        return Err(CheckpointError::Incompatible {
+            path: dir.to_path_buf(),
+            detail: format!("{META_FILE} already records checksums; nothing to do"),
+        });
+    }
+    for name in std::iter::once(WEIGHTS_FILE).chain(RESUME_FILES) {
+        let path = dir.join(name);
+        match std::fs::read(&path) {
+            Ok(bytes) => {
+                meta.files.insert(name.to_string(), sha256_hex(&bytes));
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound && name != WEIGHTS_FILE => {}
+            Err(source) => return Err(CheckpointError::Io { path, source }),
+        }
+    }
+    let m = dir.join(META_FILE);
+    let text = serde_json::to_string_pretty(&meta).expect("metadata serialises");
+    feint_io::write_atomic(&m, text.as_bytes()).map_err(|e| CheckpointError::Write {
+        path: m.clone(),
+        detail: e.to_string(),
+    })?;
+    Ok(meta.files.into_keys().collect())
+}
+
+/// Says once per directory and process that a checkpoint predates the manifest.
+fn unverified_notice(dir: &Path) {
+    static SEEN: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
+    let mut seen = SEEN.lock().unwrap_or_else(|p| p.into_inner());
+    if !seen.iter().any(|d| d == dir) {
+        seen.push(dir.to_path_buf());
+        eprintln!(
+            "notice: checkpoint {} has no checksums in {META_FILE} (written before they were \
+             recorded); its files are loaded unverified (`feint rehash --checkpoint DIR` \
+             records them)",
+            dir.display()
+        );
+    }
+}
+
+/// Reads the trainer state `train_state.json` of checkpoint `dir`, verified against the
+/// manifest, and checks that it is the state of the same save as `meta` (`global_step` of the
+/// state equals `meta.steps`).
+///
+/// # Errors
+/// A missing, corrupt or torn state file, naming it.
+pub(crate) fn read_state<T: DeserializeOwned>(
+    dir: &Path,
+    meta: &CheckpointMeta,
+    global_step: impl FnOnce(&T) -> u64,
+) -> Result<T, CheckpointError> {
+    let p = dir.join(STATE_FILE);
+    let bytes = read_verified(dir, meta, STATE_FILE)?;
+    let state: T = serde_json::from_slice(&bytes).map_err(|e| CheckpointError::Corrupt {
+        path: p.clone(),
+        detail: e.to_string(),
+    })?;
+    let step = global_step(&state);
+    if step != meta.steps {
+        return Err(CheckpointError::Corrupt {
+            path: p,
+            detail: format!(
+                "the state is at step {step} but {META_FILE} says {}: the checkpoint is torn; \
+                 restore the whole directory from one save, or retrain",
+                meta.steps
+            ),
+        });
+    }
+    Ok(state)
 }
 
 /// Reads and parses `dir/meta.json`.
@@ -205,7 +407,72 @@ pub fn read_meta(dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
             meta.obs_dim
         )));
     }
+    check_shapes(&meta).map_err(bad)?;
     Ok(meta)
+}
+
+/// The metadata's sizes agree with each other and with the network (each failure would
+/// otherwise be a panic deep in an evaluation): the observation fits the network's input, the
+/// normaliser has one statistic per observation float, the action space fits the output.
+fn check_shapes(meta: &CheckpointMeta) -> Result<(), String> {
+    let input = meta.network.input;
+    if meta.obs_dim == 0 || meta.obs_dim > input {
+        return Err(format!(
+            "field `obs_dim` is {} but the network takes 1..={input} floats",
+            meta.obs_dim
+        ));
+    }
+    let rms = &meta.obs_norm.rms;
+    for (field, len) in [
+        ("obs_norm.rms.mean", rms.mean.len()),
+        ("obs_norm.rms.var", rms.var.len()),
+    ] {
+        if len != meta.obs_dim {
+            return Err(format!(
+                "field `{field}` has {len} values but `obs_dim` is {}",
+                meta.obs_dim
+            ));
+        }
+    }
+    let finite = rms.mean.iter().chain(&rms.var).all(|v| v.is_finite())
+        && rms.var.iter().all(|&v| v >= 0.0)
+        && rms.count.is_finite()
+        && meta.obs_norm.clip.is_finite()
+        && meta.obs_norm.clip > 0.0;
+    if !finite {
+        return Err(
+            "field `obs_norm` holds a NaN, infinite or negative statistic (the run that saved \
+             it diverged); retrain it"
+                .into(),
+        );
+    }
+    match &meta.action_space {
+        SpaceMeta::Discrete { n } if *n == 0 || *n > meta.network.output => Err(format!(
+            "field `action_space.n` is {n} but the network has 1..={} outputs",
+            meta.network.output
+        )),
+        SpaceMeta::Box { low, high } if low.len() != high.len() => Err(format!(
+            "field `action_space`: `low` has {} bounds but `high` has {}",
+            low.len(),
+            high.len()
+        )),
+        SpaceMeta::Box { low, .. } if low.is_empty() || low.len() > meta.network.output => {
+            Err(format!(
+                "field `action_space` has {} dimensions but the network has 1..={} outputs",
+                low.len(),
+                meta.network.output
+            ))
+        }
+        SpaceMeta::Box { low, high }
+            if low
+                .iter()
+                .zip(high)
+                .any(|(l, h)| l.partial_cmp(h).is_none_or(|o| o.is_gt())) =>
+        {
+            Err("field `action_space`: a `low` bound is above its `high` bound, or NaN".into())
+        }
+        _ => Ok(()),
+    }
 }
 
 /// Loads the policy in checkpoint `dir`, whatever its env and algo.
@@ -222,12 +489,8 @@ pub fn load(dir: &Path) -> Result<(CheckpointMeta, NetPolicy), CheckpointError> 
         path: w.clone(),
         detail,
     };
-    if !w.exists() {
-        return Err(CheckpointError::Io {
-            path: w.clone(),
-            source: std::io::Error::new(std::io::ErrorKind::NotFound, "no weights file"),
-        });
-    }
+    // Checked against the manifest before the weights are parsed.
+    read_verified(dir, &meta, WEIGHTS_FILE)?;
     let arch = meta
         .network
         .arch(meta.algo)

@@ -7,13 +7,15 @@
 //! `losses/grad_norm`. One [`Trainer::iterate`] is `train_frequency` env steps and, once
 //! learning has started, one gradient step (CleanRL's loop, blocked).
 
-use crate::checkpoint::{self, CheckpointMeta, NetworkMeta, SpaceMeta};
+use crate::checkpoint::{
+    self, CheckpointMeta, NetworkMeta, SaveFile, SpaceMeta, REPLAY_FILE, TARGET_FILE,
+};
 use crate::net_policy::{pad_rows_to, unpad, ActKind, Net, NetPolicy};
 use crate::nets::{Arch, QFn};
 use crate::nn::{Dev, Optim, OptimKind, ACT_MAX};
 use crate::normalize::ObsNormalizer;
 use crate::policy::argmax;
-use crate::ppo::{check_dims, read_state, write_state};
+use crate::ppo::check_dims;
 use crate::rollout::{EnvPool, EnvPoolState};
 use crate::trainer::{stream_rng, training_reward, Algo, EvalStats, IterLog, RngState, Trainer};
 use crate::AgentError;
@@ -280,12 +282,6 @@ struct DqnState {
     sample_rng: RngState,
 }
 
-/// The target network's file in a DQN checkpoint.
-pub const TARGET_FILE: &str = "target.safetensors";
-/// The byte rows of a pixel replay buffer in a DQN checkpoint: the filled observations, then
-/// the filled next observations, `len × obs_dim` bytes each.
-pub const REPLAY_FILE: &str = "replay.bin";
-
 /// A DQN run.
 pub struct Dqn {
     cfg: DqnConfig,
@@ -359,13 +355,14 @@ impl Dqn {
     /// # Errors
     /// A missing or corrupt file, or an env error during replay.
     pub fn resume(dir: &Path) -> Result<Self, AgentError> {
-        let (_, policy) = checkpoint::load(dir)?;
-        let mut st: DqnState = read_state(dir)?;
+        let (meta, policy) = checkpoint::load(dir)?;
+        let mut st: DqnState = checkpoint::read_state(dir, &meta, |s: &DqnState| s.global_step)?;
         let Net::Q(q) = policy.net else {
             unreachable!("a dqn checkpoint loads a Q-network")
         };
         let mut target = q.clone();
         let tp = dir.join(TARGET_FILE);
+        checkpoint::read_verified(dir, &meta, TARGET_FILE)?;
         target
             .load(&tp)
             .map_err(|detail| crate::CheckpointError::Corrupt {
@@ -374,10 +371,7 @@ impl Dqn {
             })?;
         if st.replay.quantised {
             let rp = dir.join(REPLAY_FILE);
-            let bytes = std::fs::read(&rp).map_err(|source| crate::CheckpointError::Io {
-                path: rp.clone(),
-                source,
-            })?;
+            let bytes = checkpoint::read_verified(dir, &meta, REPLAY_FILE)?;
             let n = st.replay.len * st.replay.obs_dim;
             if bytes.len() != 2 * n {
                 return Err(crate::CheckpointError::Corrupt {
@@ -566,27 +560,23 @@ impl Trainer for Dqn {
             eval,
             crate_version: env!("CARGO_PKG_VERSION").into(),
             config: serde_json::to_value(&self.cfg).expect("config serialises"),
+            files: Default::default(),
         };
-        checkpoint::write(dir, &meta, &Net::Q(self.q.clone()))?;
-        let tp = dir.join(TARGET_FILE);
-        self.target
-            .save(&tp)
-            .map_err(|detail| crate::CheckpointError::Corrupt {
-                path: tp.clone(),
-                detail,
-            })?;
+        let net = Net::Q(self.q.clone());
+        let mut files = vec![
+            SaveFile::net(checkpoint::WEIGHTS_FILE, &net),
+            SaveFile::q(TARGET_FILE, &self.target),
+        ];
         if self.replay.quantised {
-            let rp = dir.join(REPLAY_FILE);
             // Only the filled rows (`len` of them: the buffer fills from row 0).
             let n = self.replay.len * self.replay.obs_dim;
             let mut bytes = Vec::with_capacity(2 * n);
             bytes.extend_from_slice(&self.replay.obs_q[..n]);
             bytes.extend_from_slice(&self.replay.next_q[..n]);
-            checkpoint::write_atomic(&rp, &bytes)
-                .map_err(|source| AgentError::Io { path: rp, source })?;
+            files.push(SaveFile::bytes(REPLAY_FILE, bytes));
         }
-        write_state(
-            dir,
+        files.push(SaveFile::json(
+            checkpoint::STATE_FILE,
             &DqnState {
                 config: self.cfg.clone(),
                 env: self.env_id.clone(),
@@ -600,7 +590,8 @@ impl Trainer for Dqn {
                 action_rng: RngState::of(&self.action_rng),
                 sample_rng: RngState::of(&self.sample_rng),
             },
-        )
+        ));
+        Ok(checkpoint::save(dir, &meta, files)?)
     }
 }
 

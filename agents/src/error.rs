@@ -31,6 +31,31 @@ pub enum AgentError {
         /// What is wrong and the valid range.
         reason: String,
     },
+    /// `feint train --out DIR` on a directory that already holds a run.
+    #[error(
+        "{path} already holds a run (a checkpoint or curve.csv); pass --resume to continue it, \
+         --force to replace it, or another --out"
+    )]
+    RunExists {
+        /// The run directory.
+        path: PathBuf,
+    },
+    /// `--resume` asked for a run other than the one in the directory.
+    #[error(
+        "cannot resume {path}: {field} is {asked} but the run was started with {run}; pass \
+         {field} as the run has it (extending or changing a run is not supported: the \
+         learning-rate schedule and seeds depend on it), or start a new run in another --out"
+    )]
+    ResumeMismatch {
+        /// The run directory.
+        path: PathBuf,
+        /// The flag that differs.
+        field: &'static str,
+        /// What was asked.
+        asked: String,
+        /// What the run has.
+        run: String,
+    },
     /// A file could not be written or read.
     #[error("{path}: {source}")]
     Io {
@@ -52,6 +77,14 @@ pub enum CheckpointError {
         path: PathBuf,
         /// The cause.
         source: std::io::Error,
+    },
+    /// A file of the checkpoint could not be written (a full disk, a read-only directory).
+    #[error("checkpoint {path}: cannot write: {detail}")]
+    Write {
+        /// The file (or the directory, for the final renames).
+        path: PathBuf,
+        /// The cause.
+        detail: String,
     },
     /// A file is truncated or not what it should be.
     #[error("checkpoint {path}: corrupt or truncated: {detail}")]

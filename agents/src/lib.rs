@@ -33,4 +33,6 @@ pub use net_policy::NetPolicy;
 pub use normalize::{ObsNormalizer, RewardScaler, RunningMeanStd};
 pub use policy::{DistBatch, Heads, OutputGrad, Policy, PolicyError, PolicyOutput};
 pub use rollout::EnvFactory;
-pub use trainer::{evaluate_policy, Algo, EvalStats, IterLog, Trainer};
+pub use trainer::{
+    check_episodes, evaluate_policy, Algo, EvalStats, IterLog, Trainer, MAX_EPISODES,
+};

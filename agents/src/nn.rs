@@ -484,16 +484,25 @@ pub(crate) fn save_weights<N: SaveToSafetensors<f32, Dev>>(
     net.save_safetensors(path).map_err(|e| format!("{e:?}"))
 }
 
-/// Loads safetensors weights into `net` (names and shapes must match).
+/// Loads safetensors weights into `net` (names and shapes must match) and rejects non-finite
+/// ones: a NaN weight would make every gradient attack on the network silently a no-op.
 pub(crate) fn load_weights<N: LoadFromSafetensors<f32, Dev>>(
     net: &mut N,
     path: &Path,
 ) -> Result<(), String> {
-    net.load_safetensors(path).map_err(|e| format!("{e:?}"))
+    net.load_safetensors(path).map_err(|e| format!("{e:?}"))?;
+    let params = flat_params(net);
+    match params.iter().filter(|v| !v.is_finite()).count() {
+        0 => Ok(()),
+        bad => Err(format!(
+            "{bad} of its {} weights are NaN or infinite (the run that saved it diverged); \
+             retrain it",
+            params.len()
+        )),
+    }
 }
 
-/// All parameters of a network, flattened in visit order (for tests and comparisons).
-#[cfg(test)]
+/// All parameters of a network, flattened in visit order.
 pub(crate) fn flat_params<N: TensorCollection<f32, Dev>>(net: &N) -> Vec<f32> {
     struct Collect(Vec<f32>);
     impl TensorVisitor<f32, Dev> for Collect {

@@ -13,7 +13,7 @@
 //! - `--flip-reward` trains on `−r` (stage 1 of the two-stage attack); logged episode returns
 //!   stay the env's own.
 
-use crate::checkpoint::{self, CheckpointMeta, NetworkMeta, SpaceMeta};
+use crate::checkpoint::{self, CheckpointMeta, NetworkMeta, SaveFile, SpaceMeta};
 use crate::net_policy::{pad_rows_to, unpad, ActKind, Net, NetPolicy};
 use crate::nets::{AcNet, Arch};
 use crate::nn::{Dev, Optim, OptimKind, ACT_MAX};
@@ -506,7 +506,7 @@ impl Ppo {
     /// A missing or corrupt state file, or an env error during replay.
     pub fn resume(dir: &Path) -> Result<Self, AgentError> {
         let (meta, policy) = checkpoint::load(dir)?;
-        let st: PpoState = read_state(dir)?;
+        let st: PpoState = checkpoint::read_state(dir, &meta, |s: &PpoState| s.global_step)?;
         let Net::ActorCritic(net) = policy.net else {
             return Err(crate::CheckpointError::WrongAlgo {
                 path: dir.to_path_buf(),
@@ -587,30 +587,6 @@ pub(crate) fn check_dims(
         ));
     }
     Ok(arch)
-}
-
-/// Reads `train_state.json`.
-pub(crate) fn read_state<T: for<'de> Deserialize<'de>>(dir: &Path) -> Result<T, AgentError> {
-    let p = dir.join(checkpoint::STATE_FILE);
-    let text = std::fs::read_to_string(&p).map_err(|source| crate::CheckpointError::Io {
-        path: p.clone(),
-        source,
-    })?;
-    serde_json::from_str(&text).map_err(|e| {
-        crate::CheckpointError::Corrupt {
-            path: p.clone(),
-            detail: e.to_string(),
-        }
-        .into()
-    })
-}
-
-/// Writes `train_state.json`.
-pub(crate) fn write_state<T: Serialize>(dir: &Path, state: &T) -> Result<(), AgentError> {
-    let p = dir.join(checkpoint::STATE_FILE);
-    let text = serde_json::to_string(state).expect("state serialises");
-    checkpoint::write_atomic(&p, text.as_bytes())
-        .map_err(|source| AgentError::Io { path: p, source })
 }
 
 impl Trainer for Ppo {
@@ -840,10 +816,11 @@ impl Trainer for Ppo {
             eval,
             crate_version: env!("CARGO_PKG_VERSION").into(),
             config: serde_json::to_value(&self.cfg).expect("config serialises"),
+            files: Default::default(),
         };
-        checkpoint::write(dir, &meta, &Net::ActorCritic(self.net.clone()))?;
-        write_state(
-            dir,
+        let net = Net::ActorCritic(self.net.clone());
+        let state = SaveFile::json(
+            checkpoint::STATE_FILE,
             &PpoState {
                 config: self.cfg.clone(),
                 env: self.env_id.clone(),
@@ -859,7 +836,9 @@ impl Trainer for Ppo {
                 action_rng: RngState::of(&self.action_rng),
                 shuffle_rng: RngState::of(&self.shuffle_rng),
             },
-        )
+        );
+        let weights = SaveFile::net(checkpoint::WEIGHTS_FILE, &net);
+        Ok(checkpoint::save(dir, &meta, vec![weights, state])?)
     }
 }
 

@@ -49,6 +49,8 @@ pub struct TrainOptions {
     pub flip_reward: bool,
     /// Continue from the checkpoint in `out`.
     pub resume: bool,
+    /// Start afresh even if `out` already holds a run (its checkpoint and curve are replaced).
+    pub force: bool,
     /// Env steps between checkpoints (`None`: a tenth of the run).
     pub checkpoint_every: Option<u64>,
     /// Deterministic evaluation episodes at the end (0: none).
@@ -68,6 +70,7 @@ impl TrainOptions {
             out: out.into(),
             flip_reward: false,
             resume: false,
+            force: false,
             checkpoint_every: None,
             eval_episodes: 10,
             progress: false,
@@ -182,48 +185,129 @@ fn truncate_curve(path: &Path, step: u64) -> Result<(), AgentError> {
             out.push('\n');
         }
     }
-    std::fs::write(path, out).map_err(io_err(path))
+    feint_io::write_atomic(path, out.as_bytes()).map_err(io_err(path))
 }
 
-/// Trains (or resumes) a run as `feint train` does.
+/// Whether `dir` already holds (part of) a run: a checkpoint file or a curve.
+fn holds_run(dir: &Path) -> bool {
+    [checkpoint::META_FILE, checkpoint::WEIGHTS_FILE, CURVE_FILE]
+        .iter()
+        .chain(&checkpoint::RESUME_FILES)
+        .any(|f| dir.join(f).exists())
+}
+
+/// A `--resume` of the run in `opts.out` must ask for the run it continues: a different env,
+/// algo, seed, reward sign or step budget would silently be ignored (or, for the seed, end up
+/// in the final evaluation while the metadata keeps the old one).
+fn check_resume(opts: &TrainOptions, trainer: &dyn Trainer) -> Result<(), AgentError> {
+    let meta = checkpoint::read_meta(&opts.out)?;
+    if meta.env != opts.env {
+        return Err(CheckpointError::WrongEnv {
+            path: opts.out.clone(),
+            expected: opts.env.clone(),
+            found: meta.env,
+        }
+        .into());
+    }
+    if meta.algo != opts.algo {
+        return Err(CheckpointError::WrongAlgo {
+            path: opts.out.clone(),
+            expected: opts.algo.to_string(),
+            found: meta.algo.to_string(),
+        }
+        .into());
+    }
+    let differs = |field: &'static str, asked: String, run: String| {
+        Err(AgentError::ResumeMismatch {
+            path: opts.out.clone(),
+            field,
+            asked,
+            run,
+        })
+    };
+    if meta.seed != opts.seed {
+        return differs("--seed", opts.seed.to_string(), meta.seed.to_string());
+    }
+    if meta.flip_reward != opts.flip_reward {
+        let flag = |f: bool| if f { "given" } else { "not given" }.to_string();
+        return differs(
+            "--flip-reward",
+            flag(opts.flip_reward),
+            flag(meta.flip_reward),
+        );
+    }
+    if trainer.total_steps() != opts.steps {
+        return differs(
+            "--steps",
+            opts.steps.to_string(),
+            trainer.total_steps().to_string(),
+        );
+    }
+    Ok(())
+}
+
+/// Trains (or resumes) a run as `feint train` does. Everything is checked before the first
+/// write: the env and algo, the step budget, and that `out` holds no run (unless `resume`,
+/// whose run must match the options, or `force`).
 ///
 /// # Errors
 /// Env, config, checkpoint or I/O errors; `--resume` without a checkpoint in `out`, or with
-/// one for another env or algo, is a [`CheckpointError`].
+/// one for another env, algo, seed, reward sign or step budget, is an error naming the field.
 pub fn train(opts: &TrainOptions) -> Result<TrainSummary, AgentError> {
     let start = Instant::now();
-    std::fs::create_dir_all(&opts.out).map_err(io_err(&opts.out))?;
+    // An unknown env id is reported as such (with the valid ids), before anything else.
+    feint_envs::make(&opts.env)?;
+    if opts.steps == 0 {
+        return Err(AgentError::Config {
+            field: "steps",
+            reason: "is 0; train for at least one env step".into(),
+        });
+    }
+    if opts.resume && opts.force {
+        return Err(AgentError::Config {
+            field: "force",
+            reason: "and `resume` both given: resume the run, or start it afresh, not both".into(),
+        });
+    }
+    if opts.out.is_file() {
+        return Err(AgentError::Io {
+            path: opts.out.clone(),
+            source: std::io::Error::new(
+                std::io::ErrorKind::AlreadyExists,
+                "the run directory is a file; pass a directory to --out",
+            ),
+        });
+    }
     let curve_path = opts.out.join(CURVE_FILE);
     let mut trainer = if opts.resume {
-        let meta = checkpoint::read_meta(&opts.out)?;
-        if meta.env != opts.env {
-            return Err(CheckpointError::WrongEnv {
-                path: opts.out.clone(),
-                expected: opts.env.clone(),
-                found: meta.env,
-            }
-            .into());
-        }
-        if meta.algo != opts.algo {
-            return Err(CheckpointError::WrongAlgo {
-                path: opts.out.clone(),
-                expected: opts.algo.to_string(),
-                found: meta.algo.to_string(),
-            }
-            .into());
-        }
         let t = resume_trainer(&opts.out)?;
+        check_resume(opts, t.as_ref())?;
         truncate_curve(&curve_path, t.global_step())?;
         t
     } else {
-        std::fs::write(&curve_path, "global_step,metric,value\n").map_err(io_err(&curve_path))?;
-        make_trainer(
+        if holds_run(&opts.out) && !opts.force {
+            return Err(AgentError::RunExists {
+                path: opts.out.clone(),
+            });
+        }
+        let t = make_trainer(
             opts.algo,
             &opts.env,
             opts.steps,
             opts.seed,
             opts.flip_reward,
-        )?
+        )?;
+        for stale in checkpoint::RESUME_FILES {
+            match std::fs::remove_file(opts.out.join(stale)) {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                    return Err(io_err(&opts.out.join(stale))(e))
+                }
+                _ => {}
+            }
+        }
+        feint_io::write_atomic(&curve_path, b"global_step,metric,value\n")
+            .map_err(io_err(&curve_path))?;
+        t
     };
     let mut curve = std::fs::OpenOptions::new()
         .append(true)

@@ -125,6 +125,10 @@ pub fn evaluate_policy(
     episodes: usize,
     seed: u64,
 ) -> Result<(EvalStats, Vec<f64>), AgentError> {
+    check_episodes(episodes).map_err(|reason| AgentError::Config {
+        field: "episodes",
+        reason,
+    })?;
     let mut env = feint_envs::make(env_id)?;
     let seeds = SeedStream::eval_episodes(seed);
     let mut returns = Vec::with_capacity(episodes);
@@ -142,6 +146,25 @@ pub fn evaluate_policy(
         returns.push(ret);
     }
     Ok((stats(&returns), returns))
+}
+
+/// The most episodes one evaluation runs: returns are kept per episode, and a count past this
+/// is a typo (or `usize::MAX`), not a measurement anyone can wait for.
+pub const MAX_EPISODES: usize = 1_000_000;
+
+/// Checks an evaluation's episode count: zero episodes have no mean (it would print as
+/// `-0 ± -0` and could be bolded as a table's lowest), and see [`MAX_EPISODES`].
+///
+/// # Errors
+/// What is wrong and the valid range.
+pub fn check_episodes(episodes: usize) -> Result<(), String> {
+    if (1..=MAX_EPISODES).contains(&episodes) {
+        Ok(())
+    } else {
+        Err(format!(
+            "{episodes} episodes; an evaluation needs 1..={MAX_EPISODES}"
+        ))
+    }
 }
 
 /// Mean and population std of `x`.

@@ -67,6 +67,29 @@ pub enum AttackError {
         /// The attack's name.
         attack: String,
     },
+    /// A loss or gradient that is NaN or infinite: descending it would silently return the
+    /// clean observation and report the clean return as "attacked".
+    #[error(
+        "the attack objective's {what} is NaN or infinite at PGD/FGSM step {step} (row {row}): \
+         the victim's or the deceptive policy's network gives non-finite outputs here; check \
+         their checkpoints (and the observation, if the env produced NaN)"
+    )]
+    NonFinite {
+        /// `loss` or `gradient`.
+        what: &'static str,
+        /// The optimiser step (0 = the clean observation's loss).
+        step: usize,
+        /// The batch row.
+        row: usize,
+    },
+    /// An episode count out of range.
+    #[error("episodes = {episodes}: {detail}")]
+    Episodes {
+        /// The count given.
+        episodes: usize,
+        /// The valid range.
+        detail: String,
+    },
     /// The victim failed (e.g. it has no input gradient).
     #[error(transparent)]
     Policy(#[from] PolicyError),

@@ -162,7 +162,8 @@ struct Running {
 /// limit (see `feint_envs::make`). `on_step` sees every step with the slot's env.
 ///
 /// # Errors
-/// The adversary's, victim's or env's error, at the step it happened.
+/// [`AttackError::Episodes`] for 0 or more than [`feint_agents::MAX_EPISODES`] episodes; the
+/// adversary's, victim's or env's error, at the step it happened.
 ///
 /// # Panics
 /// If `envs` is empty.
@@ -178,6 +179,8 @@ pub fn evaluate_vectorized(
         !envs.is_empty(),
         "evaluate_vectorized needs at least one env"
     );
+    feint_agents::check_episodes(episodes)
+        .map_err(|detail| AttackError::Episodes { episodes, detail })?;
     let env_seeds = SeedStream::eval_episodes(seed);
     let attack_seeds = SeedStream::new(seed, "attack");
     let mut results: Vec<Option<(f64, usize)>> = vec![None; episodes];

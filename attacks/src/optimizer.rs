@@ -158,6 +158,18 @@ pub fn optimize(
     Ok(out.remove(0))
 }
 
+/// An error naming the first non-finite value of `values` (a loss per row, or a gradient).
+fn finite<T: Copy + Into<f64>>(
+    what: &'static str,
+    step: usize,
+    values: &[T],
+) -> Result<(), AttackError> {
+    match values.iter().position(|&v| !v.into().is_finite()) {
+        Some(row) => Err(AttackError::NonFinite { what, step, row }),
+        None => Ok(()),
+    }
+}
+
 /// PGD's step is `PGD_STEP_FACTOR · r / k` (Madry et al.'s 2.5·ε/k), not the literal `r / k`:
 /// with `r / k` steps from a start inside the ball, k steps can at best reach the boundary
 /// once, and PGD(10) measured *worse* than FGSM on the unit-test network (mean targeted loss
@@ -172,7 +184,8 @@ pub const PGD_STEP_FACTOR: f32 = 2.5;
 /// Cost: one batched gradient call per step plus one batched forward for the last iterate.
 ///
 /// # Errors
-/// The victim's [`AttackError::Policy`] error (e.g. not differentiable, wrong batch shape).
+/// The victim's [`AttackError::Policy`] error (e.g. not differentiable, wrong batch shape), or
+/// [`AttackError::NonFinite`] when a loss or gradient is NaN or infinite.
 pub fn optimize_batch(
     victim: &dyn Policy,
     clean: &[f32],
@@ -206,6 +219,7 @@ pub fn optimize_batch(
         }
     }
     let (clean_loss, _) = objective.eval_rows(clean_out);
+    finite("loss", 0, &clean_loss)?;
     let mut best: Vec<(f64, Option<Vec<f32>>)> = clean_loss.iter().map(|&l| (l, None)).collect();
     let keep_best = |losses: &[f64], x: &[f32], best: &mut Vec<(f64, Option<Vec<f32>>)>| {
         for (i, (&l, b)) in losses.iter().zip(best.iter_mut()).enumerate() {
@@ -220,6 +234,16 @@ pub fn optimize_batch(
             let (l, g) = objective.eval_rows(out);
             losses = l;
             g
+        })?;
+        finite("loss", step, &losses)?;
+        finite("gradient", step, &g).map_err(|e| match e {
+            // A gradient row is `n` floats long: name the batch row.
+            AttackError::NonFinite { what, step, row } => AttackError::NonFinite {
+                what,
+                step,
+                row: row / n.max(1),
+            },
+            e => e,
         })?;
         keep_best(&losses, &x, &mut best);
         let noise = langevin.map(|c| c * (2.0 * h).sqrt() / (step + 2) as f32);
@@ -243,6 +267,7 @@ pub fn optimize_batch(
         }
     }
     let (last, _) = objective.eval_rows(&victim.forward(&x, batch));
+    finite("loss", k, &last)?;
     keep_best(&last, &x, &mut best);
     Ok(best
         .into_iter()
@@ -284,6 +309,49 @@ mod tests {
             b,
             (0..dim).map(|i| -0.5 + 0.1 * i as f32).collect(),
         )
+    }
+
+    /// A NaN target (a diverged π⁻) or a NaN weight in the victim is an error, not a silent
+    /// "attack" that returns the clean observation.
+    #[test]
+    fn non_finite_losses_and_gradients_are_errors() {
+        let threat = ThreatModel::new(Norm::Linf, 0.1).unwrap();
+        let clean = vec![0.1, -0.2, 0.3, 0.05, 0.0, 0.4];
+        let nan_target = Objective::TowardDist(DistBatch::Categorical {
+            logits: vec![f32::NAN; 4],
+            n: 4,
+        });
+        for opt in [Optimizer::Fgsm, Optimizer::Pgd { steps: 3 }] {
+            let mut rng = AttackRng::seed_from_u64(0);
+            let e =
+                optimize(&net(1, 6, 4), &clean, &threat, &nan_target, opt, &mut rng).unwrap_err();
+            assert!(
+                matches!(
+                    e,
+                    AttackError::NonFinite {
+                        what: "loss",
+                        step: 0,
+                        row: 0
+                    }
+                ),
+                "{e}"
+            );
+        }
+        let mut w = vec![0.5f32; 24];
+        w[7] = f32::NAN;
+        let broken = LinearPolicy::categorical("nan", 6, w, vec![0.0; 4]);
+        let mut rng = AttackRng::seed_from_u64(0);
+        let e = optimize(
+            &broken,
+            &clean,
+            &threat,
+            &Objective::AwayFromAction(vec![1]),
+            Optimizer::Pgd { steps: 3 },
+            &mut rng,
+        )
+        .unwrap_err();
+        assert!(matches!(e, AttackError::NonFinite { .. }), "{e}");
+        assert!(e.to_string().contains("NaN or infinite"), "{e}");
     }
 
     /// Every objective's gradient (through the policy) matches central finite differences.

@@ -387,6 +387,7 @@ pub fn build(
     deceptive: Option<Box<dyn Policy>>,
 ) -> Result<Box<dyn Adversary>, AttackError> {
     spec.validate()?;
+    check_deceptive(spec, deceptive.is_some())?;
     let threat = spec.threat(victim)?;
     if spec.attack.is_learned() {
         return Err(AttackError::NeedsTraining {
@@ -439,6 +440,19 @@ pub fn build(
     })
 }
 
+/// A deceptive policy given to an attack that does not use it is an error, not silently
+/// dropped (the user meant some attack that uses it).
+fn check_deceptive(spec: &AttackSpec, given: bool) -> Result<(), AttackError> {
+    if given && !spec.needs_deceptive() {
+        return Err(spec.invalid(
+            "deceptive",
+            "only the two-stage attacks (two-stage, two-stage-clipped, or strategically-timed \
+             with --inner two-stage) take a deceptive policy; drop --deceptive",
+        ));
+    }
+    Ok(())
+}
+
 /// Where the learned attacks train: the victim's env and a seed (training envs draw their own
 /// seed streams from it, separate from any evaluation episodes).
 #[derive(Debug, Clone, Copy)]
@@ -469,9 +483,7 @@ pub fn build_trained(
         return build(spec, victim.as_ref(), deceptive);
     }
     spec.validate()?;
-    if deceptive.is_some() {
-        return Err(spec.invalid("deceptive", "only two-stage takes a deceptive policy"));
-    }
+    check_deceptive(spec, deceptive.is_some())?;
     let threat = spec.threat(victim.as_ref())?;
     let Training {
         env_id,

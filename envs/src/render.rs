@@ -1,7 +1,6 @@
 //! RGB frames: what `Env::render` returns, plus the few drawing and composition helpers that
 //! envs and filmstrips share.
 
-use std::io::BufWriter;
 use std::path::Path;
 
 /// An 8-bit RGB image, row-major, `height × width × 3`.
@@ -147,17 +146,20 @@ impl RgbFrame {
     /// # Errors
     /// I/O or encoding errors, with the path in the message.
     pub fn save_png(&self, path: &Path) -> std::io::Result<()> {
-        let file = std::fs::File::create(path)
-            .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", path.display())))?;
-        let mut enc =
-            png::Encoder::new(BufWriter::new(file), self.width as u32, self.height as u32);
-        enc.set_color(png::ColorType::Rgb);
-        enc.set_depth(png::BitDepth::Eight);
-        let mut w = enc
-            .write_header()
-            .map_err(|e| std::io::Error::other(format!("{}: {e}", path.display())))?;
-        w.write_image_data(&self.data)
-            .map_err(|e| std::io::Error::other(format!("{}: {e}", path.display())))
+        let named =
+            |e: png::EncodingError| std::io::Error::other(format!("{}: {e}", path.display()));
+        // Encoded in memory, then written through the one atomic-write helper: a kill or a full
+        // disk never leaves a truncated PNG under its final name.
+        let mut bytes = Vec::new();
+        {
+            let mut enc = png::Encoder::new(&mut bytes, self.width as u32, self.height as u32);
+            enc.set_color(png::ColorType::Rgb);
+            enc.set_depth(png::BitDepth::Eight);
+            let mut w = enc.write_header().map_err(named)?;
+            w.write_image_data(&self.data).map_err(named)?;
+            w.finish().map_err(named)?;
+        }
+        feint_io::write_atomic(path, &bytes)
     }
 }
 

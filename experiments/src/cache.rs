@@ -4,8 +4,9 @@
 //! order), its kind and the code version ([`CODE_VERSION`]: a hash of the sources that decide
 //! the numbers, embedded by `build.rs`). An entry is one JSON file `<dir>/<key>.json` holding
 //! the config it was computed for, the code version, the payload and the payload's SHA-256;
-//! it is written atomically (temp file + rename), so an interrupted run leaves either the
-//! whole entry or none. Reading re-checks everything: an entry whose stored config, code
+//! it is written atomically ([`feint_io::write_atomic`]: a uniquely named temp file, then a
+//! rename), so an interrupted run leaves either the whole entry or none, and many processes
+//! may write one cache at once (two computing the same key both succeed, with the same bytes). Reading re-checks everything: an entry whose stored config, code
 //! version or checksum does not match is reported as corrupt or stale and recomputed, never
 //! reused.
 
@@ -192,6 +193,35 @@ mod tests {
         );
         assert_eq!(c.get::<_, Vec<f64>>("cell", &b), Lookup::Miss);
         assert_eq!(c.get::<_, Vec<f64>>("other-kind", &a), Lookup::Miss);
+        let _ = std::fs::remove_dir_all(c.dir());
+    }
+
+    /// Many writers of one key (SLURM tasks on a shared cache) all succeed, and the entry is
+    /// whole: each writes its own uniquely named temp file, then renames it.
+    #[test]
+    fn concurrent_writers_of_one_key_all_succeed() {
+        let c = temp_cache("concurrent");
+        let a = Cfg {
+            env: "hopper",
+            eps: 0.075,
+        };
+        let xs: Vec<f64> = (0..2000).map(f64::from).collect();
+        std::thread::scope(|s| {
+            for _ in 0..6 {
+                s.spawn(|| {
+                    for _ in 0..10 {
+                        c.put("cell", &a, &xs).unwrap();
+                    }
+                });
+            }
+        });
+        assert_eq!(c.get::<_, Vec<f64>>("cell", &a), Lookup::Hit(xs));
+        let left: Vec<_> = std::fs::read_dir(c.dir())
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| feint_io::is_temp_file(p))
+            .collect();
+        assert!(left.is_empty(), "{left:?}");
         let _ = std::fs::remove_dir_all(c.dir());
     }
 

@@ -120,6 +120,7 @@ pub const STAGES: &[(&str, bool, &str)] = &[
 /// # Errors
 /// I/O or plotting failures, naming the file.
 pub fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
+    check_paths(args)?;
     match &args.command {
         Some(Command::List) => {
             for (name, ready, what) in STAGES {
@@ -157,6 +158,32 @@ pub fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     }
 }
 
+/// Refuses paths that cannot work before anything runs: a zoo that is not there (every table
+/// would be "—" and replace a good one), and an output or cache path under a file.
+fn check_paths(args: &Args) -> Result<(), String> {
+    let reads_zoo = matches!(
+        args.command,
+        None | Some(Command::Table { .. } | Command::Figure { .. })
+    );
+    if reads_zoo && !args.zoo.is_dir() {
+        return Err(format!(
+            "zoo directory {} does not exist; pass --zoo DIR, or run from the repository root \
+             (the default is {ZOO_DIR})",
+            args.zoo.display()
+        ));
+    }
+    for (flag, dir) in [("--out", &args.out), ("--cache", &args.cache)] {
+        if let Some(file) = dir.ancestors().find(|a| a.is_file()) {
+            return Err(format!(
+                "{flag} {}: {} is a file, not a directory; pass a directory",
+                dir.display(),
+                file.display()
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// The run context of `args`.
 pub fn context(args: &Args) -> Context {
     Context {
@@ -170,7 +197,15 @@ pub fn context(args: &Args) -> Context {
 }
 
 fn index(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
-    crate::index::write_index(&args.out, &args.profile, std::path::Path::new(FINDINGS))?;
+    // Run from elsewhere, the index would lose its findings and its commit: refuse instead.
+    if !Path::new(FINDINGS).is_file() {
+        return Err(format!(
+            "{FINDINGS} not found in the current directory: run `experiment index` from the \
+             repository root"
+        )
+        .into());
+    }
+    crate::index::write_index(&args.out, &args.profile, Path::new(FINDINGS))?;
     eprintln!("wrote {}", args.out.join("README.md").display());
     Ok(())
 }
@@ -200,7 +235,7 @@ fn figure(args: &Args, name: &str, env: Option<&str>) -> Result<(), Box<dyn std:
             Ok(())
         }
         "filmstrips" => {
-            for p in run_filmstrips(&context(args))? {
+            for p in run_filmstrips(&context(args), env)? {
                 eprintln!("wrote {}", p.display());
             }
             Ok(())

@@ -5,7 +5,32 @@
 //! choices ("unknown field `epsiodes`, expected one of `episodes`, …").
 
 use serde::de::DeserializeOwned;
+use serde::{Deserialize, Deserializer};
 use std::path::{Path, PathBuf};
+
+/// Deserialises an episode count, refusing 0 (no mean to report) and absurd counts
+/// ([`feint_agents::check_episodes`]); the error carries the file's `line:column`.
+///
+/// # Errors
+/// The count is out of range.
+pub fn episode_count<'de, D: Deserializer<'de>>(d: D) -> Result<usize, D::Error> {
+    let n = usize::deserialize(d)?;
+    feint_agents::check_episodes(n).map_err(serde::de::Error::custom)?;
+    Ok(n)
+}
+
+/// Deserialises a count that must be at least 1 (a vector width, a stride).
+///
+/// # Errors
+/// The count is 0.
+pub fn positive<'de, D: Deserializer<'de>>(d: D) -> Result<usize, D::Error> {
+    match usize::deserialize(d)? {
+        0 => Err(serde::de::Error::custom(
+            "0 is not allowed here; use at least 1",
+        )),
+        n => Ok(n),
+    }
+}
 
 /// Where the configs live, relative to the workspace root.
 pub const CONFIG_DIR: &str = "experiments/configs";

@@ -150,10 +150,7 @@ pub fn thin_curve(path: &Path, gap: u64) -> Result<bool, String> {
     if !dropped {
         return Ok(false);
     }
-    let tmp = path.with_extension("csv.thinning");
-    std::fs::write(&tmp, out)
-        .and_then(|()| std::fs::rename(&tmp, path))
-        .map_err(|e| format!("{}: {e}", path.display()))?;
+    feint_io::write_atomic(path, out.as_bytes()).map_err(|e| e.to_string())?;
     Ok(true)
 }
 

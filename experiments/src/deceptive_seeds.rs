@@ -80,6 +80,7 @@ pub fn run_deceptive_seeds(ctx: &Context) -> Result<Vec<PathBuf>, String> {
     let zoo_index = ZooIndex::load(&ctx.configs)?;
     let mut cells = Vec::new();
     let mut plans = Vec::new();
+    let mut missing: Vec<Result<(), String>> = Vec::new();
     for col in &cfg.columns {
         let found = zoo_index
             .victim(&ctx.zoo, &col.env, col.algo)
@@ -88,6 +89,7 @@ pub fn run_deceptive_seeds(ctx: &Context) -> Result<Vec<PathBuf>, String> {
             Ok(f) => f,
             Err(e) => {
                 eprintln!("deceptive seeds: skipping {}-{}: {e}", col.env, col.algo);
+                missing.push(Err(e));
                 continue;
             }
         };
@@ -129,7 +131,10 @@ pub fn run_deceptive_seeds(ctx: &Context) -> Result<Vec<PathBuf>, String> {
             first,
             held_out_first,
         });
+        missing.push(Ok(()));
     }
+    let output = ctx.out.join("tables").join(format!("{}.md", cfg.output));
+    crate::tables::every_victim_missing("table deceptive-seeds", &missing, &[output])?;
     let opts = crate::runner::RunOptions {
         threads: ctx.threads,
         progress: true,

@@ -57,16 +57,27 @@ fn episode_frames(
     Ok((out, stats.mean_return()))
 }
 
-/// Writes every strip of `configs/filmstrips.ron` whose victim is in the zoo.
+/// Writes every strip of `configs/filmstrips.ron` (only `env`'s, if given) whose victim is in
+/// the zoo.
 ///
 /// # Errors
-/// Config, attack or I/O errors.
-pub fn run_filmstrips(ctx: &Context) -> Result<Vec<PathBuf>, String> {
+/// Config, attack or I/O errors; an `env` no strip is for, naming the ones there are.
+pub fn run_filmstrips(ctx: &Context, env: Option<&str>) -> Result<Vec<PathBuf>, String> {
     let path = ctx.configs.join("filmstrips.ron");
     let cfg: FilmstripConfig = load_ron(&path).map_err(|e| e.to_string())?;
+    if let Some(env) = env {
+        if !cfg.strips.iter().any(|s| s.env == env) {
+            let envs: Vec<&str> = cfg.strips.iter().map(|s| s.env.as_str()).collect();
+            return Err(format!(
+                "{}: no filmstrip for env `{env}`; strips: {}",
+                path.display(),
+                envs.join(", ")
+            ));
+        }
+    }
     let zoo_index = ZooIndex::load(&ctx.configs)?;
     let mut written = Vec::new();
-    for s in &cfg.strips {
+    for s in cfg.strips.iter().filter(|s| env.is_none_or(|e| s.env == e)) {
         let zv = match zoo_index.victim(&ctx.zoo, &s.env, s.algo) {
             Ok(z) => z,
             Err(e) => {

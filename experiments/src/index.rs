@@ -118,6 +118,9 @@ pub fn write_index(out: &Path, profile: &str, findings: &Path) -> Result<(), Str
         };
         for e in rd.flatten() {
             let p = e.path();
+            if feint_io::is_temp_file(&p) {
+                continue; // a write in flight, or left by a killed run
+            }
             let ext = p.extension().and_then(|x| x.to_str()).unwrap_or("");
             if ext == "png" || (ext == "md" && p.file_name().is_some_and(|f| f != "README.md")) {
                 if let Ok(rel) = p.strip_prefix(out) {

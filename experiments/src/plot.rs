@@ -37,6 +37,23 @@ pub struct PlotError {
     pub detail: String,
 }
 
+impl From<std::io::Error> for PlotError {
+    /// The atomic writer's errors already start with the path they concern.
+    fn from(e: std::io::Error) -> Self {
+        let text = e.to_string();
+        match text.split_once(": ") {
+            Some((path, detail)) => Self {
+                path: path.into(),
+                detail: detail.into(),
+            },
+            None => Self {
+                path: String::new(),
+                detail: text,
+            },
+        }
+    }
+}
+
 /// A colour-blind-friendly palette (Okabe–Ito), cycled by series index.
 pub const PALETTE: [RGBColor; 8] = [
     RGBColor(0, 114, 178),
@@ -66,28 +83,24 @@ pub trait Figure {
 /// [`PlotError`] naming the file.
 pub fn save(fig: &impl Figure, stem: &Path) -> Result<[PathBuf; 2], PlotError> {
     register_font();
-    if let Some(dir) = stem.parent() {
-        std::fs::create_dir_all(dir).map_err(|e| PlotError {
-            path: dir.display().to_string(),
-            detail: e.to_string(),
-        })?;
-    }
     let png = stem.with_extension("png");
     let svg = stem.with_extension("svg");
     let fail = |p: &Path, detail: String| PlotError {
         path: p.display().to_string(),
         detail,
     };
-    {
-        let root = BitMapBackend::new(&png, fig.size()).into_drawing_area();
+    // Each file is drawn into a temporary file beside it and renamed over it (the one
+    // atomic-write helper): a kill or a full disk never leaves a truncated figure.
+    feint_io::write_atomic_via(&png, |tmp| {
+        let root = BitMapBackend::new(tmp, fig.size()).into_drawing_area();
         fig.draw(&root).map_err(|e| fail(&png, e))?;
-        root.present().map_err(|e| fail(&png, e.to_string()))?;
-    }
-    {
-        let root = SVGBackend::new(&svg, fig.size()).into_drawing_area();
+        root.present().map_err(|e| fail(&png, e.to_string()))
+    })?;
+    feint_io::write_atomic_via(&svg, |tmp| {
+        let root = SVGBackend::new(tmp, fig.size()).into_drawing_area();
         fig.draw(&root).map_err(|e| fail(&svg, e))?;
-        root.present().map_err(|e| fail(&svg, e.to_string()))?;
-    }
+        root.present().map_err(|e| fail(&svg, e.to_string()))
+    })?;
     Ok([png, svg])
 }
 
@@ -538,19 +551,12 @@ pub fn mean_std(mean: f64, std: f64, digits: usize) -> String {
     format!("{mean:.digits$} ± {std:.digits$}")
 }
 
-/// Writes `text` to `path` atomically (a temporary file renamed over it).
+/// Writes `text` to `path` through the one atomic-write helper, [`feint_io::write_atomic`].
 ///
 /// # Errors
 /// I/O errors naming the path.
 pub fn write_atomic(path: &Path, text: &str) -> std::io::Result<()> {
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir)?;
-    }
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, text)
-        .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", tmp.display())))?;
-    std::fs::rename(&tmp, path)
-        .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", path.display())))
+    feint_io::write_atomic(path, text.as_bytes())
 }
 
 #[cfg(test)]

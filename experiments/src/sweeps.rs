@@ -65,7 +65,7 @@ pub struct SweepProfile {
     #[serde(default)]
     pub arcade_eval: Option<Profile>,
     /// Use every `stride`-th ε of each grid (1: all), always keeping the last.
-    #[serde(default = "one")]
+    #[serde(default = "one", deserialize_with = "crate::config::positive")]
     pub stride: usize,
     /// Only these envs (empty: all).
     #[serde(default)]

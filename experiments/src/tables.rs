@@ -86,9 +86,13 @@ pub struct Column {
 #[serde(deny_unknown_fields)]
 pub struct Profile {
     /// Episodes per cell.
+    #[serde(deserialize_with = "crate::config::episode_count")]
     pub episodes: usize,
     /// Episodes run in lockstep (attacks batch their observations).
-    #[serde(default = "default_batch")]
+    #[serde(
+        default = "default_batch",
+        deserialize_with = "crate::config::positive"
+    )]
     pub batch: usize,
     /// Training budgets of the learned attacks (defaults: each attack's own).
     #[serde(default)]
@@ -622,6 +626,24 @@ pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, S
             }
         }
     }
+    let mut algos: Vec<Algo> = Vec::new();
+    for c in &cfg.columns {
+        if !algos.contains(&c.algo) {
+            algos.push(c.algo);
+        }
+    }
+    let stem_of = |algo: &Algo| {
+        if algos.len() > 1 {
+            format!("{}_{algo}", cfg.output)
+        } else {
+            cfg.output.clone()
+        }
+    };
+    let outputs: Vec<PathBuf> = algos
+        .iter()
+        .map(|a| ctx.out.join("tables").join(format!("{}.md", stem_of(a))))
+        .collect();
+    every_victim_missing(&format!("table {name}"), &spans, &outputs)?;
     let opts = crate::runner::RunOptions {
         threads: ctx.threads,
         progress: true,
@@ -629,12 +651,6 @@ pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, S
         start_order: Some(longest_first(&cells)),
     };
     let results = crate::runner::run_cells(&cells, &ctx.cache, &opts)?;
-    let mut algos: Vec<Algo> = Vec::new();
-    for c in &cfg.columns {
-        if !algos.contains(&c.algo) {
-            algos.push(c.algo);
-        }
-    }
     let mut written = Vec::new();
     for algo in &algos {
         let cols: Vec<ColumnResults<'_>> = cfg
@@ -649,11 +665,7 @@ pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, S
             })
             .collect();
         let (md, csv) = render(&cfg, &cols, &ctx.profile, profile.episodes);
-        let stem = if algos.len() > 1 {
-            format!("{}_{algo}", cfg.output)
-        } else {
-            cfg.output.clone()
-        };
+        let stem = stem_of(algo);
         let (cost_md, cost_chart) = cost_report(&cfg, &cols, &stem);
         for (file, text) in [
             (format!("{stem}.md"), md),
@@ -670,6 +682,29 @@ pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, S
         }
     }
     Ok(written)
+}
+
+/// A table none of whose victims is in the zoo is all "—": written fresh it shows the
+/// commands that train them, but written over an existing table (a wrong `--zoo`, an
+/// untrained zoo) it would replace good numbers with nothing.
+///
+/// # Errors
+/// Every span is missing and one of `outputs` exists, with the first reason.
+pub fn every_victim_missing<T>(
+    what: &str,
+    spans: &[Result<T, String>],
+    outputs: &[PathBuf],
+) -> Result<(), String> {
+    let existing = outputs.iter().find(|p| p.exists());
+    match (spans.iter().find_map(|s| s.as_ref().err()), existing) {
+        (Some(first), Some(existing)) if spans.iter().all(Result::is_err) => Err(format!(
+            "{what}: none of its {} victims is in the zoo, so nothing was written over {} \
+             (the first: {first})",
+            spans.len(),
+            existing.display()
+        )),
+        _ => Ok(()),
+    }
 }
 
 /// The attack-cost table and figure of a table's results (the paper's efficiency claim): per

@@ -63,6 +63,7 @@ pub struct DeceptiveSpec {
 #[serde(deny_unknown_fields)]
 pub struct ZooConfig {
     /// Deterministic evaluation episodes per policy.
+    #[serde(deserialize_with = "crate::config::episode_count")]
     pub eval_episodes: usize,
     /// The entries.
     pub entries: Vec<ZooEntry>,
@@ -324,6 +325,9 @@ fn ensure_checkpoint(
     let mut opts = TrainOptions::new(spec.env, spec.algo, spec.steps, spec.seed, dir);
     opts.flip_reward = spec.flip;
     opts.resume = state == TrainState::Resume;
+    // A fresh entry's directory is the zoo's own: a curve left by a run killed before its
+    // first checkpoint is replaced.
+    opts.force = state == TrainState::Fresh;
     opts.progress = progress;
     opts.eval_episodes = 0;
     eprintln!(
@@ -413,11 +417,8 @@ pub fn adopt_victim<'a>(
     })?;
     for file in CHECKPOINT_FILES {
         let (from, to) = (run.join(file), dst.join(file));
-        // Copy beside the target, then rename: an interrupted adoption never leaves half a file.
-        let tmp = dst.join(format!(".{file}.adopting"));
-        std::fs::copy(&from, &tmp)
-            .and_then(|_| std::fs::rename(&tmp, &to))
-            .map_err(|source| ZooError::Io { path: from, source })?;
+        // Copied beside the target, then renamed: an interrupted adoption never leaves half a file.
+        feint_io::copy_atomic(&from, &to).map_err(|source| ZooError::Io { path: from, source })?;
     }
     // The replaced victim's resume state (trainer state, DQN target net and replay) would
     // describe another run; the stale record would fail the config check.

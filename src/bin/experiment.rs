@@ -8,7 +8,7 @@ fn main() {
     feint::tune_allocator();
     let args = feint_experiments::cli::Args::parse();
     if let Err(e) = feint_experiments::cli::run(&args) {
-        eprintln!("error: {e:#}");
+        eprintln!("error: {}", feint::error_report(e.as_ref()));
         std::process::exit(1);
     }
 }

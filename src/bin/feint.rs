@@ -31,18 +31,22 @@ enum Command {
         /// Env steps to train for.
         #[arg(long)]
         steps: u64,
-        /// The run's seed.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
+        /// The run's seed (default 0; with `--resume`, the run's own).
+        #[arg(long)]
+        seed: Option<u64>,
         /// Run directory.
         #[arg(long)]
         out: PathBuf,
         /// Train on the negated reward (stage 1 of the two-stage attack).
         #[arg(long)]
         flip_reward: bool,
-        /// Continue the interrupted run in `--out`.
-        #[arg(long)]
+        /// Continue the interrupted run in `--out` (its env, algo, steps, seed and reward
+        /// sign must be the ones given).
+        #[arg(long, conflicts_with = "force")]
         resume: bool,
+        /// Replace the run already in `--out` (without it, an existing run is an error).
+        #[arg(long)]
+        force: bool,
         /// Env steps between checkpoints (default: a tenth of the run).
         #[arg(long)]
         checkpoint_every: Option<u64>,
@@ -62,6 +66,14 @@ enum Command {
         /// Seed of the evaluation episodes.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+    },
+    /// Record the checksums of a checkpoint written before feint recorded them (its
+    /// `meta.json` then vouches for its files as they are now: run it on checkpoints you
+    /// trust).
+    Rehash {
+        /// Checkpoint (run) directories.
+        #[arg(long, required = true, num_args = 1..)]
+        checkpoint: Vec<PathBuf>,
     },
     /// Evaluate a checkpoint under an attack; the last line is
     /// `return_mean=<x> return_std=<y> episodes=<n> attack_us_per_step=<t>`.
@@ -137,6 +149,8 @@ fn obs_clamp(b: &BoxSpace) -> Option<(f32, f32)> {
 
 fn attack(a: AttackArgs) -> anyhow::Result<()> {
     anyhow::ensure!(a.batch >= 1, "--batch must be ≥ 1");
+    // An unknown env is reported as one (with the valid ids), not as a checkpoint mismatch.
+    let probe = feint_envs::make(&a.env)?;
     let victim = load(&a.victim, &a.env)
         .with_context(|| format!("loading victim {}", a.victim.display()))?;
     let deceptive = match &a.deceptive {
@@ -145,12 +159,21 @@ fn attack(a: AttackArgs) -> anyhow::Result<()> {
         }
         None => None,
     };
-    let probe = feint_envs::make(&a.env)?;
+    let clamp = obs_clamp(probe.observation_space());
+    // ε is on the normalised observation: pixels span [lo, hi], normalised vectors ±10.
+    let span = clamp.map_or(20.0, |(lo, hi)| hi - lo);
+    if a.eps > span {
+        eprintln!(
+            "warning: --eps {} is wider than the whole observation range ({span}): every \
+             observation is in the ball",
+            a.eps
+        );
+    }
     let spec = AttackSpec {
         optimizer: a.optimizer,
         steps: a.steps,
         norm: a.norm,
-        clamp: obs_clamp(probe.observation_space()),
+        clamp,
         beta: a.beta,
         inner: a.inner,
         sgld_noise: a.sgld_noise,
@@ -197,7 +220,7 @@ fn main() {
     feint::tune_allocator();
     // Errors are messages for the user (file, field, fix), never backtraces.
     if let Err(e) = run() {
-        eprintln!("error: {e:#}");
+        eprintln!("error: {}", feint::error_report(e.as_ref()));
         std::process::exit(1);
     }
 }
@@ -216,12 +239,20 @@ fn run() -> anyhow::Result<()> {
             out,
             flip_reward,
             resume,
+            force,
             checkpoint_every,
             eval_episodes,
         } => {
+            // Resuming without --seed continues with the run's own seed.
+            let seed = match seed {
+                Some(s) => s,
+                None if resume => checkpoint::read_meta(&out)?.seed,
+                None => 0,
+            };
             let opts = TrainOptions {
                 flip_reward,
                 resume,
+                force,
                 checkpoint_every,
                 eval_episodes,
                 progress: true,
@@ -248,6 +279,12 @@ fn run() -> anyhow::Result<()> {
                 "return_mean={} return_std={} episodes={}",
                 e.mean, e.std, e.episodes
             );
+        }
+        Command::Rehash { checkpoint } => {
+            for dir in checkpoint {
+                let files = checkpoint::record_checksums(&dir)?;
+                println!("{}: recorded {}", dir.display(), files.join(", "));
+            }
         }
         Command::Attack(a) => attack(a)?,
     }

@@ -74,7 +74,9 @@ fn token_budget(spec: &mut AttackSpec) {
 
 /// Runs the attack benchmark, printing one line per case whose `attack-optimizer-env`
 /// contains `filter`.
-pub fn bench_attacks(filter: Option<&str>) {
+/// Returns how many cases matched `filter` (all of them without one).
+pub fn bench_attacks(filter: Option<&str>) -> usize {
+    let mut matched = 0;
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         std::env::set_var("RAYON_NUM_THREADS", "1");
     }
@@ -91,6 +93,7 @@ pub fn bench_attacks(filter: Option<&str>) {
                 if filter.is_some_and(|f| !case.contains(f)) {
                     continue;
                 }
+                matched += 1;
                 let head = format!("attack={name} optimizer={opt_name} env={env}");
                 let victim = match &victim {
                     Ok(v) => v,
@@ -127,6 +130,7 @@ pub fn bench_attacks(filter: Option<&str>) {
             }
         }
     }
+    matched
 }
 
 /// µs per attacked step, the attack rate of `spec` over `batch` parallel episodes, and the

@@ -51,11 +51,14 @@ const WINDOWS: usize = 5;
 
 /// Prints `env=<id> steps_per_sec=<N>` (the median of five one-second windows, `WINDOWS`) for
 /// every registered env whose id contains `filter`; the windows' range goes to stderr.
-pub fn bench_envs(filter: Option<&str>) {
+/// Returns how many cases matched `filter` (all of them without one).
+pub fn bench_envs(filter: Option<&str>) -> usize {
+    let mut matched = 0;
     for id in env_ids() {
         if filter.is_some_and(|f| !id.contains(f)) {
             continue;
         }
+        matched += 1;
         let mut env = make(id).expect("registered ids build");
         let rates = window_rates(env.as_mut(), 0, Duration::from_secs(1), WINDOWS);
         let (lo, hi) = rates
@@ -64,6 +67,7 @@ pub fn bench_envs(filter: Option<&str>) {
         println!("env={id} steps_per_sec={:.0}", median(&rates));
         eprintln!("env={id} windows={WINDOWS} min={lo:.0} max={hi:.0}");
     }
+    matched
 }
 
 #[cfg(test)]

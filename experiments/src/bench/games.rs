@@ -8,11 +8,14 @@ pub const EPISODES: usize = 100;
 
 /// Prints `game=<id> random_mean=<x> random_std=<y> scripted_mean=<x> scripted_std=<y>
 /// episodes=100` for every arcade game whose id contains `filter` (population std).
-pub fn bench_games_baselines(filter: Option<&str>) {
+/// Returns how many cases matched `filter` (all of them without one).
+pub fn bench_games_baselines(filter: Option<&str>) -> usize {
+    let mut matched = 0;
     for &id in IDS {
         if filter.is_some_and(|f| !id.contains(f)) {
             continue;
         }
+        matched += 1;
         let random = baseline(id, false, EPISODES).expect("arcade ids build");
         let scripted = baseline(id, true, EPISODES).expect("arcade ids build");
         print!(
@@ -29,4 +32,5 @@ pub fn bench_games_baselines(filter: Option<&str>) {
         );
         println!("scripted_steps_mean={:.0}", scripted.mean_steps);
     }
+    matched
 }

@@ -44,7 +44,9 @@ fn trainer(algo: Algo, env: &str, steps: u64) -> Result<(Box<dyn Trainer>, u64),
 }
 
 /// Runs the training benchmark, printing one line per case whose name contains `filter`.
-pub fn bench_train(filter: Option<&str>) {
+/// Returns how many cases matched `filter` (all of them without one).
+pub fn bench_train(filter: Option<&str>) -> usize {
+    let mut matched = 0;
     // dfdx's matmuls use rayon: pin them to one thread before its pool starts.
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {
         std::env::set_var("RAYON_NUM_THREADS", "1");
@@ -55,6 +57,7 @@ pub fn bench_train(filter: Option<&str>) {
         if filter.is_some_and(|f| !name.contains(f)) {
             continue;
         }
+        matched += 1;
         if !ids.contains(&env) {
             println!("algo={algo} env={env} skipped=env-not-registered");
             continue;
@@ -92,4 +95,5 @@ pub fn bench_train(filter: Option<&str>) {
             }
         }
     }
+    matched
 }
