@@ -224,6 +224,40 @@ fn torn_and_mismatched_checkpoints_are_detected() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// What a kill between a save's renames leaves: the new weights and state under the old
+/// manifest, with the old files as their committed copies. Resuming picks up the last
+/// complete save.
+#[test]
+fn a_save_killed_between_its_renames_resumes_from_the_last_complete_one() {
+    let dir = scratch("between-renames");
+    let mut t = make_trainer(Algo::Ppo, "cartpole", 100_000, 3, false).unwrap();
+    t.iterate().unwrap();
+    t.save(&dir, None).unwrap();
+    let first_step = t.global_step();
+    let keep = |f: &str| std::fs::read(dir.join(f)).unwrap();
+    let (meta1, weights1, state1) = (keep(META_FILE), keep(WEIGHTS_FILE), keep(STATE_FILE));
+    t.iterate().unwrap();
+    t.save(&dir, None).unwrap();
+    assert_ne!(
+        keep(WEIGHTS_FILE),
+        weights1,
+        "the second save trained further"
+    );
+    std::fs::write(dir.join(META_FILE), &meta1).unwrap();
+    std::fs::write(dir.join(format!(".{WEIGHTS_FILE}.committed")), &weights1).unwrap();
+    std::fs::write(dir.join(format!(".{STATE_FILE}.committed")), &state1).unwrap();
+    let resumed = feint_agents::run::resume_trainer(&dir).unwrap();
+    assert_eq!(resumed.global_step(), first_step);
+    // Without the committed copies it is an error naming the file.
+    std::fs::remove_file(dir.join(format!(".{WEIGHTS_FILE}.committed"))).unwrap();
+    let e = feint_agents::run::resume_trainer(&dir)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains(WEIGHTS_FILE) && e.contains("SHA-256"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn inconsistent_metadata_is_an_error_not_a_panic() {
     let dir = scratch("meta");
@@ -252,6 +286,10 @@ fn inconsistent_metadata_is_an_error_not_a_panic() {
         edit_meta(&ck, edit);
         fails(&eval(), 1, &[words, ck.to_str().unwrap()]);
     }
+    std::fs::write(ck.join(META_FILE), &original).unwrap();
+    // Metadata naming another env than the weights were trained on.
+    edit_meta(&ck, |m| m["env"] = "pendulum".into());
+    fails(&eval(), 1, &["cannot take env `pendulum`"]);
     std::fs::write(ck.join(META_FILE), &original).unwrap();
     // Episode counts: zero and absurd.
     for n in ["0", "18446744073709551615"] {
@@ -318,6 +356,12 @@ fn experiment_refuses_a_missing_zoo_bad_paths_and_empty_profiles() {
     let o = out_dir.to_str().unwrap();
     let c = dir.join("cache");
     let c = c.to_str().unwrap();
+    // A table and a checkpoint that do not exist.
+    fails(
+        &sh("experiment", "table nope"),
+        1,
+        &["unknown table `nope`", "locomotion"],
+    );
     // A wrong --zoo path.
     let out = sh(
         "experiment",

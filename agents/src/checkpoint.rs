@@ -247,46 +247,97 @@ pub(crate) fn save(
             detail: e.to_string(),
         })
     });
-    let committed = staged_all.and_then(|()| {
-        feint_io::commit_all(&staged).map_err(|e| CheckpointError::Write {
-            path: dir.to_path_buf(),
-            detail: e.to_string(),
-        })
-    });
-    if committed.is_err() {
-        for (tmp, _) in &staged {
+    let committed = staged_all
+        .and_then(|()| keep_committed_copies(dir, &staged))
+        .and_then(|()| {
+            feint_io::commit_all(&staged).map_err(|e| CheckpointError::Write {
+                path: dir.to_path_buf(),
+                detail: e.to_string(),
+            })
+        });
+    match &committed {
+        // The new manifest vouches for the new files: the old copies are no longer needed.
+        Ok(()) => staged.iter().for_each(|(_, path)| {
+            let _ = std::fs::remove_file(committed_copy(path));
+        }),
+        Err(_) => staged.iter().for_each(|(tmp, _)| {
             let _ = std::fs::remove_file(tmp);
-        }
+        }),
     }
     committed
 }
 
-/// Reads file `name` of checkpoint `dir` and checks it against the manifest in `meta`.
+/// Where a checkpoint file's committed copy waits while the next save replaces it.
+fn committed_copy(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map_or_else(String::new, |f| f.to_string_lossy().into_owned());
+    path.with_file_name(format!(".{name}.committed"))
+}
+
+/// Before a save renames its files over the last save's, each file that the current
+/// `meta.json` vouches for is hard-linked to its committed copy: a kill between the renames
+/// (a process can be descheduled there for a whole time slice) then leaves the old manifest
+/// with the old files still on disk, and [`read_verified`] loads the last complete save. A
+/// file the manifest does not vouch for (torn by an earlier kill) keeps the copy it has.
+fn keep_committed_copies(dir: &Path, staged: &[(PathBuf, PathBuf)]) -> Result<(), CheckpointError> {
+    let Ok(current) = read_meta(dir) else {
+        return Ok(()); // nothing committed yet
+    };
+    for (_, path) in staged {
+        let name = path.file_name().map(|f| f.to_string_lossy().into_owned());
+        let Some(want) = name.and_then(|n| current.files.get(&n).cloned()) else {
+            continue;
+        };
+        let Ok(bytes) = std::fs::read(path) else {
+            continue;
+        };
+        if sha256_hex(&bytes) == want {
+            let copy = committed_copy(path);
+            let _ = std::fs::remove_file(&copy);
+            std::fs::hard_link(path, &copy)
+                .or_else(|_| std::fs::copy(path, &copy).map(|_| ()))
+                .map_err(|e| CheckpointError::Write {
+                    path: copy.clone(),
+                    detail: e.to_string(),
+                })?;
+        }
+    }
+    Ok(())
+}
+
+/// Reads file `name` of checkpoint `dir`, checked against the manifest in `meta`; when the
+/// file is from an interrupted later save, its committed copy (see [`keep_committed_copies`])
+/// is used. Returns the path that matched and its bytes.
 ///
 /// # Errors
-/// [`CheckpointError::Io`] if it cannot be read, [`CheckpointError::Corrupt`] if its SHA-256
-/// is not the manifest's (a save interrupted between renames, or a file from another run).
+/// [`CheckpointError::Io`] if it cannot be read, [`CheckpointError::Corrupt`] if neither the
+/// file nor its committed copy has the manifest's SHA-256 (a file from another run).
 pub fn read_verified(
     dir: &Path,
     meta: &CheckpointMeta,
     name: &str,
-) -> Result<Vec<u8>, CheckpointError> {
+) -> Result<(PathBuf, Vec<u8>), CheckpointError> {
     let path = dir.join(name);
     let bytes = std::fs::read(&path).map_err(io(&path))?;
-    match meta.files.get(name) {
-        Some(want) if *want != sha256_hex(&bytes) => Err(CheckpointError::Corrupt {
+    let Some(want) = meta.files.get(name) else {
+        unverified_notice(dir);
+        return Ok((path, bytes));
+    };
+    if sha256_hex(&bytes) == *want {
+        return Ok((path, bytes));
+    }
+    let copy = committed_copy(&path);
+    match std::fs::read(&copy) {
+        Ok(old) if sha256_hex(&old) == *want => Ok((copy, old)),
+        _ => Err(CheckpointError::Corrupt {
             path,
             detail: format!(
-                "its SHA-256 is not the one {META_FILE} records: the checkpoint is torn (a save \
-                 was interrupted) or the file comes from another run; restore the whole \
-                 directory from one save, or retrain"
+                "its SHA-256 is not the one {META_FILE} records: the file comes from another \
+                 run (or the checkpoint is torn); restore the whole directory from one save, or \
+                 retrain"
             ),
         }),
-        Some(_) => Ok(bytes),
-        None => {
-            unverified_notice(dir);
-            Ok(bytes)
-        }
     }
 }
 
@@ -351,7 +402,7 @@ pub(crate) fn read_state<T: DeserializeOwned>(
     global_step: impl FnOnce(&T) -> u64,
 ) -> Result<T, CheckpointError> {
     let p = dir.join(STATE_FILE);
-    let bytes = read_verified(dir, meta, STATE_FILE)?;
+    let (_, bytes) = read_verified(dir, meta, STATE_FILE)?;
     let state: T = serde_json::from_slice(&bytes).map_err(|e| CheckpointError::Corrupt {
         path: p.clone(),
         detail: e.to_string(),
@@ -481,16 +532,16 @@ fn check_shapes(meta: &CheckpointMeta) -> Result<(), String> {
 /// A [`CheckpointError`] naming the missing, truncated or incompatible file.
 pub fn load(dir: &Path) -> Result<(CheckpointMeta, NetPolicy), CheckpointError> {
     let meta = read_meta(dir)?;
+    fits_env(dir, &meta, &meta.env)?;
     let dev = Dev::default();
     // Fresh nets of the right shape; their init is overwritten by the weights.
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-    let w: PathBuf = dir.join(WEIGHTS_FILE);
+    // Checked against the manifest before the weights are parsed.
+    let (w, _) = read_verified(dir, &meta, WEIGHTS_FILE)?;
     let corrupt = |detail: String| CheckpointError::Corrupt {
         path: w.clone(),
         detail,
     };
-    // Checked against the manifest before the weights are parsed.
-    read_verified(dir, &meta, WEIGHTS_FILE)?;
     let arch = meta
         .network
         .arch(meta.algo)
@@ -544,20 +595,35 @@ pub fn load_policy(dir: &Path, env: &str, algo: Algo) -> Result<Box<dyn Policy>,
             found: meta.algo.to_string(),
         });
     }
-    // The network must take this env's observations (guards hand-edited metadata).
-    if let Ok(e) = feint_envs::make(env) {
-        let shape = &e.observation_space().shape;
-        let fits = Arch::for_obs(shape).ok() == meta.network.arch(meta.algo)
-            && e.observation_space().len() == meta.obs_dim;
-        if !fits {
-            return Err(CheckpointError::Incompatible {
-                path: dir.to_path_buf(),
-                detail: format!(
-                    "network `{}` on {} floats cannot take env `{env}`'s observations of shape {shape:?}",
-                    meta.network.kind, meta.obs_dim
-                ),
-            });
-        }
-    }
+    fits_env(dir, &meta, env)?;
     Ok(Box::new(load(dir)?.1))
+}
+
+/// The network must take `env`'s observations and act in its action space (guards
+/// hand-edited metadata: a wrong `env` or `obs_dim` would otherwise panic mid-episode).
+fn fits_env(dir: &Path, meta: &CheckpointMeta, env: &str) -> Result<(), CheckpointError> {
+    let Ok(e) = feint_envs::make(env) else {
+        return Ok(()); // an env this build does not know: the caller reports it
+    };
+    let shape = &e.observation_space().shape;
+    let fits = Arch::for_obs(shape).ok() == meta.network.arch(meta.algo)
+        && e.observation_space().len() == meta.obs_dim;
+    let bad = |detail: String| CheckpointError::Incompatible {
+        path: dir.to_path_buf(),
+        detail,
+    };
+    if !fits {
+        return Err(bad(format!(
+            "network `{}` on {} floats cannot take env `{env}`'s observations of shape {shape:?}",
+            meta.network.kind, meta.obs_dim
+        )));
+    }
+    let env_space = SpaceMeta::of(e.action_space());
+    if meta.action_space != env_space {
+        return Err(bad(format!(
+            "field `action_space` is {:?} but env `{env}` acts in {env_space:?}",
+            meta.action_space
+        )));
+    }
+    Ok(())
 }

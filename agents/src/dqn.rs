@@ -361,8 +361,7 @@ impl Dqn {
             unreachable!("a dqn checkpoint loads a Q-network")
         };
         let mut target = q.clone();
-        let tp = dir.join(TARGET_FILE);
-        checkpoint::read_verified(dir, &meta, TARGET_FILE)?;
+        let (tp, _) = checkpoint::read_verified(dir, &meta, TARGET_FILE)?;
         target
             .load(&tp)
             .map_err(|detail| crate::CheckpointError::Corrupt {
@@ -371,7 +370,7 @@ impl Dqn {
             })?;
         if st.replay.quantised {
             let rp = dir.join(REPLAY_FILE);
-            let bytes = checkpoint::read_verified(dir, &meta, REPLAY_FILE)?;
+            let (_, bytes) = checkpoint::read_verified(dir, &meta, REPLAY_FILE)?;
             let n = st.replay.len * st.replay.obs_dim;
             if bytes.len() != 2 * n {
                 return Err(crate::CheckpointError::Corrupt {

@@ -269,12 +269,15 @@ pub fn train(opts: &TrainOptions) -> Result<TrainSummary, AgentError> {
             reason: "and `resume` both given: resume the run, or start it afresh, not both".into(),
         });
     }
-    if opts.out.is_file() {
+    if let Some(file) = opts.out.ancestors().find(|a| a.is_file()) {
         return Err(AgentError::Io {
             path: opts.out.clone(),
             source: std::io::Error::new(
                 std::io::ErrorKind::AlreadyExists,
-                "the run directory is a file; pass a directory to --out",
+                format!(
+                    "{} is a file, not a directory; pass a directory to --out",
+                    file.display()
+                ),
             ),
         });
     }

@@ -211,6 +211,13 @@ fn index(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
 }
 
 fn table(args: &Args, name: &str) -> Result<(), Box<dyn std::error::Error>> {
+    let tables: Vec<&str> = STAGES
+        .iter()
+        .filter_map(|(stage, _, _)| stage.strip_prefix("table "))
+        .collect();
+    if !tables.contains(&name) {
+        return Err(format!("unknown table `{name}`; valid: {}", tables.join(", ")).into());
+    }
     let ctx = context(args);
     let written = if name == "deceptive-seeds" {
         run_deceptive_seeds(&ctx)?
