@@ -46,7 +46,8 @@ pub struct Args {
 /// One stage of the experiment.
 #[derive(Subcommand, Debug, Clone, PartialEq, Eq)]
 pub enum Command {
-    /// The gridworld lab: Props. 1–2, Theorem 3, pessimistic vs optimistic (paper §3).
+    /// The gridworld lab: Props. 1–2, Theorem 3, pessimistic vs optimistic (paper §3), Lemma 1
+    /// and Theorem 4 computed exactly, and the interactive page `gridworld_lab.html`.
     Gridworld,
     /// Trains the missing victims and deceptive policies of `configs/zoo.ron` (resuming
     /// interrupted runs), evaluates them and rewrites the zoo's README.
@@ -218,6 +219,13 @@ fn gridworld(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     for f in gridworld_lab::write_figures(&report, &args.out)? {
         eprintln!("wrote {}", f.display());
     }
+    let bounds = gridworld_lab::analyse_bounds();
+    print!("\n{}", gridworld_lab::bounds_markdown(&bounds));
+    for f in gridworld_lab::write_bounds(&bounds, &args.out)? {
+        eprintln!("wrote {}", f.display());
+    }
+    let page = gridworld_lab::write_page(&bounds, &args.out)?;
+    eprintln!("wrote {}", page.display());
     Ok(())
 }
 

@@ -67,16 +67,53 @@ pub fn value_iteration(grid: &Gridworld, gamma: f64, sign: f64) -> QTable {
     QTable { q }
 }
 
+/// Action probabilities at one cell, in [`GridAction`] index order.
+pub type ActionProbs = [f64; 4];
+
+/// The one-step backup `Σ_a p(a) [r(s, a) + γ V(s')]` (no continuation past a terminal).
+fn backup(grid: &Gridworld, gamma: f64, s: Cell, p: &ActionProbs, v: &[f64]) -> f64 {
+    GridAction::ALL
+        .iter()
+        .zip(p)
+        .map(|(&a, &pa)| {
+            let (next, r, done) = grid.transition(s, a);
+            pa * (r + if done { 0.0 } else { gamma * v[next] })
+        })
+        .sum()
+}
+
 /// `Q^π` of the deterministic policy `policy` (reward `r`, discount `gamma`).
 pub fn evaluate_q(grid: &Gridworld, gamma: f64, policy: &dyn Fn(Cell) -> GridAction) -> QTable {
+    evaluate_q_stochastic(grid, gamma, &|s| {
+        let mut p = [0.0; 4];
+        p[policy(s) as usize] = 1.0;
+        p
+    })
+}
+
+/// `Q^π` of the stochastic policy `policy` (`π(·|s)` per state; reward `r`, discount
+/// `gamma`), by iterative policy evaluation to a fixed point (changes below 1e-13).
+pub fn evaluate_q_stochastic(
+    grid: &Gridworld,
+    gamma: f64,
+    policy: &dyn Fn(Cell) -> ActionProbs,
+) -> QTable {
     let n = grid.n_cells();
     let states = grid.states();
+    let probs: Vec<ActionProbs> = (0..n)
+        .map(|s| {
+            if states.contains(&s) {
+                policy(s)
+            } else {
+                [0.0; 4]
+            }
+        })
+        .collect();
     let mut v = vec![0.0; n];
     for _ in 0..10_000 {
         let mut delta: f64 = 0.0;
         for &s in &states {
-            let (next, r, done) = grid.transition(s, policy(s));
-            let new = r + if done { 0.0 } else { gamma * v[next] };
+            let new = backup(grid, gamma, s, &probs[s], &v);
             delta = delta.max((new - v[s]).abs());
             v[s] = new;
         }
@@ -92,6 +129,57 @@ pub fn evaluate_q(grid: &Gridworld, gamma: f64, policy: &dyn Fn(Cell) -> GridAct
         }
     }
     QTable { q }
+}
+
+/// The lowest discounted return (reward `r`) a chooser can force when, at every state `s`, it
+/// picks one of the action distributions `options(s)` and keeps that choice (a stationary
+/// deterministic choice; the optimal one, as in any MDP): value iteration with a minimum over
+/// the options. Returns `V` per cell and the chosen option's index per cell (the first within
+/// 1e-12 of the minimum; 0 for non-states).
+///
+/// This is the optimal-adversary problem of an SA-MDP whose adversary picks the shown cell.
+///
+/// # Panics
+/// If `options(s)` is empty at a state (every state needs at least one choice).
+pub fn min_over_options(
+    grid: &Gridworld,
+    gamma: f64,
+    options: &dyn Fn(Cell) -> Vec<ActionProbs>,
+) -> (Vec<f64>, Vec<usize>) {
+    let n = grid.n_cells();
+    let states = grid.states();
+    let opts: Vec<Vec<ActionProbs>> = (0..n)
+        .map(|s| {
+            if states.contains(&s) {
+                options(s)
+            } else {
+                Vec::new()
+            }
+        })
+        .collect();
+    assert!(
+        states.iter().all(|&s| !opts[s].is_empty()),
+        "min_over_options: every state needs at least one option"
+    );
+    let mut v = vec![0.0; n];
+    let mut choice = vec![0; n];
+    for _ in 0..10_000 {
+        let mut delta: f64 = 0.0;
+        for &s in &states {
+            let values: Vec<f64> = opts[s]
+                .iter()
+                .map(|p| backup(grid, gamma, s, p, &v))
+                .collect();
+            let best = values.iter().copied().fold(f64::INFINITY, f64::min);
+            choice[s] = values.iter().position(|&x| x <= best + 1e-12).unwrap_or(0);
+            delta = delta.max((best - v[s]).abs());
+            v[s] = best;
+        }
+        if delta < 1e-13 {
+            break;
+        }
+    }
+    (v, choice)
 }
 
 /// How a deterministic rollout ended.
@@ -193,5 +281,41 @@ mod tests {
         for (a, b) in qpi.q.iter().zip(&q.q) {
             assert!((a - b).abs() < 1e-9);
         }
+    }
+
+    #[test]
+    fn stochastic_evaluation_and_the_minimum_over_options() {
+        let g = Gridworld::prop1();
+        // The uniform policy: Q^π satisfies its own Bellman equation.
+        let q = evaluate_q_stochastic(&g, 0.9, &|_| [0.25; 4]);
+        for s in g.states() {
+            for a in GridAction::ALL {
+                let (next, r, done) = g.transition(s, a);
+                let v_next = if done {
+                    0.0
+                } else {
+                    q.row(next).iter().sum::<f64>() / 4.0
+                };
+                assert!((q.row(s)[a as usize] - (r + 0.9 * v_next)).abs() < 1e-10);
+            }
+        }
+        // Choosing among the four one-hot actions is the flipped-reward planner: min V = −V⁻.
+        let one_hot = |a: usize| {
+            let mut p = [0.0; 4];
+            p[a] = 1.0;
+            p
+        };
+        let (v, choice) = min_over_options(&g, 0.9, &|_| (0..4).map(one_hot).collect());
+        let qd = value_iteration(&g, 0.9, -1.0);
+        for s in g.states() {
+            assert!((v[s] + qd.value(s)).abs() < 1e-10, "cell {s}");
+            assert_eq!(choice[s], qd.greedy(s) as usize, "cell {s}");
+        }
+        // From S the lowest return is grey after 6 moves (S → s_g → (1,4) → grey): −γ^5.
+        assert!(
+            (v[g.start] + 0.9f64.powi(5)).abs() < 1e-10,
+            "{}",
+            v[g.start]
+        );
     }
 }

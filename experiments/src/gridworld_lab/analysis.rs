@@ -176,8 +176,54 @@ fn prop_report(grid: Gridworld, headline_eps: f32) -> PropReport {
     }
 }
 
+/// One of the lab's attacks, with the space it searches.
+pub struct LabAttack {
+    /// The adversary (its name is the attack's: `none`, `mad`, `critic`, `two-stage`).
+    pub adversary: Box<dyn Adversary>,
+    /// Which assumption / space it follows, for tables.
+    pub kind: &'static str,
+    /// The function space its attacked policies belong to (`None` for no attack).
+    pub space: Option<FunctionSpace>,
+}
+
+/// The lab's four attacks at budget `eps`: none, MAD (H1), Critic (H3, pessimistic) and the
+/// two-stage attack toward π⁻ (H3, optimistic), each searching the whole cell ball exactly.
+///
+/// # Panics
+/// For a negative or non-finite `eps` (the lab's ε grid is compiled in).
+pub fn lab_attacks(grid: &Gridworld, eps: f32) -> Vec<LabAttack> {
+    let search = |name: &str, objective| -> Box<dyn Adversary> {
+        Box::new(CellSearch::new(name, grid.clone(), eps, objective).expect("valid eps"))
+    };
+    vec![
+        LabAttack {
+            adversary: Box::new(NoAttack::new()),
+            kind: "no attack",
+            space: None,
+        },
+        LabAttack {
+            adversary: search("mad", CellObjective::Untargeted),
+            kind: "H1, untargeted",
+            space: Some(FunctionSpace::H1),
+        },
+        LabAttack {
+            adversary: search("critic", CellObjective::Pessimistic),
+            kind: "H3, pessimistic: argmin Q^π",
+            space: Some(FunctionSpace::H3),
+        },
+        LabAttack {
+            adversary: search(
+                "two-stage",
+                CellObjective::Optimistic(Box::new(planner_policy(grid, -1.0, "deceptive"))),
+            ),
+            kind: "H3, optimistic: toward π⁻",
+            space: Some(FunctionSpace::H3),
+        },
+    ]
+}
+
 /// Runs one deterministic episode of `adversary` against `victim` and records its path.
-fn attack_row(
+pub fn attack_row(
     grid: &Gridworld,
     victim: &dyn Policy,
     mut adversary: Box<dyn Adversary>,
@@ -232,33 +278,10 @@ pub fn analyse() -> LabReport {
     let victim = planner_policy(&grid, 1.0, "victim");
     let qd = value_iteration(&grid, GAMMA, -1.0);
     let deceptive_path = rollout(&grid, grid.start, &|s| qd.greedy(s));
-    let search = |name: &str, objective| -> Box<dyn Adversary> {
-        Box::new(CellSearch::new(name, grid.clone(), eps, objective).expect("valid eps"))
-    };
-    let assumptions = vec![
-        attack_row(&grid, &victim, Box::new(NoAttack::new()), "no attack"),
-        attack_row(
-            &grid,
-            &victim,
-            search("mad", CellObjective::Untargeted),
-            "H1, untargeted",
-        ),
-        attack_row(
-            &grid,
-            &victim,
-            search("critic", CellObjective::Pessimistic),
-            "H3, pessimistic: argmin Q^π",
-        ),
-        attack_row(
-            &grid,
-            &victim,
-            search(
-                "two-stage",
-                CellObjective::Optimistic(Box::new(planner_policy(&grid, -1.0, "deceptive"))),
-            ),
-            "H3, optimistic: toward π⁻",
-        ),
-    ];
+    let assumptions = lab_attacks(&grid, eps)
+        .into_iter()
+        .map(|a| attack_row(&grid, &victim, a.adversary, a.kind))
+        .collect();
     LabReport {
         prop1,
         prop2,

@@ -22,7 +22,7 @@ const A_H1: RGBColor = RGBColor(0, 114, 178);
 const A_H2: RGBColor = RGBColor(230, 140, 0);
 const A_H3: RGBColor = RGBColor(140, 60, 170);
 
-fn ret_str(r: f64) -> String {
+pub(super) fn ret_str(r: f64) -> String {
     format!("{r:+.0}").replace("+0", "0")
 }
 
