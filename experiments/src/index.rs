@@ -7,6 +7,21 @@ use std::path::Path;
 /// What a file shows and which command writes it, by file-name prefix.
 const KINDS: &[(&str, &str, &str)] = &[
     (
+        "gridworld_bounds",
+        "cargo run --release --bin experiment -- gridworld",
+        "Lemma 1 and Theorem 4 computed exactly on the lab's MDPs: ε vs R(π_h), the bound, R(π⁻)",
+    ),
+    (
+        "gridworld_lab.html",
+        "cargo run --release --bin experiment -- gridworld",
+        "the interactive lab: pick MDP, ε, H1/H2/H3 and an attack (self-contained, open from disk)",
+    ),
+    (
+        "tables/gridworld_bounds",
+        "cargo run --release --bin experiment -- gridworld",
+        "every Lemma 1 / Theorem 4 number: α̂, β₀, β₁, C, the bound, the thresholds",
+    ),
+    (
         "gridworld_",
         "cargo run --release --bin experiment -- gridworld",
         "gridworld lab (paper §3, Figs. 3–4): function-space argument, exact",
@@ -119,7 +134,10 @@ pub fn write_index(out: &Path, profile: &str, findings: &Path) -> Result<(), Str
         for e in rd.flatten() {
             let p = e.path();
             let ext = p.extension().and_then(|x| x.to_str()).unwrap_or("");
-            if ext == "png" || (ext == "md" && p.file_name().is_some_and(|f| f != "README.md")) {
+            if ext == "png"
+                || ext == "html"
+                || (ext == "md" && p.file_name().is_some_and(|f| f != "README.md"))
+            {
                 if let Ok(rel) = p.strip_prefix(out) {
                     files.push(rel.to_string_lossy().into_owned());
                 }
@@ -133,6 +151,8 @@ pub fn write_index(out: &Path, profile: &str, findings: &Path) -> Result<(), Str
             let (cmd, what) = describe(f).unwrap_or(("?", "not produced by the experiment binary"));
             let link = if f.ends_with(".png") {
                 format!("[{f}]({f}) (+ .svg)")
+            } else if f.ends_with(".html") {
+                format!("[{f}]({f})")
             } else {
                 format!("[{f}]({f}) (+ .csv)")
             };
@@ -187,6 +207,22 @@ mod tests {
             .unwrap()
             .1
             .contains("wall time"));
+        assert_eq!(
+            describe("gridworld_bounds.png").unwrap().1,
+            "Lemma 1 and Theorem 4 computed exactly on the lab's MDPs: ε vs R(π_h), the bound, R(π⁻)"
+        );
+        assert!(describe("gridworld_lab.html")
+            .unwrap()
+            .1
+            .contains("interactive"));
+        assert!(describe("tables/gridworld_bounds.md")
+            .unwrap()
+            .1
+            .contains("Theorem 4"));
+        assert_eq!(
+            describe("tables/gridworld.md").unwrap().1,
+            "every number of the gridworld lab"
+        );
         assert!(describe("nonsense.png").is_none());
         let d = today();
         assert_eq!(d.len(), 10);
