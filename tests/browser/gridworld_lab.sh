@@ -22,11 +22,12 @@ chromium --version
 
 PROFILE_DIR="$(mktemp -d)"
 trap 'rm -rf "$PROFILE_DIR"' EXIT
-browse() { # browse <hash> <extra chromium flags...>: the page's DOM after its script ran
+browse() { # browse <hash> <extra chromium flags...>: the DOM after the page's (synchronous) script ran;
+  # no virtual time, so the page's render-ms is wall time since navigation start
   local hash="$1"; shift
   timeout 60 chromium --headless --no-sandbox --disable-gpu --disable-quic --no-first-run \
     --disable-background-networking --disable-component-update --disable-sync \
-    --user-data-dir="$PROFILE_DIR" --virtual-time-budget=2000 "$@" "file://$PAGE#$hash" 2>/dev/null
+    --user-data-dir="$PROFILE_DIR" "$@" "file://$PAGE#$hash" 2>/dev/null
 }
 text_of() { # text_of <id> < dom: the text of the element with that id
   sed -n "s/.*id=\"$1\"[^>]*>\([^<]*\)<.*/\1/p" | head -n1
