@@ -97,13 +97,15 @@ impl<E: Env + ?Sized> Env for Box<E> {
     }
 }
 
-/// Checks `action` against `space` for env `env`; shared by every env's `step`.
+/// Checks `action` against `space` for env `env`; shared by every env's `step`, and public so
+/// that envs defined outside the crate reject bad actions the same way ([`crate::check_env`]
+/// requires it).
 ///
 /// Returns the action's vector for `Box` spaces (not yet clipped) or its index.
 ///
 /// # Errors
 /// As [`Env::step`].
-pub(crate) fn validate_action<'a>(
+pub fn validate_action<'a>(
     env: &str,
     space: &Space,
     action: &'a Action,
@@ -129,9 +131,41 @@ pub(crate) fn validate_action<'a>(
     }
 }
 
+/// Checks a state given to an env's `set_state`: `expected` values (laid out as `layout`), all
+/// finite; shared by every env with a settable state.
+///
+/// # Errors
+/// [`EnvError::StateLength`] or [`EnvError::InvalidState`].
+pub(crate) fn validate_state(
+    env: &str,
+    expected: usize,
+    layout: &'static str,
+    state: &[f64],
+) -> Result<(), EnvError> {
+    if state.len() != expected {
+        return Err(EnvError::StateLength {
+            env: env.to_string(),
+            expected,
+            found: state.len(),
+            layout,
+        });
+    }
+    match state.iter().position(|x| !x.is_finite()) {
+        Some(index) => Err(EnvError::InvalidState {
+            env: env.to_string(),
+            index,
+            value: state[index],
+            reason: "states must be finite",
+        }),
+        None => Ok(()),
+    }
+}
+
 /// An action that passed [`validate_action`].
-#[allow(dead_code)] // `Vector` is used by the continuous-action envs.
-pub(crate) enum ValidAction<'a> {
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ValidAction<'a> {
+    /// The index of a discrete action, `< n`.
     Index(usize),
+    /// A continuous action of the space's length, every element finite (not yet clipped).
     Vector(&'a [f32]),
 }

@@ -1,7 +1,8 @@
 //! Environments for feint, with Gymnasium's semantics: the [`Env`] trait, its [`spaces`], the
 //! [`wrappers`] that add time limits and order checks, vector batching, the [`check_env`]
 //! invariant checker, and the environment families ([`gridworld`], [`classic`] control, [`locomotion`] on rapier, [`arcade`]
-//! pixel games).
+//! pixel games). [`make`] builds any of them by id; an env defined outside the crate joins
+//! through [`register`] and is then built like the others.
 //!
 //! Envs know nothing of networks: an observation is a flat `Vec<f32>` laid out as the
 //! observation space's `shape` (CHW for pixel frames), an action is an [`Action`].
@@ -22,9 +23,9 @@ mod vector;
 pub mod wrappers;
 
 pub use check::{check_env, CheckError};
-pub use env::{Action, Env, Step};
+pub use env::{validate_action, Action, Env, Step, ValidAction};
 pub use error::EnvError;
-pub use registry::{base_env, env_ids, make};
+pub use registry::{base_env, env_ids, make, register};
 pub use render::RgbFrame;
 pub use seed::{derive_seed, SeedStream};
 pub use spaces::{BoxSpace, Space};

@@ -4,8 +4,10 @@
 //! reward `+1` on every step, including the one that terminates; terminated when `|x| > 2.4`
 //! or `|θ| > 12°`; Euler integration with `τ = 0.02 s`. Reset draws each state element
 //! uniformly from `[-0.05, 0.05]`. The 500-step limit is the registry's [`crate::wrappers::TimeLimit`].
+//! From the same state and actions, states, observations, rewards and flags equal Gymnasium
+//! 1.4's bit for bit (`envs/tests/gym_parity.rs`).
 
-use crate::env::{validate_action, ValidAction};
+use crate::env::{validate_action, validate_state, ValidAction};
 use crate::{Action, BoxSpace, Env, EnvError, RgbFrame, Space, Step};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -54,9 +56,23 @@ impl CartPole {
         }
     }
 
-    /// The state `[x, ẋ, θ, θ̇]` in `f64`.
-    pub fn state(&self) -> [f64; 4] {
-        self.state
+    /// The state `[x, ẋ, θ, θ̇]` in `f64` (Gymnasium's `env.unwrapped.state`): what
+    /// [`CartPole::set_state`] takes to replay the episode from here exactly.
+    pub fn state(&self) -> Vec<f64> {
+        self.state.to_vec()
+    }
+
+    /// Puts the cart-pole in state `[x, ẋ, θ, θ̇]` (any finite values, as Gymnasium's `state`
+    /// assignment: a state past the thresholds terminates on the next step) and returns its
+    /// observation.
+    ///
+    /// # Errors
+    /// [`EnvError::StateLength`] unless four values, [`EnvError::InvalidState`] for a
+    /// non-finite one.
+    pub fn set_state(&mut self, state: &[f64]) -> Result<Vec<f32>, EnvError> {
+        validate_state("cartpole", 4, "[x, ẋ, θ, θ̇]", state)?;
+        self.state.copy_from_slice(state);
+        Ok(self.obs())
     }
 
     fn obs(&self) -> Vec<f32> {
@@ -88,9 +104,11 @@ impl Env for CartPole {
         let [x, x_dot, theta, theta_dot] = self.state;
         let force = if a == 1 { FORCE_MAG } else { -FORCE_MAG };
         let (sin, cos) = theta.sin_cos();
-        let temp = (force + POLE_MASS_LENGTH * theta_dot * theta_dot * sin) / TOTAL_MASS;
+        // Squares first, as Gymnasium's `np.square`: `m l · (θ̇²)` rounds differently from
+        // `(m l · θ̇) · θ̇`, and the f64 state would drift from Gymnasium's by ~1e-10.
+        let temp = (force + POLE_MASS_LENGTH * theta_dot.powi(2) * sin) / TOTAL_MASS;
         let theta_acc = (GRAVITY * sin - cos * temp)
-            / (LENGTH * (4.0 / 3.0 - MASS_POLE * cos * cos / TOTAL_MASS));
+            / (LENGTH * (4.0 / 3.0 - MASS_POLE * cos.powi(2) / TOTAL_MASS));
         let x_acc = temp - POLE_MASS_LENGTH * theta_acc * cos / TOTAL_MASS;
         // Gymnasium's default "euler" integrator.
         self.state = [
@@ -135,13 +153,13 @@ mod tests {
     fn one_step_matches_hand_computed_dynamics() {
         let mut env = CartPole::new();
         env.reset(0);
-        env.state = [0.0, 0.0, 0.0, 0.0];
+        env.set_state(&[0.0; 4]).unwrap();
         let s = env.step(&Action::Discrete(1)).unwrap();
         // temp = 10/1.1; θ̈ = -temp / (0.5·(4/3 − 0.1/1.1)); ẍ = temp − 0.05·θ̈/1.1.
         let temp = 10.0 / 1.1;
         let theta_acc = -temp / (0.5 * (4.0 / 3.0 - 0.1 / 1.1));
         let x_acc = temp - 0.05 * theta_acc / 1.1;
-        assert_eq!(env.state, [0.0, 0.02 * x_acc, 0.0, 0.02 * theta_acc]);
+        assert_eq!(env.state(), vec![0.0, 0.02 * x_acc, 0.0, 0.02 * theta_acc]);
         assert_eq!(s.reward, 1.0);
         assert!(!s.terminated);
     }
@@ -158,5 +176,32 @@ mod tests {
             }
         }
         assert!((5..40).contains(&t), "fell after {t} steps");
+    }
+
+    #[test]
+    fn state_round_trips_and_bad_states_are_errors() {
+        let mut env = CartPole::new();
+        env.reset(4);
+        for _ in 0..5 {
+            env.step(&Action::Discrete(0)).unwrap();
+        }
+        let s = env.state();
+        let next: Vec<_> = (0..5)
+            .map(|t| env.step(&Action::Discrete(t % 2)).unwrap())
+            .collect();
+        let obs = env.set_state(&s).unwrap();
+        assert_eq!(env.state(), s);
+        assert_eq!(obs, s.iter().map(|&v| v as f32).collect::<Vec<_>>());
+        let again: Vec<_> = (0..5)
+            .map(|t| env.step(&Action::Discrete(t % 2)).unwrap())
+            .collect();
+        assert_eq!(again, next);
+        let e = env.set_state(&[0.0; 5]).unwrap_err().to_string();
+        assert!(e.contains("4 values") && e.contains("got 5"), "{e}");
+        let e = env.set_state(&[0.0, f64::INFINITY, 0.0, 0.0]).unwrap_err();
+        assert!(e.to_string().contains("element 1 is inf"), "{e}");
+        // Past the angle threshold, the next step terminates.
+        env.set_state(&[0.0, 0.0, 0.3, 0.0]).unwrap();
+        assert!(env.step(&Action::Discrete(0)).unwrap().terminated);
     }
 }

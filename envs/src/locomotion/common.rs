@@ -123,6 +123,32 @@ pub(crate) fn normal(rng: &mut ChaCha8Rng, scale: f64) -> f64 {
     scale * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
+/// A copy of a rapier `PhysicsWorld` (`$rapier` is `rapier2d` or `rapier3d`) that steps
+/// exactly as the original: every set is cloned, with the contact and broad-phase caches the
+/// next steps depend on; the two pipelines hold only per-step workspace and start fresh (they
+/// are why rapier's `PhysicsWorld` is not `Clone`).
+macro_rules! clone_world {
+    ($w:expr, $rapier:ident) => {{
+        let w: &$rapier::prelude::PhysicsWorld = $w;
+        $rapier::prelude::PhysicsWorld {
+            gravity: w.gravity,
+            integration_parameters: w.integration_parameters,
+            physics_pipeline: $rapier::prelude::PhysicsPipeline::new(),
+            collision_pipeline: $rapier::prelude::CollisionPipeline::new(),
+            islands: w.islands.clone(),
+            broad_phase: w.broad_phase.clone(),
+            narrow_phase: w.narrow_phase.clone(),
+            bodies: w.bodies.clone(),
+            colliders: w.colliders.clone(),
+            impulse_joints: w.impulse_joints.clone(),
+            multibody_joints: w.multibody_joints.clone(),
+            soft_bodies: w.soft_bodies.clone(),
+            ccd_solver: w.ccd_solver.clone(),
+        }
+    }};
+}
+pub(crate) use clone_world;
+
 /// Sky colour of every locomotion frame.
 pub(crate) const SKY: [u8; 3] = [222, 232, 245];
 /// Ground colour.

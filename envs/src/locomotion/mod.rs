@@ -55,7 +55,9 @@
 //! limit the "actuator" would brake in both directions instead of pushing one way.) Only
 //! robot–floor contacts (Hopper's rare self-contacts are dropped too); pair friction is the
 //! max, as MuJoCo. `enhanced-determinism` makes runs bitwise repeatable; each reset rebuilds
-//! the world. A fingerprint of one random rollout per env is pinned in the cross-crate tests,
+//! the world. `state()` / `set_state()` ([`PlanarEnv::state`], [`AntEnv::state`]) read and
+//! write the exact rapier body (Ant: multibody) state; a restore rebuilds the world as a reset
+//! does, without the contact caches rapier carries between steps, while `clone()` keeps them. A fingerprint of one random rollout per env is pinned in the cross-crate tests,
 //! so no build setting, dependency bump or refactor changes the physics unnoticed.
 //!
 //! **Deviations, and why.**
@@ -155,6 +157,130 @@ pub fn filmstrip(
         }
     }
     RgbFrame::hstack(&frames, 2, [255, 255, 255])
+}
+
+#[cfg(test)]
+mod state_tests {
+    use super::*;
+    use crate::{EnvError, Step};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// `state` / `set_state` of one env type, for the shared checks below.
+    struct StateApi<E> {
+        state: fn(&E) -> Vec<f64>,
+        set: fn(&mut E, &[f64]) -> Result<Vec<f32>, EnvError>,
+        /// An element of the torso's rotation near 1 (planar cos, Ant's quaternion w).
+        rotation_index: usize,
+    }
+
+    /// `steps` steps of seeded random actions (some outside [−1, 1]).
+    fn run(env: &mut dyn Env, seed: u64, steps: usize) -> Vec<Step> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let space = env.action_space().clone();
+        (0..steps)
+            .map(|_| {
+                let Action::Continuous(a) = space.sample(&mut rng) else {
+                    unreachable!("locomotion actions are boxes")
+                };
+                let a = Action::Continuous(a.iter().map(|x| 1.5 * x).collect());
+                env.step(&a).unwrap()
+            })
+            .collect()
+    }
+
+    /// Largest observation difference between two step sequences, after 1 step and after all.
+    fn max_obs_gap(a: &[Step], b: &[Step]) -> (f32, f32) {
+        let gap = |x: &Step, y: &Step| {
+            x.obs
+                .iter()
+                .zip(&y.obs)
+                .map(|(p, q)| (p - q).abs())
+                .fold(0.0, f32::max)
+        };
+        let all = a.iter().zip(b).map(|(x, y)| gap(x, y)).fold(0.0, f32::max);
+        (gap(&a[0], &b[0]), all)
+    }
+
+    /// Returns the largest observation gaps (after 1 and 20 steps) of a continuation from a
+    /// state restored after `warmup` steps, having checked everything that is exact.
+    fn check<E: Env + Clone>(mut a: E, mut b: E, api: StateApi<E>, warmup: usize) -> (f32, f32) {
+        let id = a.id().to_string();
+        // From a fresh reset: the restored copy continues bit for bit.
+        let obs = a.reset(5);
+        let s0 = (api.state)(&a);
+        b.reset(99);
+        assert_eq!((api.set)(&mut b, &s0).unwrap(), obs, "{id}");
+        assert_eq!((api.state)(&b), s0, "{id}: set_state(state()) round-trips");
+        assert_eq!(run(&mut a, 1, 60), run(&mut b, 1, 60), "{id}");
+        // Mid-episode: the state round-trips bit for bit and a clone continues bit for bit; a
+        // restored copy loses rapier's contact caches, so it continues only close by.
+        a.reset(6);
+        run(&mut a, 2, warmup);
+        let s = (api.state)(&a);
+        (api.set)(&mut b, &s).unwrap();
+        assert_eq!((api.state)(&b), s, "{id}");
+        let mut fork = a.clone();
+        let original = run(&mut a, 3, 20);
+        assert_eq!(
+            run(&mut fork, 3, 20),
+            original,
+            "{id}: a clone continues bit for bit"
+        );
+        let gap = max_obs_gap(&original, &run(&mut b, 3, 20));
+        // Bad states are errors naming the problem, and leave the env as it was.
+        let before = (api.state)(&b);
+        let e = (api.set)(&mut b, &s[1..]).unwrap_err().to_string();
+        assert!(e.contains(&format!("got {}", s.len() - 1)), "{e}");
+        let mut bad = s.clone();
+        bad[4] = f64::NAN;
+        let e = (api.set)(&mut b, &bad).unwrap_err().to_string();
+        assert!(e.contains("element 4 is NaN"), "{e}");
+        let mut bad = s.clone();
+        bad[api.rotation_index] *= 2.0;
+        let e = (api.set)(&mut b, &bad).unwrap_err().to_string();
+        assert!(e.contains("unit length"), "{e}");
+        assert_eq!((api.state)(&b), before, "{id}");
+        gap
+    }
+
+    #[test]
+    fn planar_state_round_trips_and_replays() {
+        let api = || StateApi {
+            state: PlanarEnv::state,
+            set: PlanarEnv::set_state,
+            rotation_index: 2,
+        };
+        for (a, b) in [
+            (PlanarEnv::hopper(), PlanarEnv::hopper()),
+            (PlanarEnv::walker2d(), PlanarEnv::walker2d()),
+            (PlanarEnv::halfcheetah(), PlanarEnv::halfcheetah()),
+        ] {
+            let id = a.id().to_string();
+            let n = 7 * (1 + a.action_space().flat_dim()) + 1;
+            assert_eq!(a.state().len(), n, "{id}");
+            let (first, all) = check(a, b, api(), 150);
+            eprintln!(
+                "{id}: mid-episode restore, max obs gap {first:e} after 1 step, {all:e} after 20"
+            );
+            // Measured: Hopper 9.6e-4, Walker2d 0, HalfCheetah 1.7e-3 (see `set_state`).
+            assert!(first < 1e-2, "{id}: {first}");
+        }
+    }
+
+    #[test]
+    fn ant_state_round_trips_and_replays() {
+        let api = StateApi {
+            state: AntEnv::state,
+            set: AntEnv::set_state,
+            rotation_index: 6,
+        };
+        assert_eq!(AntEnv::new().state().len(), 29);
+        let (first, all) = check(AntEnv::new(), AntEnv::new(), api, 150);
+        eprintln!("ant: mid-episode restore, max obs gap {first:e} after 1 step, {all:e} after 20");
+        // Measured: 6.9e-3 (see `AntEnv::set_state`).
+        assert!(first < 1e-2, "ant: {first}");
+    }
 }
 
 /// Diagnostics for tuning and for the issue report (run with

@@ -7,14 +7,14 @@
 //! COM and inertia set explicitly (colliders have density 0).
 
 use super::common::{
-    capsule, cheetah_healthy, clip_unit, hopper_healthy, normal, step_info, uniform,
+    capsule, cheetah_healthy, clip_unit, clone_world, hopper_healthy, normal, step_info, uniform,
     walker_healthy, RewardWeights, StepInfo, GROUND, LIMB, LIMB_BACK, SKY, TICK, TORSO,
 };
-use crate::env::{validate_action, ValidAction};
+use crate::env::{validate_action, validate_state, ValidAction};
 use crate::{Action, BoxSpace, Env, EnvError, RgbFrame, Space, Step};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rapier2d::math::Vec2;
+use rapier2d::math::{Pose2, Rot2, Vec2};
 use rapier2d::prelude::{
     CoefficientCombineRule, ColliderBuilder, Group, ImpulseJointSet, InteractionGroups,
     InteractionTestMode, MassProperties, MotorModel, PhysicsWorld, RevoluteJointBuilder,
@@ -395,6 +395,48 @@ fn wrap(d: f64) -> f64 {
     d - TAU * ((d + PI) / TAU).floor()
 }
 
+/// One rapier body's exact state, in rapier's own `f32` values: frame origin `x, y`, rotation
+/// `cos, sin` (a unit complex number), COM linear velocity `vx, vy`, angular velocity `ω`.
+pub(crate) type BodyState = [f32; 7];
+
+/// The body states of the robot at MuJoCo-layout `(qpos, qvel)`: frame angles, origins and
+/// velocities down the tree from the torso.
+fn forward_kinematics(m: &PlanarModel, qpos: &[f64], qvel: &[f64]) -> Vec<BodyState> {
+    let n = m.bodies.len();
+    let mut th = vec![0.0f32; n];
+    let mut org = vec![Vec2::ZERO; n];
+    let mut vorg = vec![Vec2::ZERO; n];
+    let mut w = vec![0.0f32; n];
+    let mut out = Vec::with_capacity(n);
+    for (i, b) in m.bodies.iter().enumerate() {
+        match b.parent {
+            None => {
+                th[i] = -qpos[2] as f32;
+                org[i] = Vec2::new(
+                    b.anchor[0] + qpos[0] as f32,
+                    b.anchor[1] + (qpos[1] - m.z_ref) as f32,
+                );
+                vorg[i] = Vec2::new(qvel[0] as f32, qvel[1] as f32);
+                w[i] = -qvel[2] as f32;
+            }
+            Some(p) => {
+                let j = &m.joints[i - 1];
+                let rel = rot(th[p], v2(b.anchor) - v2(m.bodies[p].anchor));
+                th[i] = th[p] + (j.sign * qpos[2 + i]) as f32;
+                org[i] = org[p] + rel;
+                vorg[i] = vorg[p] + perp(w[p], rel);
+                w[i] = w[p] + (j.sign * qvel[2 + i]) as f32;
+            }
+        }
+        let com_local = v2(b.com) - v2(b.anchor);
+        let v_com = vorg[i] + perp(w[i], rot(th[i], com_local));
+        // The rotation exactly as `RigidBodyBuilder::rotation(th)` makes it.
+        let r = Rot2::new(th[i]);
+        out.push([org[i].x, org[i].y, r.re, r.im, v_com.x, v_com.y, w[i]]);
+    }
+    out
+}
+
 /// A planar robot's rapier world.
 pub(crate) struct PlanarSim {
     /// The rapier world (bodies, colliders, joints, pipeline).
@@ -406,10 +448,24 @@ pub(crate) struct PlanarSim {
 const ROBOT: Group = Group::GROUP_1;
 const FLOOR: Group = Group::GROUP_2;
 
+impl Clone for PlanarSim {
+    fn clone(&self) -> Self {
+        Self {
+            world: clone_world!(&self.world, rapier2d),
+            handles: self.handles.clone(),
+        }
+    }
+}
+
 impl PlanarSim {
     /// Builds the world with the robot at `(qpos, qvel)` (MuJoCo layout), gravity `gravity`,
     /// and a floor at y = 0 when `floor`.
     pub fn new(m: &PlanarModel, qpos: &[f64], qvel: &[f64], gravity: f32, floor: bool) -> Self {
+        Self::from_bodies(m, &forward_kinematics(m, qpos, qvel), gravity, floor)
+    }
+
+    /// Builds the world with each body in its exact rapier state (see [`BodyState`]).
+    pub fn from_bodies(m: &PlanarModel, bodies: &[BodyState], gravity: f32, floor: bool) -> Self {
         let mut world = PhysicsWorld::new();
         world.gravity = Vec2::new(0.0, gravity);
         world.integration_parameters.dt = m.timestep;
@@ -428,41 +484,15 @@ impl PlanarSim {
                 .colliders
                 .insert_with_parent(col, ground, &mut world.bodies);
         }
-        // Forward kinematics: frame angle, frame origin, origin velocity, angular velocity.
-        let n = m.bodies.len();
-        let mut th = vec![0.0f32; n];
-        let mut org = vec![Vec2::ZERO; n];
-        let mut vorg = vec![Vec2::ZERO; n];
-        let mut w = vec![0.0f32; n];
-        let mut handles = Vec::with_capacity(n);
-        for (i, b) in m.bodies.iter().enumerate() {
-            match b.parent {
-                None => {
-                    th[i] = -qpos[2] as f32;
-                    org[i] = Vec2::new(
-                        b.anchor[0] + qpos[0] as f32,
-                        b.anchor[1] + (qpos[1] - m.z_ref) as f32,
-                    );
-                    vorg[i] = Vec2::new(qvel[0] as f32, qvel[1] as f32);
-                    w[i] = -qvel[2] as f32;
-                }
-                Some(p) => {
-                    let j = &m.joints[i - 1];
-                    let rel = rot(th[p], v2(b.anchor) - v2(m.bodies[p].anchor));
-                    th[i] = th[p] + (j.sign * qpos[2 + i]) as f32;
-                    org[i] = org[p] + rel;
-                    vorg[i] = vorg[p] + perp(w[p], rel);
-                    w[i] = w[p] + (j.sign * qvel[2 + i]) as f32;
-                }
-            }
+        let mut handles = Vec::with_capacity(m.bodies.len());
+        for (i, (b, &[x, y, re, im, vx, vy, w])) in m.bodies.iter().zip(bodies).enumerate() {
             let com_local = v2(b.com) - v2(b.anchor);
             let armature = armature_of(m, i);
-            let v_com = vorg[i] + perp(w[i], rot(th[i], com_local));
+            let pose = Pose2::from_parts(Vec2::new(x, y), Rot2::from_cos_sin_unchecked(re, im));
             let rb = RigidBodyBuilder::dynamic()
-                .translation(org[i])
-                .rotation(th[i])
-                .linvel(v_com)
-                .angvel(w[i])
+                .pose(pose)
+                .linvel(Vec2::new(vx, vy))
+                .angvel(w)
                 .can_sleep(false)
                 .additional_mass_properties(MassProperties::new(
                     com_local,
@@ -546,6 +576,18 @@ impl PlanarSim {
             qpos.push(s * wrap(d));
             qvel.push(s * (f64::from(bc.angvel()) - f64::from(bp.angvel())));
         }
+    }
+
+    /// Every body's exact state, in model order (what [`PlanarSim::from_bodies`] rebuilds).
+    pub fn body_states(&self) -> Vec<BodyState> {
+        self.handles
+            .iter()
+            .map(|h| {
+                let b = &self.world.bodies[*h];
+                let (o, r, v) = (b.translation(), b.rotation(), b.linvel());
+                [o.x, o.y, r.re, r.im, v.x, v.y, b.angvel()]
+            })
+            .collect()
     }
 
     /// Applies actuator torques `gear · a` (a already clipped) as equal and opposite torques
@@ -645,6 +687,10 @@ fn insert_joint(
 /// Build with [`PlanarEnv::hopper`], [`PlanarEnv::walker2d`] or [`PlanarEnv::halfcheetah`]
 /// (unwrapped: no time limit; [`super::make`] adds `TimeLimit(1000)` and `OrderEnforcing`).
 /// Actions outside `[−1, 1]` are clipped for the physics; the control cost uses the raw action.
+///
+/// A `clone` continues bit for bit as the original, mid-episode too: it copies the rapier
+/// world with its contact caches (which [`PlanarEnv::set_state`] does not restore).
+#[derive(Clone)]
 pub struct PlanarEnv {
     model: PlanarModel,
     sim: PlanarSim,
@@ -731,6 +777,81 @@ impl PlanarEnv {
     /// The env step `frame_skip · timestep` (s).
     pub fn dt(&self) -> f64 {
         self.model.dt()
+    }
+
+    /// The exact simulator state, what [`PlanarEnv::set_state`] takes: for each body in model
+    /// order (torso first, then the bodies of the actuated joints) its rapier state `x, y, cos,
+    /// sin, vx, vy, ω` (frame origin, rotation, COM velocity, angular velocity; rapier's `f32`
+    /// values, widened exactly), then the unwrapped `rooty` (`qpos()[2]`). Length `7 · bodies +
+    /// 1`: 29 for Hopper, 50 for Walker2d and HalfCheetah.
+    ///
+    /// The bodies are in maximal coordinates (rapier's impulse joints), so unlike MuJoCo's
+    /// `(qpos, qvel)` the exact state is every body's pose and velocity; [`PlanarEnv::qpos`] and
+    /// [`PlanarEnv::qvel`] are read from it.
+    pub fn state(&self) -> Vec<f64> {
+        let mut out: Vec<f64> = self
+            .sim
+            .body_states()
+            .iter()
+            .flatten()
+            .map(|&x| f64::from(x))
+            .collect();
+        out.push(self.rooty);
+        out
+    }
+
+    /// Puts the robot in state `state` (laid out as [`PlanarEnv::state`]; body values are
+    /// rounded to `f32`, rapier's precision) and returns its observation.
+    ///
+    /// The rapier world is rebuilt from the body states, as `reset` builds it, so the physics
+    /// continues bit for bit as from a `reset` into the same state, and `state()` returns
+    /// `state` again. Not part of the state, and not restored: the contact caches a rapier world
+    /// carries from step to step (the warm-start impulses of its contact points, the broad
+    /// phase's pairs). While the robot touches the floor they matter: restored after 150
+    /// random steps, the next observation differs from the original's by up to 1e-3 (Hopper
+    /// 9.6e-4, HalfCheetah 1.7e-3; Ant 6.9e-3), and the difference grows to O(1) within 20
+    /// steps, as rapier's few solver iterations lean on the warm start. (Joint warm-starting
+    /// is off in rapier's defaults, so joints carry nothing.) To continue an episode exactly
+    /// from mid-episode, `clone()` the env instead: a clone copies the caches.
+    ///
+    /// # Errors
+    /// [`EnvError::StateLength`] for a wrong length; [`EnvError::InvalidState`] for a
+    /// non-finite value or a body rotation `(cos, sin)` not of unit length.
+    pub fn set_state(&mut self, state: &[f64]) -> Result<Vec<f32>, EnvError> {
+        let n = self.model.bodies.len();
+        validate_state(
+            self.model.id,
+            7 * n + 1,
+            "7 per body (x, y, cos, sin, vx, vy, ω), then rooty",
+            state,
+        )?;
+        let bodies: Vec<BodyState> = state[..7 * n]
+            .chunks(7)
+            .map(|c| std::array::from_fn(|k| c[k] as f32))
+            .collect();
+        if let Some(i) = bodies
+            .iter()
+            .position(|b| !Rot2::from_cos_sin_unchecked(b[2], b[3]).is_normalized())
+        {
+            return Err(EnvError::InvalidState {
+                env: self.model.id.to_string(),
+                index: 7 * i + 2,
+                value: state[7 * i + 2],
+                reason: "a body rotation (cos, sin) must have unit length",
+            });
+        }
+        self.sim = PlanarSim::from_bodies(&self.model, &bodies, -9.81, true);
+        // `rooty` as saved, not re-unwrapped: re-unwrapping against itself need not return
+        // the same bits.
+        self.sim.state(&self.model, &mut self.qpos, &mut self.qvel);
+        self.rooty = state[7 * n];
+        self.qpos[2] = self.rooty;
+        self.info = StepInfo {
+            x_position: self.qpos[0],
+            healthy: (self.model.healthy)(&self.qpos, &self.qvel),
+            ..StepInfo::default()
+        };
+        Ok(self.obs())
     }
 
     /// Reads the state, unwrapping `rooty` against its previous value.

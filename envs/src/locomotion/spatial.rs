@@ -9,10 +9,10 @@
 //! damping and armature, both in joint space as in MuJoCo, damping solved implicitly.
 
 use super::common::{
-    ant_healthy, capsule, clip_unit, disc, normal, step_info, uniform, RewardWeights, StepInfo,
-    GROUND, LIMB, LIMB_BACK, SKY, TICK, TORSO,
+    ant_healthy, capsule, clip_unit, clone_world, disc, normal, step_info, uniform, RewardWeights,
+    StepInfo, GROUND, LIMB, LIMB_BACK, SKY, TICK, TORSO,
 };
-use crate::env::{validate_action, ValidAction};
+use crate::env::{validate_action, validate_state, ValidAction};
 use crate::{Action, BoxSpace, Env, EnvError, RgbFrame, Space, Step};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -116,6 +116,9 @@ fn body_mass(sphere: bool, ds: &[Vec3]) -> MassProperties {
         .expect("every Ant body has a geom")
 }
 
+/// Length of the Ant's exact state (see [`AntSim::raw`]).
+pub(crate) const ANT_STATE_LEN: usize = 29;
+
 /// The Ant's rapier world: `handles[0]` the torso, `1 + 2i` aux of leg i, `2 + 2i` its foot;
 /// multibody link `k` is body `k`, and qpos joint `j` (hip_1, ankle_1, …) moves link `j + 1`.
 pub(crate) struct AntSim {
@@ -129,10 +132,39 @@ pub(crate) struct AntSim {
     dof: [usize; 8],
 }
 
+impl Clone for AntSim {
+    fn clone(&self) -> Self {
+        Self {
+            world: clone_world!(&self.world, rapier3d),
+            handles: self.handles.clone(),
+            multibody: self.multibody,
+            dof: self.dof,
+        }
+    }
+}
+
 impl AntSim {
     /// Builds the world with the Ant at `(qpos, qvel)` (MuJoCo layout: 15 and 14 values; the
     /// quaternion is normalised), gravity `gravity` (z) and a floor at z = 0 when `floor`.
     pub fn new(qpos: &[f64], qvel: &[f64], gravity: f32, floor: bool) -> Self {
+        let f = |x: f64| x as f32;
+        let q = Quat::from_xyzw(f(qpos[4]), f(qpos[5]), f(qpos[6]), f(qpos[3])).normalize();
+        // The root's angular velocity in the world frame, as the multibody keeps it.
+        let w = q * Vec3::new(f(qvel[3]), f(qvel[4]), f(qvel[5]));
+        let mut raw = [0.0f32; ANT_STATE_LEN];
+        raw[..3].copy_from_slice(&[f(qpos[0]), f(qpos[1]), f(qpos[2])]);
+        raw[3..7].copy_from_slice(&[q.x, q.y, q.z, q.w]);
+        for j in 0..8 {
+            raw[7 + j] = f(qpos[7 + j]);
+            raw[21 + j] = f(qvel[6 + j]);
+        }
+        raw[15..18].copy_from_slice(&[f(qvel[0]), f(qvel[1]), f(qvel[2])]);
+        raw[18..21].copy_from_slice(&[w.x, w.y, w.z]);
+        Self::from_raw(&raw, gravity, floor)
+    }
+
+    /// Builds the world with the Ant in its exact multibody state `raw` (see [`AntSim::raw`]).
+    pub fn from_raw(raw: &[f32; ANT_STATE_LEN], gravity: f32, floor: bool) -> Self {
         let mut world = PhysicsWorld::new();
         world.gravity = Vec3::new(0.0, 0.0, gravity);
         world.integration_parameters.dt = RAPIER_DT;
@@ -153,11 +185,10 @@ impl AntSim {
                 .colliders
                 .insert_with_parent(col, ground, &mut world.bodies);
         }
-        let f = |x: f64| x as f32;
-        let p = Vec3::new(f(qpos[0]), f(qpos[1]), f(qpos[2]));
-        let q = Quat::from_xyzw(f(qpos[4]), f(qpos[5]), f(qpos[6]), f(qpos[3])).normalize();
-        let v = Vec3::new(f(qvel[0]), f(qvel[1]), f(qvel[2]));
-        let w = q * Vec3::new(f(qvel[3]), f(qvel[4]), f(qvel[5]));
+        let p = Vec3::new(raw[0], raw[1], raw[2]);
+        let q = Quat::from_xyzw(raw[3], raw[4], raw[5], raw[6]);
+        let v = Vec3::new(raw[15], raw[16], raw[17]);
+        let w = Vec3::new(raw[18], raw[19], raw[20]);
         let col = |a: Vec3, b: Vec3| {
             ColliderBuilder::capsule_from_endpoints(a, b, LIMB_R)
                 .density(0.0)
@@ -256,7 +287,7 @@ impl AntSim {
         for j in 0..8 {
             mb.damping_mut()[dof[j]] = DAMPING;
             mb.armature_mut()[dof[j]] = ARMATURE;
-            disp[dof[j]] = f(qpos[7 + j]);
+            disp[dof[j]] = raw[7 + j];
         }
         // Joint angles as displacements from the zero pose, then the generalised velocities:
         // root linear (world) and angular (world), then the joint rates.
@@ -268,7 +299,7 @@ impl AntSim {
                 vel[3 + k] = w[k];
             }
             for j in 0..8 {
-                vel[dof[j]] = f(qvel[6 + j]);
+                vel[dof[j]] = raw[21 + j];
             }
         }
         mb.forward_kinematics(&world.bodies, true);
@@ -286,6 +317,26 @@ impl AntSim {
             .multibody_joints
             .get_multibody(self.multibody)
             .expect("the Ant's multibody lives as long as the world")
+    }
+
+    /// The exact multibody state, rapier's own `f32` values: torso position (3) and rotation
+    /// quaternion `x, y, z, w` (4), the 8 joint angles (qpos order), the root's linear and
+    /// angular velocity (world frame, 3 + 3) and the 8 joint rates.
+    pub fn raw(&self) -> [f32; ANT_STATE_LEN] {
+        let mut raw = [0.0f32; ANT_STATE_LEN];
+        let t = &self.world.bodies[self.handles[0]];
+        let (p, q) = (t.translation(), *t.rotation());
+        raw[..7].copy_from_slice(&[p.x, p.y, p.z, q.x, q.y, q.z, q.w]);
+        let mb = self.mb();
+        let vel = mb.generalized_velocity();
+        for j in 0..8 {
+            raw[7 + j] = mb.link(j + 1).expect("nine links").joint().coords()[3];
+            raw[21 + j] = vel[self.dof[j]];
+        }
+        for k in 0..6 {
+            raw[15 + k] = vel[k];
+        }
+        raw
     }
 
     /// `(qpos, qvel)` in MuJoCo's layout (15 and 14 values; angular velocity in the body frame).
@@ -390,6 +441,10 @@ impl AntSim {
 ///
 /// Reward `v_x + 1·[healthy] − 0.5·Σa²` (raw action); terminates when unhealthy
 /// ([`super::ant_healthy`]). Actions outside `[−1, 1]` are clipped for the physics.
+///
+/// A `clone` continues bit for bit as the original, mid-episode too (see
+/// [`super::PlanarEnv`]).
+#[derive(Clone)]
 pub struct AntEnv {
     sim: AntSim,
     obs_space: BoxSpace,
@@ -454,6 +509,55 @@ impl AntEnv {
     /// The env step (s).
     pub fn dt(&self) -> f64 {
         0.01 * FRAME_SKIP as f64
+    }
+
+    /// The exact simulator state, what [`AntEnv::set_state`] takes (29 values, rapier's `f32`
+    /// values widened exactly): torso position `x, y, z`, torso quaternion `x, y, z, w`, the 8
+    /// joint angles (hip_1, ankle_1, …, as [`AntEnv::qpos`]), the torso's linear and angular
+    /// velocity in the **world** frame, and the 8 joint rates. The Ant is one multibody in
+    /// reduced coordinates, so this is MuJoCo's `(qpos, qvel)` but for the quaternion's order
+    /// and the angular velocity's frame ([`AntEnv::qvel`] gives it in the body frame).
+    pub fn state(&self) -> Vec<f64> {
+        self.sim.raw().iter().map(|&x| f64::from(x)).collect()
+    }
+
+    /// Puts the Ant in state `state` (laid out as [`AntEnv::state`]; values are rounded to
+    /// `f32`, rapier's precision) and returns its observation.
+    ///
+    /// The rapier world is rebuilt, as `reset` builds it, so the physics continues bit for bit
+    /// as from a `reset` into the same state, and `state()` returns `state` again. Rapier's
+    /// contact caches are not part of the state (see [`super::PlanarEnv::set_state`]; for the
+    /// Ant the next observation after a mid-episode restore differs by up to 7e-3); `clone()`
+    /// the env to continue exactly from mid-episode.
+    ///
+    /// # Errors
+    /// [`EnvError::StateLength`] for a wrong length; [`EnvError::InvalidState`] for a
+    /// non-finite value or a quaternion not of unit length.
+    pub fn set_state(&mut self, state: &[f64]) -> Result<Vec<f32>, EnvError> {
+        validate_state(
+            "ant",
+            ANT_STATE_LEN,
+            "torso xyz, quaternion xyzw, 8 joint angles, world linear and angular velocity, 8 joint rates",
+            state,
+        )?;
+        let raw: [f32; ANT_STATE_LEN] = std::array::from_fn(|k| state[k] as f32);
+        if !Quat::from_xyzw(raw[3], raw[4], raw[5], raw[6]).is_normalized() {
+            return Err(EnvError::InvalidState {
+                env: "ant".into(),
+                index: 3,
+                value: state[3],
+                reason: "the torso quaternion (elements 3..7) must have unit length",
+            });
+        }
+        self.sim = AntSim::from_raw(&raw, -9.81, true);
+        self.sim.state(&mut self.qpos, &mut self.qvel);
+        self.info = StepInfo {
+            x_position: self.qpos[0],
+            y_position: self.qpos[1],
+            healthy: ant_healthy(&self.qpos, &self.qvel),
+            ..StepInfo::default()
+        };
+        Ok(self.obs())
     }
 
     fn obs(&self) -> Vec<f32> {
