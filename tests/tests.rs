@@ -3,6 +3,7 @@
 mod agents;
 mod arcade;
 mod attacks;
+mod custom_env;
 mod envs;
 mod learned_attacks;
 mod locomotion;

@@ -1,0 +1,37 @@
+//! Issue 27: an env defined outside feint's crates — `examples/custom_env.rs`, compiled here as
+//! a module so the test runs the example's own code — registers (through `check_env`), builds
+//! through `make`, trains PPO and is attacked by random noise, stochastic MAD and two-stage.
+
+#[allow(dead_code)] // The example's `main`, which this test does not call.
+#[path = "../examples/custom_env.rs"]
+mod example;
+
+use feint::envs::{env_ids, make, register, Env, EnvError};
+
+#[test]
+fn a_registered_env_trains_and_is_attacked_like_a_built_in_one() {
+    example::register_reach().unwrap();
+    assert!(env_ids().contains(&"reach"));
+    let e = register("reach", || Box::new(example::Reach::new())).unwrap_err();
+    assert!(matches!(e, EnvError::DuplicateEnv { .. }), "{e}");
+    let env = make("reach").unwrap();
+    assert_eq!(env.observation_space().len(), 6);
+
+    // One PPO iteration per policy (2048 steps) and 4 episodes: seconds, not the example's
+    // minute, so the numbers only have to be sane: 60 steps of −(distance ≤ 4√2 + 0.02).
+    let rows = example::run(2048, 4).unwrap();
+    let labels: Vec<&str> = rows.iter().map(|r| r.attack.as_str()).collect();
+    assert_eq!(
+        labels,
+        ["none", "random", "stochastic-mad/pgd10", "two-stage/pgd10"]
+    );
+    for r in &rows {
+        assert!(
+            r.mean < 0.0 && r.mean > -60.0 * (4.0 * 2f64.sqrt() + 0.02),
+            "{}: {}",
+            r.attack,
+            r.mean
+        );
+        assert!(r.std.is_finite() && r.std >= 0.0, "{}: {}", r.attack, r.std);
+    }
+}
