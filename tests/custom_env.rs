@@ -21,8 +21,10 @@ fn a_registered_env_trains_and_is_attacked_like_a_built_in_one() {
     assert!(env_ids().contains(&"reach"));
     let e = register("reach", || Box::new(example::Reach::new())).unwrap_err();
     assert!(matches!(e, EnvError::DuplicateEnv { .. }), "{e}");
-    let env = make("reach").unwrap();
+    let mut env = make("reach").unwrap();
     assert_eq!(env.observation_space().len(), 6);
+    // As `make` builds it (behind the order checks), as `tests/envs.rs` checks every id.
+    feint::envs::check_env(env.as_mut(), 7, 300).unwrap();
 
     // One PPO iteration per policy (2048 steps) and 4 episodes: seconds, not the example's
     // minute, so the numbers only have to be sane: 60 steps of −(distance ≤ 4√2 + 0.02).
