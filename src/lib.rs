@@ -40,5 +40,5 @@ pub fn tune_allocator() {
 pub mod prelude {
     pub use feint_agents::{Policy, PolicyOutput};
     pub use feint_attacks::{evaluate, Adversary, EpisodeStats, Norm, ThreatModel};
-    pub use feint_envs::{make, Action, Env, Space, Step};
+    pub use feint_envs::{make, register, Action, Env, Space, Step};
 }

@@ -172,6 +172,8 @@ mod state_tests {
         set: fn(&mut E, &[f64]) -> Result<Vec<f32>, EnvError>,
         /// An element of the torso's rotation near 1 (planar cos, Ant's quaternion w).
         rotation_index: usize,
+        /// Whether the state ends with the unwrapped `rooty` (planar robots).
+        ends_with_rooty: bool,
     }
 
     /// `steps` steps of seeded random actions (some outside [−1, 1]).
@@ -240,6 +242,18 @@ mod state_tests {
         bad[api.rotation_index] *= 2.0;
         let e = (api.set)(&mut b, &bad).unwrap_err().to_string();
         assert!(e.contains("unit length"), "{e}");
+        if api.ends_with_rooty {
+            let k = s.len() - 1;
+            let mut bad = s.clone();
+            bad[k] += 0.5;
+            let e = (api.set)(&mut b, &bad).unwrap_err().to_string();
+            assert!(e.contains("up to whole turns"), "{e}");
+            // Whole turns are fine: the unwrapped angle is the env's to keep.
+            bad[k] = s[k] + std::f64::consts::TAU;
+            (api.set)(&mut b, &bad).unwrap();
+            assert_eq!((api.state)(&b)[k], s[k] + std::f64::consts::TAU);
+            (api.set)(&mut b, &before).unwrap();
+        }
         assert_eq!((api.state)(&b), before, "{id}");
         gap
     }
@@ -250,6 +264,7 @@ mod state_tests {
             state: PlanarEnv::state,
             set: PlanarEnv::set_state,
             rotation_index: 2,
+            ends_with_rooty: true,
         };
         for (a, b) in [
             (PlanarEnv::hopper(), PlanarEnv::hopper()),
@@ -274,6 +289,7 @@ mod state_tests {
             state: AntEnv::state,
             set: AntEnv::set_state,
             rotation_index: 6,
+            ends_with_rooty: false,
         };
         assert_eq!(AntEnv::new().state().len(), 29);
         let (first, all) = check(AntEnv::new(), AntEnv::new(), api, 150);

@@ -816,7 +816,8 @@ impl PlanarEnv {
     ///
     /// # Errors
     /// [`EnvError::StateLength`] for a wrong length; [`EnvError::InvalidState`] for a
-    /// non-finite value or a body rotation `(cos, sin)` not of unit length.
+    /// non-finite value, a body rotation `(cos, sin)` not of unit length, or a `rooty` that is
+    /// not the torso's angle up to whole turns. A rejected state leaves the env as it was.
     pub fn set_state(&mut self, state: &[f64]) -> Result<Vec<f32>, EnvError> {
         let n = self.model.bodies.len();
         validate_state(
@@ -840,12 +841,24 @@ impl PlanarEnv {
                 reason: "a body rotation (cos, sin) must have unit length",
             });
         }
-        self.sim = PlanarSim::from_bodies(&self.model, &bodies, -9.81, true);
+        let sim = PlanarSim::from_bodies(&self.model, &bodies, -9.81, true);
+        let (mut qpos, mut qvel) = (Vec::new(), Vec::new());
+        sim.state(&self.model, &mut qpos, &mut qvel);
+        // `rooty` is the torso's angle, unwrapped: it may differ from it by whole turns only
+        // (the health rules read it).
+        let rooty = state[7 * n];
+        if wrap(qpos[2] - rooty).abs() > 1e-3 {
+            return Err(EnvError::InvalidState {
+                env: self.model.id.to_string(),
+                index: 7 * n,
+                value: rooty,
+                reason: "rooty must be the torso's angle −atan2(sin, cos) up to whole turns",
+            });
+        }
         // `rooty` as saved, not re-unwrapped: re-unwrapping against itself need not return
         // the same bits.
-        self.sim.state(&self.model, &mut self.qpos, &mut self.qvel);
-        self.rooty = state[7 * n];
-        self.qpos[2] = self.rooty;
+        qpos[2] = rooty;
+        (self.sim, self.qpos, self.qvel, self.rooty) = (sim, qpos, qvel, rooty);
         self.info = StepInfo {
             x_position: self.qpos[0],
             healthy: (self.model.healthy)(&self.qpos, &self.qvel),
