@@ -4,6 +4,7 @@ mod agents;
 mod arcade;
 mod attacks;
 mod bad_input;
+mod custom_env;
 mod envs;
 mod learned_attacks;
 mod locomotion;
