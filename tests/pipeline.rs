@@ -46,12 +46,16 @@ fn tiny_configs(root: &Path) -> PathBuf {
 
 fn args(root: &Path, configs: &Path, command: Option<Command>) -> Args {
     Args {
-        out: root.join("figures"),
+        out: Some(root.join("figures")),
         configs: configs.to_path_buf(),
         zoo: root.join("zoo"),
         profile: "smoke".into(),
         cache: root.join("cache"),
         threads: Some(2),
+        verify: 0,
+        shard: None,
+        stats: Default::default(),
+        plan: None,
         command,
     }
 }
@@ -139,8 +143,18 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
         "—"
     );
     assert!(md.contains("no `walker2d-ppo` entry"), "{md}");
+    // Wall-clock outputs are not the default run's: `timings` writes them, from the cache.
+    assert!(!figures.join("tables/locomotion_attack_cost.md").exists());
+    let cells_before = snapshot(&root.join("cache")).len();
+    cli::run(&args(&root, &configs, Some(Command::Timings))).unwrap();
+    assert_eq!(
+        snapshot(&root.join("cache")).len(),
+        cells_before,
+        "timings ran new cells"
+    );
     // The attack cost charges the two-stage attack for stage 1: π⁻'s training, per env.
     let cost = std::fs::read_to_string(figures.join("tables/locomotion_attack_cost.md")).unwrap();
+    assert!(cost.starts_with("Measured on `"), "{cost}");
     let two_stage: Vec<&str> = cost
         .lines()
         .find(|l| l.starts_with("| hopper | Two-stage (ours) |"))
@@ -253,6 +267,44 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
     assert_eq!(rerun.len(), cache.len());
     let again = std::fs::read_to_string(figures.join("tables/locomotion.md")).unwrap();
     assert_eq!(again, md);
+    // --verify recomputes cached cells and passes; an entry edited by hand (its checksum
+    // fixed up, so the cache's own checks accept it) is caught.
+    let verifying = || Args {
+        verify: 100,
+        ..args(
+            &root,
+            &configs,
+            Some(Command::Table {
+                name: "locomotion".into(),
+            }),
+        )
+    };
+    let verified = verifying();
+    cli::run(&verified).unwrap();
+    let verified_cells = verified
+        .stats
+        .verified
+        .load(std::sync::atomic::Ordering::Relaxed);
+    assert!(verified_cells >= 8, "{verified_cells} cells verified");
+    // Every entry edited (the table's cells are among them), checksums fixed up.
+    for (entry_path, bytes) in &rerun {
+        let mut entry: serde_json::Value = serde_json::from_slice(bytes).unwrap();
+        let Some(mean) = entry["payload"]["mean"].as_f64() else {
+            continue;
+        };
+        entry["payload"]["mean"] = serde_json::json!(mean - 1.0);
+        let payload = serde_json::to_string(&entry["payload"]).unwrap();
+        entry["payload_sha256"] = feint::experiments::cache::sha256_hex(payload.as_bytes()).into();
+        std::fs::write(entry_path, serde_json::to_string_pretty(&entry).unwrap()).unwrap();
+    }
+    let e = cli::run(&verifying()).unwrap_err().to_string();
+    assert!(
+        e.contains("--verify") && e.contains("differs from a recomputation"),
+        "{e}"
+    );
+    for (entry_path, bytes) in &rerun {
+        std::fs::write(entry_path, bytes).unwrap();
+    }
     // `experiment index` rewrites only the index, from the files already there.
     std::fs::remove_file(figures.join("README.md")).unwrap();
     cli::run(&args(&root, &configs, Some(Command::Index))).unwrap();

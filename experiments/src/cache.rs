@@ -14,6 +14,8 @@ use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
 
 /// Hash of the result-deciding sources (see `experiments/build.rs`).
 pub const CODE_VERSION: &str = env!("FEINT_CODE_HASH");
@@ -46,16 +48,57 @@ struct Entry {
     payload_sha256: String,
 }
 
+/// How a run's cells were served: read back from the cache, computed, or (`--verify`)
+/// recomputed and checked against the cache. Shared by every clone of a [`Cache`].
+#[derive(Debug, Default)]
+pub struct CacheStats {
+    /// Cells read back from a valid entry.
+    pub hits: AtomicUsize,
+    /// Cells computed (and stored).
+    pub computed: AtomicUsize,
+    /// Cached cells recomputed and found identical.
+    pub verified: AtomicUsize,
+    /// Cells left to other shards (`--shard`).
+    pub other_shards: AtomicUsize,
+}
+
 /// A directory of cached results.
 #[derive(Debug, Clone)]
 pub struct Cache {
     dir: PathBuf,
+    stats: Arc<CacheStats>,
+    verify: usize,
 }
 
 impl Cache {
     /// A cache in `dir` (created on first write).
     pub fn new(dir: impl Into<PathBuf>) -> Self {
-        Self { dir: dir.into() }
+        Self {
+            dir: dir.into(),
+            stats: Arc::default(),
+            verify: 0,
+        }
+    }
+
+    /// The same cache, asking every stage to recompute `n` of its cached cells (chosen with a
+    /// fixed seed) and check them against their entries ([`crate::runner::run_cells`]).
+    pub fn verifying(self, n: usize) -> Self {
+        Self { verify: n, ..self }
+    }
+
+    /// The same cache, counting into `stats` (shared by the stages of one run).
+    pub fn counting_into(self, stats: Arc<CacheStats>) -> Self {
+        Self { stats, ..self }
+    }
+
+    /// Cached cells each stage recomputes to check the cache (`--verify N`).
+    pub fn verify_per_stage(&self) -> usize {
+        self.verify
+    }
+
+    /// How this run's cells were served so far.
+    pub fn stats(&self) -> &CacheStats {
+        &self.stats
     }
 
     /// The cache directory.
@@ -147,12 +190,16 @@ impl Cache {
         E: From<std::io::Error>,
     {
         match self.get(kind, config) {
-            Lookup::Hit(v) => return Ok((v, true)),
+            Lookup::Hit(v) => {
+                self.stats.hits.fetch_add(1, Ordering::Relaxed);
+                return Ok((v, true));
+            }
             Lookup::Invalid(why) => on_invalid(&why),
             Lookup::Miss => {}
         }
         let v = compute()?;
         self.put(kind, config, &v)?;
+        self.stats.computed.fetch_add(1, Ordering::Relaxed);
         Ok((v, false))
     }
 }

@@ -11,7 +11,9 @@
 use crate::cache::sha256_hex;
 use crate::runner::Cell;
 use feint_agents::{checkpoint, Algo, Policy};
-use feint_attacks::{build_trained, evaluate_env, Adversary, AttackSpec, NoAttack, Training};
+use feint_attacks::{
+    build_trained, evaluate_env, Adversary, AttackName, AttackSpec, NoAttack, Training,
+};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -171,6 +173,39 @@ impl Cell for EvalCell {
             returns: s.returns,
             lengths: s.lengths,
         })
+    }
+
+    fn cost(&self) -> f64 {
+        // Env steps × gradient calls per step, plus a learned attack's training; a pixel step
+        // costs ≈ 40 locomotion steps under PGD (bench attacks).
+        let pixels =
+            feint_envs::make(&self.env).is_ok_and(|e| e.observation_space().shape.len() > 1);
+        let per_step = if pixels { 40.0 } else { 1.0 };
+        let (calls, training) = self.attack.as_ref().map_or((1.0, 0.0), |a| {
+            let calls = match a.optimizer {
+                feint_attacks::OptimizerName::Pgd => a.steps as f64 + 2.0,
+                feint_attacks::OptimizerName::Fgsm => 3.0,
+            };
+            // "Optimal" trains a PPO adversary for `train_steps`; the Sarsa critic and the
+            // behaviour clone train for a fixed, shorter while.
+            let training = match a.attack {
+                AttackName::Optimal => a.train_steps.unwrap_or(20_480) as f64 / 10.0,
+                learned if learned.is_learned() => 500.0,
+                _ => 0.0,
+            };
+            (calls, training)
+        });
+        self.episodes as f64 * 1000.0 * per_step * calls / 1000.0 + training
+    }
+
+    fn reproducible(&self, out: &EvalResult) -> serde_json::Value {
+        let timeless = EvalResult {
+            attack_us_per_step: 0.0,
+            eval_secs: 0.0,
+            train_secs: 0.0,
+            ..out.clone()
+        };
+        serde_json::to_value(timeless).expect("results serialise to JSON")
     }
 
     fn summary(&self, r: &EvalResult) -> String {

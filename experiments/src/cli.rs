@@ -15,22 +15,36 @@ use crate::{curves, gridworld_lab};
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 
+/// The profile the main command runs: the full protocol, whose outputs are `figures/`.
+pub const DEFAULT_PROFILE: &str = "paper";
+
+/// Where a profile writes by default: the paper profile regenerates the committed `figures/`;
+/// the others (`quick`, `smoke`) go to an ignored directory and never overwrite them.
+pub fn default_out(profile: &str) -> PathBuf {
+    if profile == DEFAULT_PROFILE {
+        PathBuf::from("figures")
+    } else {
+        Path::new("target/experiment").join(profile)
+    }
+}
+
 /// Regenerates feint's tables and figures.
-#[derive(Parser, Debug)]
+#[derive(Parser, Debug, Clone)]
 #[command(name = "experiment", version, about)]
 pub struct Args {
-    /// Directory figures and tables are written to.
-    #[arg(long, default_value = "figures", global = true)]
-    pub out: PathBuf,
+    /// Directory figures and tables are written to (default: `figures` for the paper profile,
+    /// `target/experiment/<profile>` for the others).
+    #[arg(long, global = true)]
+    pub out: Option<PathBuf>,
     /// Directory of the RON configs.
     #[arg(long, default_value = CONFIG_DIR, global = true)]
     pub configs: PathBuf,
     /// Directory of the victim zoo.
     #[arg(long, default_value = ZOO_DIR, global = true)]
     pub zoo: PathBuf,
-    /// Episode counts and ε grids: `quick` (default, minutes), `paper` (the full protocol),
-    /// `smoke` (CI).
-    #[arg(long, default_value = "quick", global = true)]
+    /// Episode counts and ε grids: `paper` (default: the full protocol, what `figures/`
+    /// holds), `quick` (a smaller run), `smoke` (CI).
+    #[arg(long, default_value = DEFAULT_PROFILE, global = true)]
     pub profile: String,
     /// Result cache (content-addressed; safe to delete).
     #[arg(long, default_value = ".cache/results", global = true)]
@@ -38,6 +52,20 @@ pub struct Args {
     /// Worker threads for independent cells (default: the machine's cores).
     #[arg(long, global = true)]
     pub threads: Option<usize>,
+    /// Recompute N of each stage's cached cells (chosen with a fixed seed) and check that
+    /// they equal the cache, timings aside: a tampered or stale entry is an error.
+    #[arg(long, value_name = "N", default_value_t = 0, global = true)]
+    pub verify: usize,
+    /// Compute only shard I of N of every stage's cells into the cache and write no outputs
+    /// (one SLURM array task; see `experiment slurm`). A run without it assembles.
+    #[arg(long, value_name = "I/N", global = true)]
+    pub shard: Option<crate::shard::Shard>,
+    /// How this run's cells were served (for the reproduction report).
+    #[arg(skip)]
+    pub stats: std::sync::Arc<crate::cache::CacheStats>,
+    /// Set by `experiment plan`: list the cells instead of computing them.
+    #[arg(skip)]
+    pub plan: Option<std::sync::Arc<std::sync::Mutex<Vec<crate::runner::PlannedCell>>>>,
     /// What to run (default: everything available).
     #[command(subcommand)]
     pub command: Option<Command>,
@@ -80,6 +108,50 @@ pub enum Command {
     /// `experiments/FINDINGS.md`, without running anything (after editing FINDINGS, or after
     /// regenerating one stage).
     Index,
+    /// Rewrites the wall-clock outputs, which the default run leaves alone: every table's
+    /// attack-cost table and figure (`tables/*_attack_cost.md`, `attack_cost_*`), labelled
+    /// with the machine and date. Cells come from the cache where they are there.
+    Timings,
+    /// Lists the units of work of the given stages (default: what the main command runs)
+    /// without computing anything: one line per cell with its stable id (cache key), stage,
+    /// estimated cost, whether it is cached, and the shard `--shards N` would give it.
+    Plan {
+        /// Print JSON instead of lines.
+        #[arg(long)]
+        json: bool,
+        /// Also show each cell's shard out of this many.
+        #[arg(long)]
+        shards: Option<usize>,
+        /// The stage, as on the command line (e.g. `table locomotion`; empty: everything).
+        #[arg(last = true)]
+        stage: Vec<String>,
+    },
+    /// Writes an sbatch array script that runs the given stages as `N` shards (task `i` runs
+    /// `experiment --shard i/N …` with this command's global flags), and with `--submit` submits
+    /// it; afterwards `experiment` with the same flags and no `--shard` assembles the outputs.
+    Slurm {
+        /// Array tasks (shards).
+        #[arg(long)]
+        shards: usize,
+        /// Call `sbatch` and print the job id.
+        #[arg(long)]
+        submit: bool,
+        /// `#SBATCH --partition`.
+        #[arg(long)]
+        partition: Option<String>,
+        /// `#SBATCH --cpus-per-task` (each task then uses that many worker threads).
+        #[arg(long, default_value_t = 1)]
+        cpus_per_task: usize,
+        /// `#SBATCH --time`, e.g. `02:00:00`.
+        #[arg(long)]
+        time: Option<String>,
+        /// Where to write the script (default: target/experiment/slurm/experiment.sbatch).
+        #[arg(long)]
+        script: Option<PathBuf>,
+        /// The stage, as on the command line (e.g. `table locomotion`; empty: everything).
+        #[arg(last = true)]
+        stage: Vec<String>,
+    },
     /// Lists the stages and whether each is available.
     List,
 }
@@ -123,6 +195,38 @@ pub const STAGES: &[(&str, bool, &str)] = &[
 pub fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     check_paths(args)?;
     match &args.command {
+        Some(Command::Plan {
+            json,
+            shards,
+            stage,
+        }) => return plan(args, stage, *shards, *json),
+        Some(Command::Slurm { .. }) => return crate::slurm::write_and_submit(args),
+        _ => {}
+    }
+    let out = args.out_dir();
+    let before = crate::report::Snapshot::take(&out);
+    run_command(args)?;
+    if !matches!(args.command, Some(Command::List)) {
+        let after = crate::report::Snapshot::take(&out);
+        eprint!(
+            "{}",
+            crate::report::render(&out, &before, &after, &args.stats)
+        );
+    }
+    Ok(())
+}
+
+fn run_command(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
+    // A shard computes cells; the stages without cells have nothing to share out.
+    if args.shard.is_some()
+        && matches!(
+            args.command,
+            Some(Command::Gridworld | Command::Index | Command::Zoo { .. })
+        )
+    {
+        return Err("--shard splits the cells of tables and ε sweeps; this stage has none".into());
+    }
+    match &args.command {
         Some(Command::List) => {
             for (name, ready, what) in STAGES {
                 println!(
@@ -135,14 +239,34 @@ pub fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         Some(Command::Gridworld) => gridworld(args),
         Some(Command::Index) => index(args),
         Some(Command::Zoo { env, adopt }) => train_zoo(args, env.as_deref(), adopt.as_deref()),
-        Some(Command::Table { name }) => table(args, name),
+        Some(Command::Table { name }) => table(args, name, false),
+        Some(Command::Timings) => {
+            for (name, ready, _) in STAGES {
+                if let Some(t) = name.strip_prefix("table ").filter(|_| *ready) {
+                    if t != "deceptive-seeds" {
+                        table(args, t, true)?;
+                    }
+                }
+            }
+            Ok(())
+        }
         Some(Command::Figure { name, env }) => figure(args, name, env.as_deref()),
+        Some(Command::Plan { .. } | Command::Slurm { .. }) => unreachable!("handled by run"),
+        None if args.shard.is_some() || args.plan.is_some() => {
+            // Only the stages with cells; the others write outputs and have nothing to share.
+            for (name, ready, _) in STAGES {
+                if let Some(t) = name.strip_prefix("table ").filter(|_| *ready) {
+                    table(args, t, false)?;
+                }
+            }
+            figure(args, "eps-sweep", None)
+        }
         None => {
             gridworld(args)?;
             for (name, ready, _) in STAGES {
                 if let Some(t) = name.strip_prefix("table ") {
                     if *ready {
-                        table(args, t)?;
+                        table(args, t, false)?;
                     }
                 }
             }
@@ -164,7 +288,12 @@ pub fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
 fn check_paths(args: &Args) -> Result<(), String> {
     let reads_zoo = matches!(
         args.command,
-        None | Some(Command::Table { .. } | Command::Figure { .. })
+        None | Some(
+            Command::Table { .. }
+                | Command::Figure { .. }
+                | Command::Timings
+                | Command::Plan { .. }
+        )
     );
     if reads_zoo && !args.zoo.is_dir() {
         return Err(format!(
@@ -173,7 +302,7 @@ fn check_paths(args: &Args) -> Result<(), String> {
             args.zoo.display()
         ));
     }
-    for (flag, dir) in [("--out", &args.out), ("--cache", &args.cache)] {
+    for (flag, dir) in [("--out", &args.out_dir()), ("--cache", &args.cache)] {
         if let Some(file) = dir.ancestors().find(|a| a.is_file()) {
             return Err(format!(
                 "{flag} {}: {} is a file, not a directory; pass a directory",
@@ -185,16 +314,119 @@ fn check_paths(args: &Args) -> Result<(), String> {
     Ok(())
 }
 
-/// The run context of `args`.
-pub fn context(args: &Args) -> Context {
+impl Args {
+    /// The output directory: `--out`, or the profile's [`default_out`].
+    pub fn out_dir(&self) -> PathBuf {
+        self.out
+            .clone()
+            .unwrap_or_else(|| default_out(&self.profile))
+    }
+}
+
+/// The run context of `args` (`timings`: also write the wall-clock outputs).
+pub fn context(args: &Args, timings: bool) -> Context {
     Context {
-        out: args.out.clone(),
+        out: args.out_dir(),
         configs: args.configs.clone(),
         zoo: args.zoo.clone(),
         profile: args.profile.clone(),
-        cache: Cache::new(&args.cache),
+        cache: Cache::new(&args.cache)
+            .verifying(args.verify)
+            .counting_into(args.stats.clone()),
         threads: args.threads.unwrap_or_else(default_threads),
+        work: match (&args.plan, args.shard) {
+            (Some(plan), _) => crate::runner::Work::Plan(plan.clone()),
+            (None, Some(shard)) => crate::runner::Work::Shard(shard),
+            (None, None) => crate::runner::Work::All,
+        },
+        timings,
     }
+}
+
+/// The stage given after `--` (`table locomotion`, `figure eps-sweep --env hopper`; empty:
+/// the main command's stages), as a command of this binary.
+pub fn stage_command(stage: &[String]) -> Result<Option<Command>, String> {
+    /// Just the subcommand part of the command line.
+    #[derive(Parser)]
+    struct Stage {
+        #[command(subcommand)]
+        command: Option<Command>,
+    }
+    let argv = std::iter::once("experiment".to_string()).chain(stage.iter().cloned());
+    let parsed =
+        Stage::try_parse_from(argv).map_err(|e| format!("stage `{}`: {e}", stage.join(" ")))?;
+    match parsed.command {
+        None | Some(Command::Table { .. } | Command::Figure { .. }) => Ok(parsed.command),
+        Some(other) => Err(format!(
+            "stage `{}` ({other:?}) has no cells to plan or shard; give a table or figure, or \
+             nothing for all of them",
+            stage.join(" ")
+        )),
+    }
+}
+
+fn plan(
+    args: &Args,
+    stage: &[String],
+    shards: Option<usize>,
+    json: bool,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let list = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let planning = Args {
+        command: stage_command(stage)?,
+        plan: Some(list.clone()),
+        shard: None,
+        ..args.clone()
+    };
+    run_command(&planning)?;
+    let cells = std::mem::take(&mut *list.lock().expect("no poisoned lock"));
+    // Shards as `experiment --shard` assigns them: per stage, from the stage's full list.
+    let mut shard_of = vec![None; cells.len()];
+    if let Some(n) = shards.filter(|&n| n > 0) {
+        let mut stages: Vec<&str> = cells.iter().map(|c| c.stage.as_str()).collect();
+        stages.dedup();
+        for s in stages {
+            let idx: Vec<usize> = (0..cells.len()).filter(|&i| cells[i].stage == s).collect();
+            let units: Vec<(String, f64)> = idx
+                .iter()
+                .map(|&i| (cells[i].id.clone(), cells[i].cost))
+                .collect();
+            for (k, shard) in crate::shard::assign(&units, n).into_iter().enumerate() {
+                shard_of[idx[k]] = Some(shard);
+            }
+        }
+    }
+    if json {
+        let rows: Vec<serde_json::Value> = cells
+            .iter()
+            .zip(&shard_of)
+            .map(|(c, s)| {
+                let mut v = serde_json::to_value(c).expect("plans serialise");
+                v["shard"] = serde_json::json!(s);
+                v
+            })
+            .collect();
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+    } else {
+        for (c, s) in cells.iter().zip(&shard_of) {
+            let shard = s.map_or(String::new(), |s| format!(" shard={s}"));
+            println!(
+                "id={} done={} cost={:.0}{shard} stage={:?} cell={:?}",
+                &c.id[..16],
+                c.done,
+                c.cost,
+                c.stage,
+                c.label
+            );
+        }
+    }
+    let done = cells.iter().filter(|c| c.done).count();
+    eprintln!(
+        "plan: {} cells, {done} cached, {} to compute",
+        cells.len(),
+        cells.len() - done
+    );
+    Ok(())
 }
 
 fn index(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
@@ -206,12 +438,13 @@ fn index(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         )
         .into());
     }
-    crate::index::write_index(&args.out, &args.profile, Path::new(FINDINGS))?;
-    eprintln!("wrote {}", args.out.join("README.md").display());
+    let out = args.out_dir();
+    crate::index::write_index(&out, &args.profile, Path::new(FINDINGS))?;
+    eprintln!("wrote {}", out.join("README.md").display());
     Ok(())
 }
 
-fn table(args: &Args, name: &str) -> Result<(), Box<dyn std::error::Error>> {
+fn table(args: &Args, name: &str, timings: bool) -> Result<(), Box<dyn std::error::Error>> {
     let tables: Vec<&str> = STAGES
         .iter()
         .filter_map(|(stage, _, _)| stage.strip_prefix("table "))
@@ -219,7 +452,7 @@ fn table(args: &Args, name: &str) -> Result<(), Box<dyn std::error::Error>> {
     if !tables.contains(&name) {
         return Err(format!("unknown table `{name}`; valid: {}", tables.join(", ")).into());
     }
-    let ctx = context(args);
+    let ctx = context(args, timings);
     let written = if name == "deceptive-seeds" {
         run_deceptive_seeds(&ctx)?
     } else {
@@ -237,13 +470,13 @@ fn table(args: &Args, name: &str) -> Result<(), Box<dyn std::error::Error>> {
 fn figure(args: &Args, name: &str, env: Option<&str>) -> Result<(), Box<dyn std::error::Error>> {
     match name {
         "eps-sweep" | "lowest-reward" => {
-            for p in run_sweep(&context(args), env)? {
+            for p in run_sweep(&context(args, false), env)? {
                 eprintln!("wrote {}", p.display());
             }
             Ok(())
         }
         "filmstrips" => {
-            for p in run_filmstrips(&context(args), env)? {
+            for p in run_filmstrips(&context(args, false), env)? {
                 eprintln!("wrote {}", p.display());
             }
             Ok(())
@@ -258,15 +491,15 @@ fn figure(args: &Args, name: &str, env: Option<&str>) -> Result<(), Box<dyn std:
 fn gridworld(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let report = gridworld_lab::analyse();
     print!("{}", gridworld_lab::markdown(&report));
-    for f in gridworld_lab::write_figures(&report, &args.out)? {
+    for f in gridworld_lab::write_figures(&report, &args.out_dir())? {
         eprintln!("wrote {}", f.display());
     }
     let bounds = gridworld_lab::analyse_bounds();
     print!("\n{}", gridworld_lab::bounds_markdown(&bounds));
-    for f in gridworld_lab::write_bounds(&bounds, &args.out)? {
+    for f in gridworld_lab::write_bounds(&bounds, &args.out_dir())? {
         eprintln!("wrote {}", f.display());
     }
-    let page = gridworld_lab::write_page(&bounds, &args.out)?;
+    let page = gridworld_lab::write_page(&bounds, &args.out_dir())?;
     eprintln!("wrote {}", page.display());
     Ok(())
 }

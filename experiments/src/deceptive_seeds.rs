@@ -133,15 +133,17 @@ pub fn run_deceptive_seeds(ctx: &Context) -> Result<Vec<PathBuf>, String> {
         });
         missing.push(Ok(()));
     }
-    let output = ctx.out.join("tables").join(format!("{}.md", cfg.output));
-    crate::tables::every_victim_missing("table deceptive-seeds", &missing, &[output])?;
     let opts = crate::runner::RunOptions {
         threads: ctx.threads,
         progress: true,
         title: "deceptive seeds".into(),
         start_order: None,
+        work: ctx.work.clone(),
     };
-    let results = crate::runner::run_cells(&cells, &ctx.cache, &opts)?;
+    // A shard or a plan computes (or lists) cells and writes nothing.
+    let Some(results) = crate::runner::run_cells(&cells, &ctx.cache, &opts)? else {
+        return Ok(Vec::new());
+    };
     let (md, csv) = render(
         &cfg,
         &attacks,
@@ -152,6 +154,12 @@ pub fn run_deceptive_seeds(ctx: &Context) -> Result<Vec<PathBuf>, String> {
         selection,
     );
     let mut written = Vec::new();
+    crate::tables::refuse_blanking(
+        "table deceptive-seeds",
+        &missing,
+        &ctx.out.join("tables").join(format!("{}.md", cfg.output)),
+        &md,
+    )?;
     for (file, text) in [
         (format!("{}.md", cfg.output), md),
         (format!("{}.csv", cfg.output), csv),
@@ -289,7 +297,6 @@ fn render(
             "episodes",
             "return_mean",
             "return_std",
-            "attack_us_per_step",
         ],
         &csv_rows,
     );
@@ -331,7 +338,6 @@ fn csv_row(
         r.returns.len().to_string(),
         format!("{:.3}", r.mean),
         format!("{:.3}", r.std),
-        format!("{:.1}", r.attack_us_per_step),
     ]
 }
 

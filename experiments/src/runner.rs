@@ -29,6 +29,38 @@ pub trait Cell: Serialize + Sync {
     fn compute(&self) -> Result<Self::Output, String>;
     /// One-line summary of a result, printed when the cell finishes.
     fn summary(&self, out: &Self::Output) -> String;
+    /// An estimate of the cell's cost (any unit, consistent across cells), to balance shards.
+    fn cost(&self) -> f64 {
+        1.0
+    }
+    /// The part of a result that is a pure function of the cell (wall-clock timings left
+    /// out): what `--verify` compares between a recomputation and the cache.
+    fn reproducible(&self, out: &Self::Output) -> serde_json::Value {
+        serde_json::to_value(out).expect("results serialise to JSON")
+    }
+}
+
+/// A borrowed cell is the cell (a shard runs a subset of a stage's cells by reference).
+impl<C: Cell> Cell for &C {
+    type Output = C::Output;
+    fn kind(&self) -> &'static str {
+        (**self).kind()
+    }
+    fn label(&self) -> String {
+        (**self).label()
+    }
+    fn compute(&self) -> Result<Self::Output, String> {
+        (**self).compute()
+    }
+    fn summary(&self, out: &Self::Output) -> String {
+        (**self).summary(out)
+    }
+    fn cost(&self) -> f64 {
+        (**self).cost()
+    }
+    fn reproducible(&self, out: &Self::Output) -> serde_json::Value {
+        (**self).reproducible(out)
+    }
 }
 
 /// A cell's error, or a cache write failure.
@@ -53,6 +85,35 @@ pub struct RunOptions {
     /// order). Starting the longest cells first keeps both cores busy to the end instead of
     /// leaving one idle behind a long last cell.
     pub start_order: Option<Vec<usize>>,
+    /// Compute every cell, only a shard's, or none (list them).
+    pub work: Work,
+}
+
+/// What a run does with its cells.
+#[derive(Debug, Clone, Default)]
+pub enum Work {
+    /// Compute (or read back) every cell and return the results.
+    #[default]
+    All,
+    /// Compute only this shard's cells into the cache ([`crate::shard`]); return no results.
+    Shard(crate::shard::Shard),
+    /// Compute nothing: append every cell to the plan; return no results.
+    Plan(std::sync::Arc<Mutex<Vec<PlannedCell>>>),
+}
+
+/// One unit of work of `experiment plan`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct PlannedCell {
+    /// The stage (progress title) the cell belongs to.
+    pub stage: String,
+    /// Its stable id: the cache key.
+    pub id: String,
+    /// What it evaluates.
+    pub label: String,
+    /// Whether the cache already holds it.
+    pub done: bool,
+    /// Its estimated cost ([`Cell::cost`]).
+    pub cost: f64,
 }
 
 /// Worker threads to use by default: the machine's cores.
@@ -60,12 +121,67 @@ pub fn default_threads() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
-/// Runs every cell (cached ones are read back), in parallel; results in input order.
+/// Runs every cell (cached ones are read back), in parallel; results in input order. With
+/// [`Work::Shard`] only the shard's cells run and with [`Work::Plan`] none do; both return
+/// `None` (the stage then writes nothing).
 ///
 /// # Errors
 /// The first failing cell's error, prefixed with its label (other cells already finished
 /// stay cached).
 pub fn run_cells<C: Cell>(
+    cells: &[C],
+    cache: &Cache,
+    opts: &RunOptions,
+) -> Result<Option<Vec<C::Output>>, String> {
+    let ids = || -> Vec<(String, f64)> {
+        cells
+            .iter()
+            .map(|c| (Cache::key(c.kind(), c), c.cost()))
+            .collect()
+    };
+    match &opts.work {
+        Work::All => run_all(cells, cache, opts).map(Some),
+        Work::Plan(plan) => {
+            let planned = ids()
+                .into_iter()
+                .zip(cells)
+                .map(|((id, cost), c)| PlannedCell {
+                    stage: opts.title.clone(),
+                    done: matches!(
+                        cache.get::<_, C::Output>(c.kind(), c),
+                        crate::cache::Lookup::Hit(_)
+                    ),
+                    id,
+                    label: c.label(),
+                    cost,
+                });
+            plan.lock().expect("no poisoned lock").extend(planned);
+            Ok(None)
+        }
+        Work::Shard(shard) => {
+            let assigned = crate::shard::assign(&ids(), shard.count);
+            let mine: Vec<usize> = (0..cells.len())
+                .filter(|&i| assigned[i] == shard.index)
+                .collect();
+            cache
+                .stats()
+                .other_shards
+                .fetch_add(cells.len() - mine.len(), Ordering::Relaxed);
+            let subset: Vec<&C> = mine.iter().map(|&i| &cells[i]).collect();
+            let opts = RunOptions {
+                title: format!("{} (shard {shard})", opts.title),
+                start_order: None,
+                work: Work::All,
+                ..opts.clone()
+            };
+            run_all(&subset, cache, &opts)?;
+            Ok(None)
+        }
+    }
+}
+
+/// Every cell of `cells`, in parallel, through the cache.
+fn run_all<C: Cell>(
     cells: &[C],
     cache: &Cache,
     opts: &RunOptions,
@@ -109,8 +225,9 @@ pub fn run_cells<C: Cell>(
         None => (0..cells.len()).collect(),
     };
     let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<C::Output>>> =
-        Mutex::new((0..cells.len()).map(|_| None).collect());
+    // Each cell's result and whether it came from the cache.
+    type Slot<O> = Option<(O, bool)>;
+    let results: Mutex<Vec<Slot<C::Output>>> = Mutex::new((0..cells.len()).map(|_| None).collect());
     let failure: Mutex<Option<String>> = Mutex::new(None);
     let worker = || loop {
         if failure.lock().expect("no poisoned lock").is_some() {
@@ -138,7 +255,7 @@ pub fn run_cells<C: Cell>(
                 );
                 say(line);
                 bar.inc(1);
-                results.lock().expect("no poisoned lock")[i] = Some(out);
+                results.lock().expect("no poisoned lock")[i] = Some((out, cached));
             }
             Err(e) => {
                 let mut f = failure.lock().expect("no poisoned lock");
@@ -155,12 +272,56 @@ pub fn run_cells<C: Cell>(
     if let Some(e) = failure.into_inner().expect("no poisoned lock") {
         return Err(e);
     }
-    Ok(results
+    let results: Vec<(C::Output, bool)> = results
         .into_inner()
         .expect("no poisoned lock")
         .into_iter()
         .map(|r| r.expect("every cell ran"))
-        .collect())
+        .collect();
+    verify_cached(cells, &results, cache, opts)?;
+    Ok(results.into_iter().map(|(out, _)| out).collect())
+}
+
+/// `--verify N`: recomputes `N` of the cells that came from the cache (chosen with a seed
+/// derived from the stage's title, so a rerun checks the same ones) and requires their
+/// reproducible part ([`Cell::reproducible`]) to equal the cached entry's — catching an entry
+/// edited by hand (checksum and all) or a result that is not a pure function of its config.
+fn verify_cached<C: Cell>(
+    cells: &[C],
+    results: &[(C::Output, bool)],
+    cache: &Cache,
+    opts: &RunOptions,
+) -> Result<(), String> {
+    use rand::seq::SliceRandom;
+    use rand::SeedableRng;
+    let n = cache.verify_per_stage();
+    let cached: Vec<usize> = (0..cells.len()).filter(|&i| results[i].1).collect();
+    if n == 0 || cached.is_empty() {
+        return Ok(());
+    }
+    let seed = feint_envs::derive_seed(0, &format!("verify {}", opts.title), 0);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    for &i in cached.choose_multiple(&mut rng, n) {
+        let cell = &cells[i];
+        let fresh = cell
+            .compute()
+            .map_err(|e| format!("--verify: {}: {e}", cell.label()))?;
+        if cell.reproducible(&fresh) != cell.reproducible(&results[i].0) {
+            return Err(format!(
+                "--verify: {}: the cached result differs from a recomputation; the entry {} \
+                 is wrong (edited, or from a build that computed differently): delete it and \
+                 rerun",
+                cell.label(),
+                cache.path(&Cache::key(cell.kind(), cell)).display()
+            ));
+        }
+        cache
+            .stats()
+            .verified
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        eprintln!("[verified] {}: identical to the cache", cell.label());
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -203,19 +364,60 @@ mod tests {
             progress: false,
             title: "t".into(),
             start_order: None,
+            work: Work::All,
         };
         let cells: Vec<Square> = (0..8).map(Square).collect();
         assert_eq!(
-            run_cells(&cells, &cache, &opts).unwrap(),
+            run_cells(&cells, &cache, &opts).unwrap().unwrap(),
             vec![0, 1, 4, 9, 16, 25, 36, 49]
         );
         let before = COMPUTED.load(Ordering::SeqCst);
         let more: Vec<Square> = (0..10).map(Square).collect();
-        assert_eq!(run_cells(&more, &cache, &opts).unwrap()[9], 81);
+        assert_eq!(run_cells(&more, &cache, &opts).unwrap().unwrap()[9], 81);
         // Only the two new cells were computed.
         assert_eq!(COMPUTED.load(Ordering::SeqCst) - before, 2);
         let err = run_cells(&[Square(13)], &cache, &opts).unwrap_err();
         assert_eq!(err, "square 13: unlucky");
+        // Three shards compute disjoint shares of new cells that together are all of them;
+        // a plain run afterwards reads every one back.
+        let fresh: Vec<Square> = (100..130).map(Square).collect();
+        let before = COMPUTED.load(Ordering::SeqCst);
+        for index in 0..3 {
+            let sharded = RunOptions {
+                work: Work::Shard(crate::shard::Shard { index, count: 3 }),
+                ..opts.clone()
+            };
+            assert_eq!(run_cells(&fresh, &cache, &sharded).unwrap(), None);
+        }
+        assert_eq!(COMPUTED.load(Ordering::SeqCst) - before, 30);
+        assert_eq!(
+            run_cells(&fresh, &cache, &opts).unwrap().unwrap()[29],
+            129 * 129
+        );
+        assert_eq!(
+            COMPUTED.load(Ordering::SeqCst) - before,
+            30,
+            "assembling computed cells"
+        );
+        // A plan lists cells and whether they are done, computing nothing.
+        let plan = std::sync::Arc::new(Mutex::new(Vec::new()));
+        let planning = RunOptions {
+            work: Work::Plan(plan.clone()),
+            ..opts.clone()
+        };
+        let mixed = [Square(100), Square(999)];
+        assert_eq!(run_cells(&mixed, &cache, &planning).unwrap(), None);
+        let plan = plan.lock().unwrap();
+        assert_eq!(
+            plan.iter().map(|p| p.done).collect::<Vec<_>>(),
+            vec![true, false]
+        );
+        assert_eq!(plan[1].label, "square 999");
+        assert_eq!(
+            COMPUTED.load(Ordering::SeqCst) - before,
+            30,
+            "planning computed cells"
+        );
         let bad = RunOptions {
             start_order: Some(vec![0, 0]),
             ..opts
@@ -257,9 +459,12 @@ mod tests {
             progress: false,
             title: "t".into(),
             start_order: Some(vec![2, 0, 3, 1]),
+            work: Work::All,
         };
         let cells: Vec<Logged> = (0..4).map(Logged).collect();
-        let out = run_cells(&cells, &Cache::new(&dir), &opts).unwrap();
+        let out = run_cells(&cells, &Cache::new(&dir), &opts)
+            .unwrap()
+            .unwrap();
         assert_eq!(out, vec![100, 101, 102, 103]);
         assert_eq!(*STARTED.lock().unwrap(), vec![2, 0, 3, 1]);
         let _ = std::fs::remove_dir_all(&dir);

@@ -227,8 +227,12 @@ pub fn run_sweep(ctx: &Context, only_env: Option<&str>) -> Result<Vec<PathBuf>, 
         progress: true,
         title: "eps sweep".into(),
         start_order: Some(crate::tables::longest_first(&cells)),
+        work: ctx.work.clone(),
     };
-    let results = crate::runner::run_cells(&cells, &ctx.cache, &opts)?;
+    // A shard or a plan computes (or lists) cells and writes nothing.
+    let Some(results) = crate::runner::run_cells(&cells, &ctx.cache, &opts)? else {
+        return Ok(Vec::new());
+    };
     let mut written = Vec::new();
     for (v, span) in plan {
         let rs = &results[span];

@@ -469,9 +469,7 @@ pub fn render(
                         x.returns.len().to_string(),
                         format!("{:.3}", x.mean),
                         format!("{:.3}", x.std),
-                        format!("{:.1}", x.attack_us_per_step),
                         format!("{:.4}", x.attack_rate),
-                        format!("{:.2}", x.train_secs),
                     ];
                     csv_rows.push(csv);
                     if row.0.is_some() && Some(x.mean) == *low {
@@ -524,9 +522,7 @@ pub fn render(
             "episodes",
             "return_mean",
             "return_std",
-            "attack_us_per_step",
             "attack_rate",
-            "attack_train_secs",
         ],
         &csv_rows,
     );
@@ -588,6 +584,11 @@ pub struct Context {
     pub cache: crate::cache::Cache,
     /// Worker threads.
     pub threads: usize,
+    /// Compute every cell, only a shard's, or list them (`--shard`, `experiment plan`).
+    pub work: crate::runner::Work,
+    /// Also write the wall-clock outputs (attack-cost tables and figures): `experiment
+    /// timings`, never the default run, whose outputs are byte-identical on rerun.
+    pub timings: bool,
 }
 
 /// Runs table `name` (`configs/<name>.ron`) and writes its markdown and CSV files; returns
@@ -639,18 +640,17 @@ pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, S
             cfg.output.clone()
         }
     };
-    let outputs: Vec<PathBuf> = algos
-        .iter()
-        .map(|a| ctx.out.join("tables").join(format!("{}.md", stem_of(a))))
-        .collect();
-    every_victim_missing(&format!("table {name}"), &spans, &outputs)?;
     let opts = crate::runner::RunOptions {
         threads: ctx.threads,
         progress: true,
         title: format!("table {name}"),
         start_order: Some(longest_first(&cells)),
+        work: ctx.work.clone(),
     };
-    let results = crate::runner::run_cells(&cells, &ctx.cache, &opts)?;
+    // A shard or a plan computes (or lists) cells and writes nothing.
+    let Some(results) = crate::runner::run_cells(&cells, &ctx.cache, &opts)? else {
+        return Ok(Vec::new());
+    };
     let mut written = Vec::new();
     for algo in &algos {
         let cols: Vec<ColumnResults<'_>> = cfg
@@ -666,16 +666,35 @@ pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, S
             .collect();
         let (md, csv) = render(&cfg, &cols, &ctx.profile, profile.episodes);
         let stem = stem_of(algo);
-        let (cost_md, cost_chart) = cost_report(&cfg, &cols, &stem);
-        for (file, text) in [
-            (format!("{stem}.md"), md),
-            (format!("{stem}.csv"), csv),
-            (format!("{stem}_attack_cost.md"), cost_md),
-        ] {
+        refuse_blanking(
+            &format!("table {name}"),
+            &spans,
+            &ctx.out.join("tables").join(format!("{stem}.md")),
+            &md,
+        )?;
+        for (file, text) in [(format!("{stem}.md"), md), (format!("{stem}.csv"), csv)] {
             let p = ctx.out.join("tables").join(file);
             crate::plot::write_atomic(&p, &text).map_err(|e| e.to_string())?;
             written.push(p);
         }
+        // Wall-clock costs differ on every run: only `experiment timings` writes them, so the
+        // default run regenerates the committed tables byte for byte.
+        if !ctx.timings {
+            continue;
+        }
+        let (cost_md, cost_chart) = cost_report(&cfg, &cols, &stem);
+        let p = ctx
+            .out
+            .join("tables")
+            .join(format!("{stem}_attack_cost.md"));
+        let labelled = format!(
+            "{}
+
+{cost_md}",
+            crate::index::measured_on()
+        );
+        crate::plot::write_atomic(&p, &labelled).map_err(|e| e.to_string())?;
+        written.push(p);
         if !cost_chart.categories.is_empty() {
             let fig = ctx.out.join(format!("attack_cost_{stem}"));
             written.extend(crate::plot::save(&cost_chart, &fig).map_err(|e| e.to_string())?);
@@ -685,26 +704,30 @@ pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, S
 }
 
 /// A table none of whose victims is in the zoo is all "—": written fresh it shows the
-/// commands that train them, but written over an existing table (a wrong `--zoo`, an
+/// commands that train them, but written over a different table (a wrong `--zoo`, an
 /// untrained zoo) it would replace good numbers with nothing.
 ///
 /// # Errors
-/// Every span is missing and one of `outputs` exists, with the first reason.
-pub fn every_victim_missing<T>(
+/// Every span is missing and `path` holds something other than `text`, with the first reason.
+pub fn refuse_blanking<T>(
     what: &str,
     spans: &[Result<T, String>],
-    outputs: &[PathBuf],
+    path: &Path,
+    text: &str,
 ) -> Result<(), String> {
-    let existing = outputs.iter().find(|p| p.exists());
-    match (spans.iter().find_map(|s| s.as_ref().err()), existing) {
-        (Some(first), Some(existing)) if spans.iter().all(Result::is_err) => Err(format!(
+    let Some(first) = spans.iter().find_map(|s| s.as_ref().err()) else {
+        return Ok(());
+    };
+    let differs = std::fs::read_to_string(path).is_ok_and(|old| old != text);
+    if spans.iter().all(Result::is_err) && differs {
+        return Err(format!(
             "{what}: none of its {} victims is in the zoo, so nothing was written over {} \
              (the first: {first})",
             spans.len(),
-            existing.display()
-        )),
-        _ => Ok(()),
+            path.display()
+        ));
     }
+    Ok(())
 }
 
 /// The attack-cost table and figure of a table's results (the paper's efficiency claim): per
