@@ -58,12 +58,17 @@ alive() {
   stat="$(ps -o stat= -p "$1" 2>/dev/null)" && [[ "$stat" != Z* ]]
 }
 
+# The daemons' logs (a daemon's .stderr only when its log file is empty: under -D it repeats
+# the log there), and munged's.
 show_logs() {
   local f
   for f in "$LOGS"/* /var/log/munge/munged.log; do
     [[ -s "$f" ]] || continue
-    echo "---- $f (last 40 lines)"
-    tail -n 40 "$f"
+    [[ "$f" == *.stderr && -s "${f%.stderr}.log" ]] && continue
+    local n=40
+    [[ "$f" == */munged.log ]] && n=10 # shared by every munged run on the machine
+    echo "---- $f (last $n lines)"
+    tail -n "$n" "$f"
   done >&2
 }
 
@@ -220,10 +225,12 @@ COMMON=(--profile smoke --configs "$CONFIGS")
 SHARED_CACHE="$WORK/cache-shared"
 
 echo "== experiment slurm --shards $SHARDS --submit: ${STAGE[*]} (smoke, hopper column)"
-# One core per task and one worker thread each: the 2-core node runs two tasks at a time.
+# One core per task (and so one worker thread each): the 2-core node runs two tasks at a
+# time. The script, and the task outputs it names, go to the temp dir rather than target/.
 ARRAY_START="$EPOCHREALTIME"
-submitted="$("$EXPERIMENT" "${COMMON[@]}" --cache "$SHARED_CACHE" --out "$WORK/out-shards" --threads 1 \
-  slurm --shards "$SHARDS" --submit --partition debug --cpus-per-task 1 --time 10 -- "${STAGE[@]}")" ||
+submitted="$("$EXPERIMENT" "${COMMON[@]}" --cache "$SHARED_CACHE" --out "$WORK/out-shards" \
+  slurm --shards "$SHARDS" --submit --partition debug --cpus-per-task 1 --time 00:10:00 \
+  --script "$WORK/experiment.sbatch" -- "${STAGE[@]}")" ||
   die "experiment slurm --submit failed (its output: $submitted)"
 echo "$submitted"
 JOB_ID="$(sed -n 's/^job_id=//p' <<<"$submitted")"
@@ -239,16 +246,17 @@ ARRAY_WALL="$(seconds_since "$ARRAY_START")"
 # The tasks' states and output files come from the controller, which keeps finished jobs for
 # MinJobAge (300 s by default): `scontrol show job -o` prints one line per task, sorted here
 # by task id. Each task's stdout and stderr (whatever paths the generated script chose) are
-# copied to $LOGS/task-<id>.log, which the checks below read.
+# copied to $WORK/tasks/<id>.log, which the checks below read.
 field() { sed -n "s/.* $1=\([^ ]*\).*/\1/p" <<<"$2"; }
 mapfile -t tasks < <(scontrol show job -o "$JOB_ID" |
   sed -n 's/.* ArrayTaskId=\([0-9]*\) .*/\1 &/p' | sort -n | cut -d' ' -f2-)
+mkdir -p "$WORK/tasks"
 failed=0
 task_logs=()
 for t in "${tasks[@]}"; do
   id="$(field ArrayTaskId "$t")" state="$(field JobState "$t")" code="$(field ExitCode "$t")"
   out="$(field StdOut "$t")" err="$(field StdErr "$t")"
-  log="$LOGS/task-$id.log"
+  log="$WORK/tasks/$id.log"
   task_logs+=("$log")
   {
     cat "$out" 2>/dev/null || echo "(no stdout file $out)"
