@@ -59,9 +59,14 @@ alive() {
 }
 
 # The daemons' logs (a daemon's .stderr only when its log file is empty: under -D it repeats
-# the log there), and munged's.
+# the log there), and munged's. On a fresh state dir, "Could not open ... state file" and the
+# mpi/pmix errors are normal; the cause of a failure is usually near the end.
 show_logs() {
   local f
+  if [[ -n "${SLURM_CONF:-}" ]]; then
+    echo "---- sinfo -R (nodes down or drained, and why)"
+    timeout 5 sinfo -R 2>&1
+  fi >&2
   for f in "$LOGS"/* /var/log/munge/munged.log; do
     [[ -s "$f" ]] || continue
     [[ "$f" == *.stderr && -s "${f%.stderr}.log" ]] && continue
@@ -134,6 +139,7 @@ wait_until() {
 # ---------------------------------------------------------------------------------------------
 # 2. The cluster.
 echo "== starting a single-node cluster in $WORK"
+CLUSTER_START="$EPOCHREALTIME"
 
 # munge authenticates every message between the SLURM commands and daemons. A munged that is
 # already answering (a machine that runs one) is used as it is and left running.
@@ -179,6 +185,8 @@ AccountingStorageType=accounting_storage/none
 SelectType=select/cons_tres
 SelectTypeParameters=CR_Core
 ReturnToService=2
+# No mail is sent from here (the default /bin/mail is absent and slurmctld logs an error).
+MailProg=/bin/true
 # Schedule as soon as a job is submitted or a task ends (the defaults batch the scheduler
 # every few seconds: array waves ≈ 3 s apart instead of ≈ 1 s).
 SchedulerParameters=batch_sched_delay=0,sched_min_interval=0
@@ -206,7 +214,7 @@ wait_until 20 "slurmctld to answer (scontrol ping)" \
 STARTED+=("slurmd $!")
 wait_until 30 "node localhost to be idle (sinfo)" \
   bash -c '[[ "$(sinfo -h -n localhost -o %t 2>/dev/null)" == idle ]]'
-echo "cluster up after $(seconds_since "$START") s: $(sinfo -h -o '%P %D node(s) %t, %c CPUs, %m MB')"
+echo "cluster up after $(seconds_since "$CLUSTER_START") s: $(sinfo -h -o '%P %D node(s) %t, %c CPUs, %m MB')"
 
 # ---------------------------------------------------------------------------------------------
 # 3. The stage, as a job array. A copy of the configs with `locomotion.ron` reduced to its
@@ -275,6 +283,10 @@ if ((failed)) || [[ "${#tasks[@]}" != "$SHARDS" ]]; then
   die "job $JOB_ID: ${#tasks[@]} tasks for $SHARDS shards, or a task failed (their outputs above)"
 fi
 
+# A shard computes into the cache only: the tables come from the assembling run.
+shard_outputs="$(find "$WORK/out-shards" -type f 2>/dev/null | head -n 5)"
+[[ -z "$shard_outputs" ]] || die "the --shard tasks wrote outputs (they should write only the cache): $shard_outputs"
+
 # report_field FILE WHAT: from the run's `reproduction report: <n> cells, <h> from the cache,
 # <c> computed, ...` line, n (WHAT=cells) or c (WHAT=computed).
 report_field() {
@@ -288,7 +300,9 @@ report_field() {
 }
 per_task=()
 tasks_computed=0
-for log in "${task_logs[@]}"; do
+for i in "${!task_logs[@]}"; do
+  log="${task_logs[i]}"
+  echo "task $i: $(grep -h -m1 '^reproduction report: [0-9]* cells, ' "$log")"
   c="$(report_field "$log" computed)"
   per_task+=("$c")
   tasks_computed=$((tasks_computed + c))
@@ -332,8 +346,8 @@ for f in "${files[@]}"; do
 done
 
 echo "== summary"
-echo "shards:          $SHARDS (job $JOB_ID, tasks computed ${per_task[*]} cells)"
+echo "shards:          $SHARDS (job $JOB_ID; cells computed by tasks 0..$((SHARDS - 1)): ${per_task[*]})"
 echo "array wall time: $ARRAY_WALL s (from sbatch to the last task leaving the queue)"
 echo "assembled:       $assembled_cells cells, $assembled_computed computed"
 echo "byte-identical:  yes, ${#files[@]} files match the single-process run (${files[*]#./})"
-echo "total:           $(seconds_since "$START") s"
+echo "total:           $(seconds_since "$START") s (installing included, if it ran)"
