@@ -116,6 +116,8 @@ trap cleanup EXIT
 # Ctrl-C or a CI timeout's SIGTERM leave through `exit`, so the EXIT trap still cleans up.
 trap 'exit 130' INT
 trap 'exit 143' TERM
+# Any other failing command (set -e) is named, rather than ending the script silently.
+trap 'echo "FAIL: line $LINENO: \`$BASH_COMMAND\` exited with status $?" >&2' ERR
 
 # seconds_since T: wall seconds from T (an $EPOCHREALTIME) to now, to 0.1 s.
 seconds_since() { awk -v t0="$1" -v t1="$EPOCHREALTIME" 'BEGIN { printf "%.1f", t1 - t0 }'; }
@@ -284,7 +286,8 @@ if ((failed)) || [[ "${#tasks[@]}" != "$SHARDS" ]]; then
 fi
 
 # A shard computes into the cache only: the tables come from the assembling run.
-shard_outputs="$(find "$WORK/out-shards" -type f 2>/dev/null | head -n 5)"
+shard_outputs=""
+[[ ! -d "$WORK/out-shards" ]] || shard_outputs="$(find "$WORK/out-shards" -type f | head -n 5)"
 [[ -z "$shard_outputs" ]] || die "the --shard tasks wrote outputs (they should write only the cache): $shard_outputs"
 
 # report_field FILE WHAT: from the run's `reproduction report: <n> cells, <h> from the cache,
