@@ -210,12 +210,12 @@ echo "$(sbatch --version), $CPUS CPUs, ${MEM_MB} MB"
 # -i: start without state files (there are none yet) instead of failing on them.
 /usr/sbin/slurmctld -D -i >"$LOGS/slurmctld.stderr" 2>&1 &
 STARTED+=("slurmctld $!")
-wait_until 20 "slurmctld to answer (scontrol ping)" \
-  bash -c 'scontrol ping 2>/dev/null | grep -q "is UP"'
+ctld_up() { scontrol ping 2>/dev/null | grep -q "is UP"; }
+wait_until 20 "slurmctld to answer (scontrol ping)" ctld_up
 /usr/sbin/slurmd -D -N localhost >"$LOGS/slurmd.stderr" 2>&1 &
 STARTED+=("slurmd $!")
-wait_until 30 "node localhost to be idle (sinfo)" \
-  bash -c '[[ "$(sinfo -h -n localhost -o %t 2>/dev/null)" == idle ]]'
+node_idle() { [[ "$(sinfo -h -n localhost -o %t 2>/dev/null)" == idle ]]; }
+wait_until 30 "node localhost to be idle (sinfo)" node_idle
 echo "cluster up after $(seconds_since "$CLUSTER_START") s: $(sinfo -h -o '%P %D node(s) %t, %c CPUs, %m MB')"
 
 # ---------------------------------------------------------------------------------------------
@@ -227,8 +227,9 @@ mkdir -p "$CONFIGS"
 cp experiments/configs/*.ron "$CONFIGS/"
 sed -i '/^ *(env: "\(walker2d\|halfcheetah\|ant\)",/d' "$CONFIGS/locomotion.ron"
 columns="$(grep -c '^ *(env: "' "$CONFIGS/locomotion.ron" || true)"
-[[ "$columns" == 1 ]] && grep -q '^ *(env: "hopper",' "$CONFIGS/locomotion.ron" ||
+if [[ "$columns" != 1 ]] || ! grep -q '^ *(env: "hopper",' "$CONFIGS/locomotion.ron"; then
   die "reducing $CONFIGS/locomotion.ron to its hopper column left $columns columns: has the file's format changed?"
+fi
 STAGE=(table locomotion)
 # The flags every run below shares; each run adds its own --cache and --out.
 COMMON=(--profile smoke --configs "$CONFIGS")
@@ -241,7 +242,7 @@ ARRAY_START="$EPOCHREALTIME"
 submitted="$("$EXPERIMENT" "${COMMON[@]}" --cache "$SHARED_CACHE" --out "$WORK/out-shards" \
   slurm --shards "$SHARDS" --submit --partition debug --cpus-per-task 1 --time 00:10:00 \
   --script "$WORK/experiment.sbatch" -- "${STAGE[@]}")" ||
-  die "experiment slurm --submit failed (its output: $submitted)"
+  die "experiment slurm --submit failed (its error is above; its stdout: $submitted)"
 echo "$submitted"
 JOB_ID="$(sed -n 's/^job_id=//p' <<<"$submitted")"
 [[ "$JOB_ID" =~ ^[0-9]+$ ]] || die "experiment slurm --submit printed no job_id=<number> line"
@@ -249,8 +250,11 @@ JOB_ID="$(sed -n 's/^job_id=//p' <<<"$submitted")"
 # sacct needs slurmdbd (not installed) and `sbatch --wait` polls slowly: the job is done when
 # squeue no longer lists any of its tasks (an squeue that fails counts as not done; a dead
 # controller is caught by wait_until).
-wait_until 150 "job $JOB_ID to leave the queue (squeue -h -j $JOB_ID)" \
-  bash -c 'q="$(squeue -h -j "$0")" && [[ -z "$q" ]]' "$JOB_ID"
+job_gone() {
+  local q
+  q="$(squeue -h -j "$JOB_ID")" && [[ -z "$q" ]]
+}
+wait_until 150 "job $JOB_ID to leave the queue (squeue -h -j $JOB_ID)" job_gone
 ARRAY_WALL="$(seconds_since "$ARRAY_START")"
 
 # The tasks' states and output files come from the controller, which keeps finished jobs for
