@@ -314,6 +314,48 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
     let _ = std::fs::remove_dir_all(&root);
 }
 
+/// The zoo's trainings as two shards (two SLURM array tasks), then the plain `zoo` run:
+/// every checkpoint was trained by exactly one shard, and assembling evaluates and writes the
+/// entry without training anything again.
+#[test]
+fn zoo_trainings_shard_and_assemble_without_retraining() {
+    let root = scratch("zoo-shards");
+    let configs = tiny_configs(&root);
+    let zoo = || Command::Zoo {
+        env: None,
+        adopt: None,
+    };
+    for index in 0..2 {
+        let task = Args {
+            shard: Some(feint::experiments::shard::Shard { index, count: 2 }),
+            ..args(&root, &configs, Some(zoo()))
+        };
+        cli::run(&task).unwrap();
+    }
+    let entry = root.join("zoo/hopper-ppo");
+    for d in ["victim", "deceptive-s1", "deceptive-s2", "deceptive-s3"] {
+        assert!(entry.join(d).join("meta.json").is_file(), "{d} not trained");
+    }
+    assert!(
+        !entry.join("entry.json").exists(),
+        "a shard evaluated the entry"
+    );
+    let trained = snapshot(&entry);
+    cli::run(&args(&root, &configs, Some(zoo()))).unwrap();
+    for (p, bytes) in &trained {
+        if p.ends_with("weights.safetensors") {
+            assert_eq!(
+                &std::fs::read(p).unwrap(),
+                bytes,
+                "{} retrained",
+                p.display()
+            );
+        }
+    }
+    assert!(entry.join("entry.json").is_file());
+    let _ = std::fs::remove_dir_all(&root);
+}
+
 /// `kill -9` in the middle of a table, then the same command again: the cells that finished
 /// before the kill come from the cache, and the table is what an uninterrupted run writes.
 #[test]

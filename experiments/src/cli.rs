@@ -218,13 +218,17 @@ pub fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
 
 fn run_command(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     // A shard computes cells; the stages without cells have nothing to share out.
-    if args.shard.is_some()
-        && matches!(
-            args.command,
-            Some(Command::Gridworld | Command::Index | Command::Zoo { .. })
-        )
-    {
-        return Err("--shard splits the cells of tables and ε sweeps; this stage has none".into());
+    let shardable = matches!(
+        args.command,
+        None | Some(Command::Table { .. } | Command::Figure { .. })
+            | Some(Command::Zoo { adopt: None, .. })
+    );
+    if args.shard.is_some() && !shardable {
+        return Err(
+            "--shard splits the cells of tables and ε sweeps and the zoo's trainings; this \
+             stage has none"
+                .into(),
+        );
     }
     match &args.command {
         Some(Command::List) => {
@@ -356,7 +360,9 @@ pub fn stage_command(stage: &[String]) -> Result<Option<Command>, String> {
     let parsed =
         Stage::try_parse_from(argv).map_err(|e| format!("stage `{}`: {e}", stage.join(" ")))?;
     match parsed.command {
-        None | Some(Command::Table { .. } | Command::Figure { .. }) => Ok(parsed.command),
+        None
+        | Some(Command::Table { .. } | Command::Figure { .. })
+        | Some(Command::Zoo { adopt: None, .. }) => Ok(parsed.command),
         Some(other) => Err(format!(
             "stage `{}` ({other:?}) has no cells to plan or shard; give a table or figure, or \
              nothing for all of them",
@@ -365,21 +371,48 @@ pub fn stage_command(stage: &[String]) -> Result<Option<Command>, String> {
     }
 }
 
+/// The zoo's trainings as plan entries (stage `zoo`).
+fn zoo_plan(
+    args: &Args,
+    only: Option<&str>,
+) -> Result<Vec<crate::runner::PlannedCell>, Box<dyn std::error::Error>> {
+    let ZooIndex { path, cfg } = ZooIndex::load(&args.configs)?;
+    let entries = cfg.entries_for(only);
+    let mut planned = Vec::new();
+    for t in zoo::trainings(&entries, &args.zoo) {
+        planned.push(crate::runner::PlannedCell {
+            stage: "zoo".into(),
+            label: t.dir.display().to_string(),
+            done: t.done(&path)?,
+            cost: t.cost,
+            id: t.id,
+        });
+    }
+    Ok(planned)
+}
+
 fn plan(
     args: &Args,
     stage: &[String],
     shards: Option<usize>,
     json: bool,
 ) -> Result<(), Box<dyn std::error::Error>> {
-    let list = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
-    let planning = Args {
-        command: stage_command(stage)?,
-        plan: Some(list.clone()),
-        shard: None,
-        ..args.clone()
+    let command = stage_command(stage)?;
+    let cells = match &command {
+        Some(Command::Zoo { env, .. }) => zoo_plan(args, env.as_deref())?,
+        _ => {
+            let list = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+            let planning = Args {
+                command,
+                plan: Some(list.clone()),
+                shard: None,
+                ..args.clone()
+            };
+            run_command(&planning)?;
+            let cells = std::mem::take(&mut *list.lock().expect("no poisoned lock"));
+            cells
+        }
     };
-    run_command(&planning)?;
-    let cells = std::mem::take(&mut *list.lock().expect("no poisoned lock"));
     // Shards as `experiment --shard` assigns them: per stage, from the stage's full list.
     let mut shard_of = vec![None; cells.len()];
     if let Some(n) = shards.filter(|&n| n > 0) {
@@ -412,7 +445,8 @@ fn plan(
             let shard = s.map_or(String::new(), |s| format!(" shard={s}"));
             println!(
                 "id={} done={} cost={:.0}{shard} stage={:?} cell={:?}",
-                &c.id[..16],
+                // Cache keys are 64 hex digits: 16 identify a cell; zoo ids are paths.
+                if c.id.len() == 64 { &c.id[..16] } else { &c.id },
                 c.done,
                 c.cost,
                 c.stage,
@@ -422,7 +456,7 @@ fn plan(
     }
     let done = cells.iter().filter(|c| c.done).count();
     eprintln!(
-        "plan: {} cells, {done} cached, {} to compute",
+        "plan: {} units, {done} done (cached or trained), {} to compute",
         cells.len(),
         cells.len() - done
     );
@@ -510,6 +544,18 @@ fn train_zoo(
     adopt: Option<&Path>,
 ) -> Result<(), Box<dyn std::error::Error>> {
     let ZooIndex { path, cfg } = ZooIndex::load(&args.configs)?;
+    if let Some(shard) = args.shard {
+        // One array task: its share of the trainings, nothing evaluated or written besides.
+        let entries = cfg.entries_for(only);
+        let (mine, trained) = zoo::train_shard(&entries, &path, &args.zoo, shard, true)?;
+        eprintln!(
+            "zoo shard {shard}: {mine} of {} trainings are this shard's, {trained} trained, {} \
+             already done",
+            zoo::trainings(&entries, &args.zoo).len(),
+            mine - trained
+        );
+        return Ok(());
+    }
     let adopted = match adopt {
         Some(run) => {
             let entry = zoo::adopt_victim(&cfg, &path, &args.zoo, run)?;

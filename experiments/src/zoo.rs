@@ -255,6 +255,98 @@ impl ZooEntry {
     }
 }
 
+impl ZooConfig {
+    /// The entries for `env` (all of them for `None`), in config order.
+    pub fn entries_for(&self, env: Option<&str>) -> Vec<ZooEntry> {
+        self.entries
+            .iter()
+            .filter(|e| env.is_none_or(|env| e.env == env))
+            .cloned()
+            .collect()
+    }
+}
+
+/// One training of the zoo: an entry's victim or one of its deceptive policies. They are
+/// independent of each other (π⁻ trains from scratch on −r, not from the victim), so a
+/// SLURM array can train them in parallel ([`train_shard`]).
+#[derive(Debug, Clone)]
+pub struct ZooTraining<'a> {
+    /// Its stable id, `<env>-<algo>/victim` or `<env>-<algo>/deceptive-s<seed>`.
+    pub id: String,
+    /// Estimated cost: env steps, × 10 for pixel envs (a conv network per step).
+    pub cost: f64,
+    /// The checkpoint directory under the zoo root.
+    pub dir: PathBuf,
+    spec: CheckpointSpec<'a>,
+}
+
+impl ZooTraining<'_> {
+    /// Whether the zoo already holds this training, finished.
+    ///
+    /// # Errors
+    /// A checkpoint there that does not match the entry, naming the field.
+    pub fn done(&self, config: &Path) -> Result<bool, ZooError> {
+        Ok(check_existing(&self.dir, self.spec, config)? == TrainState::Done)
+    }
+}
+
+/// Every training of `entries`, in config order (victim, then each deceptive seed).
+pub fn trainings<'a>(entries: &'a [ZooEntry], root: &Path) -> Vec<ZooTraining<'a>> {
+    let mut out = Vec::new();
+    for e in entries {
+        let pixels =
+            feint_envs::make(&e.env).is_ok_and(|env| env.observation_space().shape.len() > 1);
+        let factor = if pixels { 10.0 } else { 1.0 };
+        out.push(ZooTraining {
+            id: format!("{}/victim", e.name()),
+            cost: e.steps as f64 * factor,
+            dir: e.victim_dir(root),
+            spec: e.victim_spec(),
+        });
+        for &seed in &e.deceptive.seeds {
+            out.push(ZooTraining {
+                id: format!("{}/deceptive-s{seed}", e.name()),
+                cost: e.deceptive.steps as f64 * factor,
+                dir: e.deceptive_dir(root, seed),
+                spec: e.deceptive_spec(seed),
+            });
+        }
+    }
+    out
+}
+
+/// Trains shard `shard` of every training of `entries` (assigned as the experiment cells are,
+/// [`crate::shard::assign`], from the full list whatever is already trained), resuming or
+/// skipping the finished ones; evaluates nothing and writes no README (`experiment zoo`
+/// without `--shard` does, training nothing when every shard finished). Returns how many
+/// trainings were this shard's and how many of those it trained.
+///
+/// # Errors
+/// A training error, or an existing checkpoint that does not match its entry.
+pub fn train_shard(
+    entries: &[ZooEntry],
+    config: &Path,
+    root: &Path,
+    shard: crate::shard::Shard,
+    progress: bool,
+) -> Result<(usize, usize), ZooError> {
+    let all = trainings(entries, root);
+    let units: Vec<(String, f64)> = all.iter().map(|t| (t.id.clone(), t.cost)).collect();
+    let assigned = crate::shard::assign(&units, shard.count);
+    let (mut mine, mut trained) = (0, 0);
+    for (t, s) in all.iter().zip(assigned) {
+        if s != shard.index {
+            continue;
+        }
+        mine += 1;
+        if !t.done(config)? {
+            ensure_checkpoint(&t.dir, t.spec, config, progress)?;
+            trained += 1;
+        }
+    }
+    Ok((mine, trained))
+}
+
 /// Whether the checkpoint in `dir` is done, resumable or absent; a mismatch with `spec` (from
 /// the zoo config `config`) is an error naming both.
 fn check_existing(dir: &Path, spec: CheckpointSpec, config: &Path) -> Result<TrainState, ZooError> {
