@@ -160,8 +160,8 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
     }
 }
 
-/// Lower-case hex SHA-256 of `bytes`.
-fn sha256_hex(bytes: &[u8]) -> String {
+/// Lower-case hex SHA-256 of `bytes` (the checkpoint manifest's, and the result cache's).
+pub fn sha256_hex(bytes: &[u8]) -> String {
     Sha256::digest(bytes)
         .iter()
         .map(|b| format!("{b:02x}"))
@@ -533,11 +533,17 @@ fn check_shapes(meta: &CheckpointMeta) -> Result<(), String> {
 pub fn load(dir: &Path) -> Result<(CheckpointMeta, NetPolicy), CheckpointError> {
     let meta = read_meta(dir)?;
     fits_env(dir, &meta, &meta.env)?;
+    let policy = build_policy(dir, &meta)?;
+    Ok((meta, policy))
+}
+
+/// The policy of checkpoint `dir` whose metadata `meta` was read and checked.
+fn build_policy(dir: &Path, meta: &CheckpointMeta) -> Result<NetPolicy, CheckpointError> {
     let dev = Dev::default();
     // Fresh nets of the right shape; their init is overwritten by the weights.
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     // Checked against the manifest before the weights are parsed.
-    let (w, _) = read_verified(dir, &meta, WEIGHTS_FILE)?;
+    let (w, _) = read_verified(dir, meta, WEIGHTS_FILE)?;
     let corrupt = |detail: String| CheckpointError::Corrupt {
         path: w.clone(),
         detail,
@@ -558,7 +564,7 @@ pub fn load(dir: &Path) -> Result<(CheckpointMeta, NetPolicy), CheckpointError> 
     let space = meta.action_space.space();
     let mut norm = meta.obs_norm.clone();
     norm.frozen = true;
-    let policy = NetPolicy {
+    Ok(NetPolicy {
         name: format!("{}:{}", meta.algo, meta.env),
         obs_dim: meta.obs_dim,
         kind: ActKind::of(&space),
@@ -566,8 +572,7 @@ pub fn load(dir: &Path) -> Result<(CheckpointMeta, NetPolicy), CheckpointError> 
         norm,
         net,
         dev,
-    };
-    Ok((meta, policy))
+    })
 }
 
 /// Loads the policy in checkpoint `dir`, checking it was trained on `env` (or on a variant of
@@ -595,8 +600,9 @@ pub fn load_policy(dir: &Path, env: &str, algo: Algo) -> Result<Box<dyn Policy>,
             found: meta.algo.to_string(),
         });
     }
+    // `env` and the metadata's env share a base env, so one check against `env` suffices.
     fits_env(dir, &meta, env)?;
-    Ok(Box::new(load(dir)?.1))
+    Ok(Box::new(build_policy(dir, &meta)?))
 }
 
 /// The network must take `env`'s observations and act in its action space (guards

@@ -300,13 +300,8 @@ pub fn train(opts: &TrainOptions) -> Result<TrainSummary, AgentError> {
             opts.seed,
             opts.flip_reward,
         )?;
-        for stale in checkpoint::RESUME_FILES {
-            match std::fs::remove_file(opts.out.join(stale)) {
-                Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
-                    return Err(io_err(&opts.out.join(stale))(e))
-                }
-                _ => {}
-            }
+        for stale in checkpoint::RESUME_FILES.map(|f| opts.out.join(f)) {
+            feint_io::remove_if_exists(&stale).map_err(io_err(&stale))?;
         }
         feint_io::write_atomic(&curve_path, b"global_step,metric,value\n")
             .map_err(io_err(&curve_path))?;

@@ -12,7 +12,6 @@
 
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
@@ -20,13 +19,7 @@ use std::sync::Arc;
 /// Hash of the result-deciding sources (see `experiments/build.rs`).
 pub const CODE_VERSION: &str = env!("FEINT_CODE_HASH");
 
-/// Lower-case hex SHA-256 of `bytes`.
-pub fn sha256_hex(bytes: &[u8]) -> String {
-    Sha256::digest(bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
-}
+pub use feint_agents::checkpoint::sha256_hex;
 
 /// What a lookup found.
 #[derive(Debug, Clone, PartialEq, Eq)]

@@ -245,12 +245,8 @@ fn run_command(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         Some(Command::Zoo { env, adopt }) => train_zoo(args, env.as_deref(), adopt.as_deref()),
         Some(Command::Table { name }) => table(args, name, false),
         Some(Command::Timings) => {
-            for (name, ready, _) in STAGES {
-                if let Some(t) = name.strip_prefix("table ").filter(|_| *ready) {
-                    if t != "deceptive-seeds" {
-                        table(args, t, true)?;
-                    }
-                }
+            for t in tables().into_iter().filter(|t| *t != "deceptive-seeds") {
+                table(args, t, true)?;
             }
             Ok(())
         }
@@ -258,21 +254,15 @@ fn run_command(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         Some(Command::Plan { .. } | Command::Slurm { .. }) => unreachable!("handled by run"),
         None if args.shard.is_some() || args.plan.is_some() => {
             // Only the stages with cells; the others write outputs and have nothing to share.
-            for (name, ready, _) in STAGES {
-                if let Some(t) = name.strip_prefix("table ").filter(|_| *ready) {
-                    table(args, t, false)?;
-                }
+            for t in tables() {
+                table(args, t, false)?;
             }
             figure(args, "eps-sweep", None)
         }
         None => {
             gridworld(args)?;
-            for (name, ready, _) in STAGES {
-                if let Some(t) = name.strip_prefix("table ") {
-                    if *ready {
-                        table(args, t, false)?;
-                    }
-                }
+            for t in tables() {
+                table(args, t, false)?;
             }
             figure(args, "eps-sweep", None)?;
             figure(args, "filmstrips", None)?;
@@ -285,6 +275,15 @@ fn run_command(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             Ok(())
         }
     }
+}
+
+/// The table stages this build has (`STAGES`' `table <name>` entries), in order.
+fn tables() -> Vec<&'static str> {
+    STAGES
+        .iter()
+        .filter(|(_, ready, _)| *ready)
+        .filter_map(|(stage, _, _)| stage.strip_prefix("table "))
+        .collect()
 }
 
 /// Refuses paths that cannot work before anything runs: a zoo that is not there (every table
@@ -479,12 +478,9 @@ fn index(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
 }
 
 fn table(args: &Args, name: &str, timings: bool) -> Result<(), Box<dyn std::error::Error>> {
-    let tables: Vec<&str> = STAGES
-        .iter()
-        .filter_map(|(stage, _, _)| stage.strip_prefix("table "))
-        .collect();
-    if !tables.contains(&name) {
-        return Err(format!("unknown table `{name}`; valid: {}", tables.join(", ")).into());
+    let valid = tables();
+    if !valid.contains(&name) {
+        return Err(format!("unknown table `{name}`; valid: {}", valid.join(", ")).into());
     }
     let ctx = context(args, timings);
     let written = if name == "deceptive-seeds" {

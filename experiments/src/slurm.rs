@@ -6,7 +6,7 @@
 
 use crate::cli::{stage_command, Args, Command};
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// Where the script goes unless `--script` says otherwise.
 pub const DEFAULT_SCRIPT: &str = "target/experiment/slurm/experiment.sbatch";
@@ -14,14 +14,6 @@ pub const DEFAULT_SCRIPT: &str = "target/experiment/slurm/experiment.sbatch";
 /// Quotes `s` for a POSIX shell.
 fn quote(s: &str) -> String {
     format!("'{}'", s.replace('\'', r"'\''"))
-}
-
-fn absolute(p: &Path) -> std::io::Result<PathBuf> {
-    if p.is_absolute() {
-        Ok(p.to_path_buf())
-    } else {
-        Ok(std::env::current_dir()?.join(p))
-    }
 }
 
 /// The sbatch script for `args` (an `experiment … slurm …` command line).
@@ -108,7 +100,7 @@ pub fn write_and_submit(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let cwd = std::env::current_dir()?;
     let exe = std::env::current_exe()?;
     let text = script(args, &exe, &cwd)?;
-    let path = absolute(path.as_deref().unwrap_or(Path::new(DEFAULT_SCRIPT)))?;
+    let path = std::path::absolute(path.as_deref().unwrap_or(Path::new(DEFAULT_SCRIPT)))?;
     feint_io::write_atomic(&path, text.as_bytes())?;
     println!("script={}", path.display());
     if !submit {

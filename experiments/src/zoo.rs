@@ -516,15 +516,10 @@ pub fn adopt_victim<'a>(
     // describe another run; the stale record would fail the config check.
     let resume_state = checkpoint::RESUME_FILES.iter().map(|f| dst.join(f));
     for stale in resume_state.chain([entry.dir(root).join("entry.json")]) {
-        match std::fs::remove_file(&stale) {
-            Err(source) if source.kind() != std::io::ErrorKind::NotFound => {
-                return Err(ZooError::Io {
-                    path: stale,
-                    source,
-                })
-            }
-            _ => {}
-        }
+        feint_io::remove_if_exists(&stale).map_err(|source| ZooError::Io {
+            path: stale.clone(),
+            source,
+        })?;
     }
     Ok(entry)
 }

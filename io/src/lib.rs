@@ -100,15 +100,7 @@ pub fn copy_atomic(from: &Path, to: &Path) -> io::Result<()> {
 /// # Errors
 /// An I/O error naming the path.
 pub fn commit(tmp: &Path, path: &Path) -> io::Result<()> {
-    File::open(tmp)
-        .and_then(|f| f.sync_all())
-        .map_err(|e| with_path(tmp, e))?;
-    std::fs::rename(tmp, path).map_err(|e| with_path(path, e))?;
-    // Directory fsync is best effort: some file systems refuse to open a directory.
-    if let Ok(d) = File::open(parent_dir(path)) {
-        let _ = d.sync_all();
-    }
-    Ok(())
+    commit_all(&[(tmp.to_path_buf(), path.to_path_buf())])
 }
 
 /// Commits several finished temporary files as one step, for outputs that belong together
@@ -132,11 +124,23 @@ pub fn commit_all(files: &[(PathBuf, PathBuf)]) -> io::Result<()> {
     let mut dirs: Vec<PathBuf> = files.iter().map(|(_, p)| parent_dir(p)).collect();
     dirs.dedup();
     for d in dirs {
+        // Best effort: some file systems refuse to open a directory.
         if let Ok(d) = File::open(d) {
             let _ = d.sync_all();
         }
     }
     Ok(())
+}
+
+/// Removes `path` if it is there (a file already gone is not an error).
+///
+/// # Errors
+/// Any other I/O error, as the OS gave it (callers name the path in their own error).
+pub fn remove_if_exists(path: &Path) -> io::Result<()> {
+    match std::fs::remove_file(path) {
+        Err(e) if e.kind() != io::ErrorKind::NotFound => Err(e),
+        _ => Ok(()),
+    }
 }
 
 fn parent_dir(path: &Path) -> PathBuf {
