@@ -223,3 +223,101 @@ fn pixel_checkpoint_round_trips_and_refuses_other_envs() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `--init-from`: the run starts from the source's weights and normaliser (its policy before
+/// any update is the source's, bit for bit), records where it came from, trains exactly a
+/// budget shorter than one rollout, keeps the source's optimiser state when it was saved, and a
+/// `--resume` that names another source (or none) is refused naming the flag.
+#[test]
+fn fine_tuning_starts_from_the_source_checkpoint() {
+    use feint_agents::ppo::Ppo;
+    use feint_agents::DistBatch::Gaussian;
+    use feint_agents::Trainer;
+    let root = tmp("fine-tune");
+    let source = root.join("victim");
+    run::train(&TrainOptions {
+        eval_episodes: 0,
+        ..TrainOptions::new("pendulum", Algo::Ppo, 4096, 3, &source)
+    })
+    .unwrap();
+    let victim = load_policy(&source, "pendulum", Algo::Ppo).unwrap();
+    let probe = &PROBE[..6];
+    // The normaliser keeps updating (as in the reference), starting with the new envs' first
+    // observations, so the fine-tuned policy starts within a hair of the source's, and a fresh
+    // network is nowhere near.
+    let mean_gap = |a: &dyn Policy, b: &dyn Policy| {
+        let (Gaussian { mean: x, .. }, Gaussian { mean: y, .. }) =
+            (a.forward(probe, 2).dist, b.forward(probe, 2).dist)
+        else {
+            panic!("pendulum policies are Gaussian")
+        };
+        x.iter()
+            .zip(&y)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0f32, f32::max)
+    };
+    let fresh = make_trainer(Algo::Ppo, "pendulum", 1000, 9, true).unwrap();
+    assert!(mean_gap(&fresh.policy(), victim.as_ref()) > 1e-2);
+
+    let ft = Ppo::fine_tune(&source, 9, 1000, true).unwrap();
+    assert!(mean_gap(&ft.policy(), victim.as_ref()) < 1e-3);
+    let from = ft.init_from().unwrap();
+    assert!(from.optimizer_state, "the source kept its train_state.json");
+    assert_eq!(from.steps, 4096);
+
+    // Without the source's training state: a fresh optimiser, same starting policy.
+    let bare = root.join("bare");
+    std::fs::create_dir_all(&bare).unwrap();
+    for f in [META_FILE, WEIGHTS_FILE] {
+        std::fs::copy(source.join(f), bare.join(f)).unwrap();
+    }
+    let ft_bare = Ppo::fine_tune(&bare, 9, 1000, true).unwrap();
+    assert!(!ft_bare.init_from().unwrap().optimizer_state);
+    assert!(mean_gap(&ft_bare.policy(), victim.as_ref()) < 1e-3);
+
+    // 1,000 steps are 1,000 env steps (one update on a 1,000-step rollout), not 2,048.
+    let out = root.join("deceptive");
+    let opts = TrainOptions {
+        flip_reward: true,
+        init_from: Some(source.clone()),
+        eval_episodes: 0,
+        ..TrainOptions::new("pendulum", Algo::Ppo, 1000, 9, &out)
+    };
+    let s = run::train(&opts).unwrap();
+    assert_eq!(s.global_step, 1000);
+    let meta = checkpoint::read_meta(&out).unwrap();
+    let recorded = meta.init_from.expect("init_from recorded in meta.json");
+    assert_eq!(recorded.weights_sha256, from.weights_sha256);
+    assert_ne!(
+        load_policy(&out, "pendulum", Algo::Ppo)
+            .unwrap()
+            .forward(probe, 2),
+        victim.forward(probe, 2),
+        "one update changed the policy"
+    );
+
+    // Resuming with another source, or without one, names --init-from.
+    for other in [Some(bare.clone()), None] {
+        let mut o = opts.clone();
+        o.resume = true;
+        o.steps = 1000;
+        o.init_from = other.clone();
+        // `bare` holds the same weights: only a missing source differs.
+        match (other, run::train(&o)) {
+            (Some(_), r) => assert!(r.is_ok(), "same weights, same source: {:?}", r.err()),
+            (None, r) => {
+                let e = r.expect_err("a resume without the source").to_string();
+                assert!(e.contains("--init-from"), "{e}");
+            }
+        }
+    }
+    // A source for another env is refused before anything is written.
+    let wrong = TrainOptions {
+        init_from: Some(source.clone()),
+        ..TrainOptions::new("cartpole", Algo::Ppo, 1000, 9, root.join("wrong"))
+    };
+    let e = run::train(&wrong).err().unwrap().to_string();
+    assert!(e.contains("`pendulum`") && e.contains("`cartpole`"), "{e}");
+    assert!(!root.join("wrong").exists());
+    let _ = std::fs::remove_dir_all(&root);
+}

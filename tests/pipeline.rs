@@ -35,7 +35,12 @@ fn tiny_configs(root: &Path) -> PathBuf {
             algo: ppo,
             steps: 4096,
             seed: 1,
-            deceptive: (algo: ppo, steps: 2048, seeds: [1, 2, 3]),
+            deceptive: (
+                algo: ppo,
+                steps: 2048,
+                seeds: [1, 2, 3],
+                fine_tuned: [(steps: 1000, seeds: [1, 2])],
+            ),
         ),
     ],
 )"#,
@@ -88,7 +93,11 @@ fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
 
 /// The hopper column of the locomotion table, by row label.
 fn hopper_column(md: &str) -> BTreeMap<String, String> {
-    let mut lines = md.lines().filter(|l| l.starts_with('|'));
+    // The first table only (the reachability table below it has a hopper column too).
+    let mut lines = md
+        .lines()
+        .skip_while(|l| !l.starts_with('|'))
+        .take_while(|l| l.starts_with('|'));
     let header: Vec<&str> = lines.next().unwrap().split('|').map(str::trim).collect();
     let col = header
         .iter()
@@ -123,7 +132,8 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
         "Snooping",
         "\"Optimal\"",
         "Two-stage (ours)",
-        "Two-stage, executed action (ours)",
+        "Two-stage (ours), π⁻ from scratch",
+        "Two-stage, executed action (ours), π⁻ from scratch",
     ] {
         let cell = hopper
             .get(row)
@@ -164,7 +174,8 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
         .collect();
     let train_secs: f64 = two_stage[5].parse().unwrap();
     assert!(train_secs > 0.0, "π⁻ training is not free: {two_stage:?}");
-    assert_eq!(two_stage[6], "env: π⁻, 2048 steps");
+    // The row's π⁻ is the table's default, the victim fine-tuned for 1,000 steps.
+    assert_eq!(two_stage[6], "env: π⁻, 1000 steps");
     for f in [
         "README.md",
         "tables/locomotion.csv",
@@ -179,19 +190,19 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
         assert!(figures.join(f).is_file(), "{f} was not written");
     }
 
-    // The deceptive-seeds table attacks with each of the tiny zoo's three π⁻; its median-seed
-    // cells are the locomotion table's two-stage cells.
+    // The deceptive-seeds table attacks with each of the tiny zoo's three π⁻ from scratch; its
+    // median-seed cells are the locomotion table's two-stage cells with π⁻ from scratch.
     let seeds = std::fs::read_to_string(figures.join("tables/deceptive_seeds.md")).unwrap();
     for (label, other) in [
-        ("Two-stage (ours)", "Two-stage (ours)"),
+        ("Two-stage (ours)", "Two-stage (ours), π⁻ from scratch"),
         (
             "Two-stage, executed action (ours)",
-            "Two-stage, executed action (ours)",
+            "Two-stage, executed action (ours), π⁻ from scratch",
         ),
     ] {
         let row: Vec<&str> = seeds
             .lines()
-            .find(|l| l.starts_with(&format!("| hopper-ppo | 0.075 | {label} |")))
+            .find(|l| l.starts_with(&format!("| hopper-ppo | 0.07 | {label} |")))
             .unwrap_or_else(|| panic!("no hopper {label} row:\n{seeds}"))
             .split('|')
             .map(str::trim)

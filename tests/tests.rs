@@ -3,6 +3,7 @@
 mod agents;
 mod arcade;
 mod attacks;
+mod audit;
 mod bad_input;
 mod custom_env;
 mod envs;

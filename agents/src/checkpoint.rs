@@ -151,6 +151,45 @@ pub struct CheckpointMeta {
     /// name. Filled in by the save; empty in checkpoints written before it was recorded.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub files: BTreeMap<String, String>,
+    /// The checkpoint this run was fine-tuned from (`feint train --init-from`); `None` for a
+    /// run trained from scratch.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init_from: Option<InitFrom>,
+}
+
+/// Where a fine-tuned run started (`feint train --init-from DIR`), recorded in its metadata.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InitFrom {
+    /// The directory as given.
+    pub dir: String,
+    /// SHA-256 of its weights file: which trained policy, wherever it is stored.
+    pub weights_sha256: String,
+    /// Env steps that checkpoint had trained.
+    pub steps: u64,
+    /// Whether its optimiser and reward-normaliser state was loaded too (only a checkpoint
+    /// that kept its `train_state.json` has them; the committed zoo victims do not).
+    pub optimizer_state: bool,
+}
+
+impl InitFrom {
+    /// The record of checkpoint `dir` whose metadata is `meta`.
+    ///
+    /// # Errors
+    /// An unreadable weights file.
+    pub fn of(
+        dir: &Path,
+        meta: &CheckpointMeta,
+        optimizer_state: bool,
+    ) -> Result<Self, CheckpointError> {
+        let (_, bytes) = read_verified(dir, meta, WEIGHTS_FILE)?;
+        Ok(Self {
+            dir: dir.display().to_string(),
+            weights_sha256: sha256_hex(&bytes),
+            steps: meta.steps,
+            optimizer_state,
+        })
+    }
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {

@@ -560,6 +560,7 @@ impl Trainer for Dqn {
             crate_version: env!("CARGO_PKG_VERSION").into(),
             config: serde_json::to_value(&self.cfg).expect("config serialises"),
             files: Default::default(),
+            init_from: None,
         };
         let net = Net::Q(self.q.clone());
         let mut files = vec![

@@ -13,7 +13,7 @@
 //! - `--flip-reward` trains on `−r` (stage 1 of the two-stage attack); logged episode returns
 //!   stay the env's own.
 
-use crate::checkpoint::{self, CheckpointMeta, NetworkMeta, SaveFile, SpaceMeta};
+use crate::checkpoint::{self, CheckpointMeta, InitFrom, NetworkMeta, SaveFile, SpaceMeta};
 use crate::net_policy::{pad_rows_to, unpad, ActKind, Net, NetPolicy};
 use crate::nets::{AcNet, Arch};
 use crate::nn::{Dev, Optim, OptimKind, ACT_MAX};
@@ -364,6 +364,9 @@ struct PpoState {
     pool: EnvPoolState,
     action_rng: RngState,
     shuffle_rng: RngState,
+    /// The checkpoint a fine-tuned run started from (absent in runs from scratch).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    init_from: Option<InitFrom>,
 }
 
 /// A PPO run (also the engine of [`crate::a2c`]).
@@ -387,6 +390,7 @@ pub struct Ppo {
     obs_dim: usize,
     action_rng: ChaCha8Rng,
     shuffle_rng: ChaCha8Rng,
+    init_from: Option<InitFrom>,
 }
 
 impl Ppo {
@@ -485,6 +489,7 @@ impl Ppo {
             env_id: env_id.to_string(),
             action_rng: stream_rng(seed, "exploration"),
             shuffle_rng: stream_rng(seed, "shuffle"),
+            init_from: None,
             cfg,
             seed,
             flip_reward,
@@ -537,7 +542,119 @@ impl Ppo {
             reward_scaler: st.reward_scaler,
             action_rng: st.action_rng.rng(),
             shuffle_rng: st.shuffle_rng.rng(),
+            init_from: st.init_from,
         })
+    }
+
+    /// A run of `total_steps` env steps that starts from the trained PPO or A2C checkpoint
+    /// `from` instead of a fresh network (`feint train --init-from`): the paper's stage 1 as
+    /// its code runs it, where π⁻ is the victim fine-tuned on `−r` (`flip_reward`).
+    ///
+    /// Loaded from `from`: actor and critic weights, the observation normaliser (which keeps
+    /// updating, as in the reference), and, when the checkpoint kept its `train_state.json`,
+    /// the trainer config, optimiser moments and reward normaliser. A checkpoint without it
+    /// (the committed zoo keeps only weights and metadata) gets its config from `meta.json`
+    /// and a fresh optimiser and reward normaliser. The envs, the generators and the step
+    /// count start afresh from `seed`.
+    ///
+    /// A budget shorter than one rollout is one update on a `total_steps`-step rollout (so
+    /// "1,000 env steps" means 1,000, not one 2,048-step rollout), split into the divisor of
+    /// the rollout closest to the configured minibatch size.
+    ///
+    /// # Errors
+    /// A checkpoint error, a DQN checkpoint (its Q-network is not an actor-critic), or an
+    /// env error.
+    pub fn fine_tune(
+        from: &Path,
+        seed: u64,
+        total_steps: u64,
+        flip_reward: bool,
+    ) -> Result<Self, AgentError> {
+        let (meta, policy) = checkpoint::load(from)?;
+        let Net::ActorCritic(net) = policy.net else {
+            return Err(AgentError::Unsupported {
+                algo: meta.algo.to_string(),
+                env: meta.env,
+                reason: format!(
+                    "{}: --init-from needs a PPO or A2C checkpoint (a DQN's Q-network has no \
+                     policy head to fine-tune)",
+                    from.display()
+                ),
+            });
+        };
+        let state = if from.join(checkpoint::STATE_FILE).exists() {
+            Some(checkpoint::read_state(from, &meta, |s: &PpoState| {
+                s.global_step
+            })?)
+        } else {
+            None
+        };
+        let init_from = InitFrom::of(from, &meta, state.is_some())?;
+        let (mut cfg, optim, obs_norm, reward_scaler) = match state {
+            Some(st) => (
+                st.config,
+                Some(st.optim),
+                st.obs_norm,
+                Some(st.reward_scaler),
+            ),
+            None => {
+                let cfg: PpoConfig = serde_json::from_value(meta.config.clone()).map_err(|e| {
+                    crate::CheckpointError::Corrupt {
+                        path: from.join(checkpoint::META_FILE),
+                        detail: format!("field `config`: {e}"),
+                    }
+                })?;
+                (cfg, None, meta.obs_norm.clone(), None)
+            }
+        };
+        fit_rollout_to_budget(&mut cfg, total_steps);
+        cfg.validate()?;
+        let optim = optim.unwrap_or_else(|| {
+            let kind = match meta.algo {
+                Algo::A2c => {
+                    let a = crate::a2c::A2cConfig::default();
+                    OptimKind::RmsProp {
+                        alpha: a.rms_alpha,
+                        eps: a.rms_eps,
+                    }
+                }
+                _ => OptimKind::Adam { eps: cfg.adam_eps },
+            };
+            Optim::new(kind, cfg.learning_rate)
+        });
+        let pool = EnvPool::new(&meta.env, cfg.num_envs, seed)?;
+        let space = pool.action_space().clone();
+        let mut obs_norm = obs_norm;
+        obs_norm.frozen = false;
+        obs_norm.observe(&pool.obs);
+        Ok(Self {
+            algo: meta.algo,
+            reward_scaler: reward_scaler
+                .unwrap_or_else(|| RewardScaler::new(cfg.num_envs, cfg.gamma, cfg.norm_reward)),
+            kind: ActKind::of(&space),
+            obs_dim: pool.obs_dim(),
+            space,
+            pool,
+            dev: policy.dev,
+            net,
+            env_id: meta.env,
+            action_rng: stream_rng(seed, "exploration"),
+            shuffle_rng: stream_rng(seed, "shuffle"),
+            init_from: Some(init_from),
+            cfg,
+            seed,
+            flip_reward,
+            total_steps,
+            iteration: 0,
+            global_step: 0,
+            optim,
+            obs_norm,
+        })
+    }
+
+    /// The checkpoint this run was fine-tuned from, if any.
+    pub fn init_from(&self) -> Option<&InitFrom> {
+        self.init_from.as_ref()
     }
 
     /// `total_steps / batch_size` (at least 1).
@@ -563,6 +680,22 @@ impl Ppo {
             .map(f64::from)
             .collect()
     }
+}
+
+/// Shrinks `cfg`'s rollout to `total_steps` when the budget is shorter than one rollout: one
+/// update on exactly the budget, in the number of minibatches that divides it and comes closest
+/// to the configured minibatch size.
+fn fit_rollout_to_budget(cfg: &mut PpoConfig, total_steps: u64) {
+    if total_steps >= cfg.batch_size() as u64 {
+        return;
+    }
+    let want_mb = cfg.minibatch_size().max(1);
+    cfg.num_steps = (total_steps as usize / cfg.num_envs).max(1);
+    let batch = cfg.batch_size();
+    cfg.num_minibatches = (1..=batch)
+        .filter(|d| batch % d == 0)
+        .min_by_key(|d| (batch / d).abs_diff(want_mb))
+        .unwrap_or(1);
 }
 
 /// The network architecture for an env's observations, or why none fits.
@@ -817,6 +950,7 @@ impl Trainer for Ppo {
             crate_version: env!("CARGO_PKG_VERSION").into(),
             config: serde_json::to_value(&self.cfg).expect("config serialises"),
             files: Default::default(),
+            init_from: self.init_from.clone(),
         };
         let net = Net::ActorCritic(self.net.clone());
         let state = SaveFile::json(
@@ -835,6 +969,7 @@ impl Trainer for Ppo {
                 pool: self.pool.state(),
                 action_rng: RngState::of(&self.action_rng),
                 shuffle_rng: RngState::of(&self.shuffle_rng),
+                init_from: self.init_from.clone(),
             },
         );
         let weights = SaveFile::net(checkpoint::WEIGHTS_FILE, &net);

@@ -47,6 +47,9 @@ pub struct TrainOptions {
     pub out: PathBuf,
     /// Train on `−r` (a deceptive policy).
     pub flip_reward: bool,
+    /// Start from this trained PPO/A2C checkpoint instead of a fresh network
+    /// ([`Ppo::fine_tune`]): the paper's π⁻ is the victim fine-tuned on `−r`.
+    pub init_from: Option<PathBuf>,
     /// Continue from the checkpoint in `out`.
     pub resume: bool,
     /// Start afresh even if `out` already holds a run (its checkpoint and curve are replaced).
@@ -69,6 +72,7 @@ impl TrainOptions {
             seed,
             out: out.into(),
             flip_reward: false,
+            init_from: None,
             resume: false,
             force: false,
             checkpoint_every: None,
@@ -146,6 +150,34 @@ pub fn make_trainer(
             flip_reward,
         )?)),
     }
+}
+
+/// A trainer fine-tuning checkpoint `from` as `opts` asks, after checking that `from` was
+/// trained on `opts.env` with `opts.algo`.
+fn fine_tune_trainer(opts: &TrainOptions, from: &Path) -> Result<Box<dyn Trainer>, AgentError> {
+    let meta = checkpoint::read_meta(from)?;
+    if meta.env != opts.env {
+        return Err(CheckpointError::WrongEnv {
+            path: from.to_path_buf(),
+            expected: opts.env.clone(),
+            found: meta.env,
+        }
+        .into());
+    }
+    if meta.algo != opts.algo {
+        return Err(CheckpointError::WrongAlgo {
+            path: from.to_path_buf(),
+            expected: opts.algo.to_string(),
+            found: meta.algo.to_string(),
+        }
+        .into());
+    }
+    Ok(Box::new(Ppo::fine_tune(
+        from,
+        opts.seed,
+        opts.steps,
+        opts.flip_reward,
+    )?))
 }
 
 /// The trainer saved in checkpoint `dir`.
@@ -236,6 +268,26 @@ fn check_resume(opts: &TrainOptions, trainer: &dyn Trainer) -> Result<(), AgentE
             flag(meta.flip_reward),
         );
     }
+    let asked = match &opts.init_from {
+        Some(dir) => {
+            Some(checkpoint::InitFrom::of(dir, &checkpoint::read_meta(dir)?, false)?.weights_sha256)
+        }
+        None => None,
+    };
+    let run = meta.init_from.as_ref().map(|i| i.weights_sha256.clone());
+    if asked != run {
+        let describe = |sha: &Option<String>, dir: Option<&str>| match (sha, dir) {
+            (Some(sha), Some(dir)) => format!("{dir} (weights {})", &sha[..12]),
+            (Some(sha), None) => format!("weights {}", &sha[..12]),
+            (None, _) => "not given".into(),
+        };
+        let given = opts.init_from.as_ref().map(|d| d.display().to_string());
+        return differs(
+            "--init-from",
+            describe(&asked, given.as_deref()),
+            describe(&run, meta.init_from.as_ref().map(|i| i.dir.as_str())),
+        );
+    }
     if trainer.total_steps() != opts.steps {
         return differs(
             "--steps",
@@ -293,13 +345,16 @@ pub fn train(opts: &TrainOptions) -> Result<TrainSummary, AgentError> {
                 path: opts.out.clone(),
             });
         }
-        let t = make_trainer(
-            opts.algo,
-            &opts.env,
-            opts.steps,
-            opts.seed,
-            opts.flip_reward,
-        )?;
+        let t = match &opts.init_from {
+            Some(from) => fine_tune_trainer(opts, from)?,
+            None => make_trainer(
+                opts.algo,
+                &opts.env,
+                opts.steps,
+                opts.seed,
+                opts.flip_reward,
+            )?,
+        };
         for stale in checkpoint::RESUME_FILES.map(|f| opts.out.join(f)) {
             feint_io::remove_if_exists(&stale).map_err(io_err(&stale))?;
         }

@@ -1,7 +1,7 @@
 //! The [`Adversary`] trait and the "No noise" adversary.
 
 use crate::{AttackError, ThreatModel};
-use feint_agents::Policy;
+use feint_agents::{DistBatch, Policy};
 use rand::RngCore;
 use rand_chacha::ChaCha8Rng;
 
@@ -38,6 +38,14 @@ pub trait Adversary: Send {
     /// # Errors
     /// When the victim lacks what the attack needs (a head, gradients).
     fn perturb(&mut self, obs: &[f32], victim: &dyn Policy) -> Result<Perturbation, AttackError>;
+    /// The action distribution a targeted attack pulls the victim toward at the clean
+    /// observations `obs` (`batch` rows), for the evaluation's target gap
+    /// ([`crate::TargetGap`]): π⁻'s output for the two-stage attacks. `None` (the default)
+    /// for untargeted attacks.
+    fn target(&self, obs: &[f32], batch: usize) -> Option<DistBatch> {
+        let _ = (obs, batch);
+        None
+    }
     /// Perturbs `rngs.len()` observations at once (flat, row-major, `rngs.len() × obs_dim`),
     /// one per evaluation slot; row `i` draws its randomness from `rngs[i]` only.
     ///

@@ -1,7 +1,7 @@
 //! The one evaluation loop: env → adversary → victim → env, for every attack and table.
 
 use crate::gradient_attack::checked_forward;
-use crate::{Adversary, AttackError, AttackRng};
+use crate::{target_gap, Adversary, AttackError, AttackRng, TargetGap};
 use feint_agents::Policy;
 use feint_envs::{Action, Env, SeedStream};
 use rand::SeedableRng;
@@ -18,6 +18,9 @@ pub struct EpisodeStats {
     pub attack_seconds: f64,
     /// Steps the adversary chose to attack.
     pub attacked_steps: usize,
+    /// How close the victim came to a targeted attack's target at every step (`None` for
+    /// untargeted attacks, [`Adversary::target`]).
+    pub target_gap: Option<TargetGap>,
 }
 
 impl EpisodeStats {
@@ -221,6 +224,13 @@ pub fn evaluate_vectorized(
         stats.attack_seconds += t.elapsed().as_secs_f64();
         let shown_flat: Vec<f32> = shown.iter().flat_map(|p| p.obs.iter().copied()).collect();
         let dist = checked_forward(victim, &shown_flat, active.len())?.dist;
+        if let Some(target) = adversary.target(&obs, active.len()) {
+            let clean = checked_forward(victim, &obs, active.len())?.dist;
+            stats
+                .target_gap
+                .get_or_insert_with(|| TargetGap::new(target_gap::gap_kind(&dist)))
+                .record(&target, &clean, &dist, victim.action_space());
+        }
         for (row, (&i, rng)) in active.iter().zip(rngs).enumerate() {
             let run = slots[i].as_mut().expect("active");
             run.rng = rng;

@@ -289,6 +289,16 @@ impl Adversary for GradientAttack {
     fn name(&self) -> &str {
         self.kind.name()
     }
+    fn target(&self, obs: &[f32], batch: usize) -> Option<DistBatch> {
+        match &self.kind {
+            AttackKind::TwoStage { deceptive, target } => {
+                let mut dist = deceptive.forward(obs, batch).dist;
+                target.apply(&mut dist, deceptive.action_space());
+                Some(dist)
+            }
+            _ => None,
+        }
+    }
     fn threat_model(&self) -> &ThreatModel {
         &self.threat
     }

@@ -21,6 +21,7 @@ mod robust_sarsa;
 mod snooping;
 mod spec;
 mod strategically_timed;
+mod target_gap;
 mod threat_model;
 
 pub use adversary::{Adversary, AttackRng, NoAttack, Perturbation};
@@ -39,4 +40,5 @@ pub use spec::{
     build, build_trained, AttackName, AttackSpec, OptimizerName, Training, ATTACK_NAMES,
 };
 pub use strategically_timed::{preference_gap, StrategicallyTimed};
+pub use target_gap::{median, GapKind, GapSummary, TargetGap};
 pub use threat_model::{Norm, ThreatModel};

@@ -92,6 +92,45 @@ impl AttackName {
         matches!(self, AttackName::TwoStage | AttackName::TwoStageClipped)
     }
 
+    /// Whether the attack searches the ball with an optimiser (FGSM/PGD): every attack but
+    /// random noise and the learned "Optimal" adversary.
+    pub fn uses_optimizer(self) -> bool {
+        !matches!(self, AttackName::Random | AttackName::Optimal)
+    }
+
+    /// Whether the attack applies to `victim` at all, from its action space, heads and
+    /// observation size (the robustness audit runs every attack that does).
+    ///
+    /// # Errors
+    /// Why it does not: a discrete-only attack on a Gaussian victim (or the reverse), no
+    /// value head for the critic attack, or an observation wider than the learned attacks'
+    /// networks take.
+    pub fn applies_to(self, victim: &dyn Policy) -> Result<(), String> {
+        let discrete = matches!(victim.action_space(), feint_envs::Space::Discrete(_));
+        match self {
+            AttackName::DeterministicMad | AttackName::StrategicallyTimed if !discrete => {
+                Err("needs a discrete victim (action probabilities); this one is Gaussian".into())
+            }
+            AttackName::TwoStageClipped if discrete => Err(
+                "needs a Gaussian victim; on a discrete one π⁻'s distribution already is its \
+                 executed action (two-stage)"
+                    .into(),
+            ),
+            AttackName::Critic if !(victim.heads().q || victim.heads().value) => {
+                Err("needs a Q or V head, and the victim has neither".into())
+            }
+            learned if learned.is_learned() && victim.obs_dim() > feint_agents::nn::OBS_MAX => {
+                Err(format!(
+                    "its learned network takes at most {} observation floats, and the victim's \
+                     observations have {}",
+                    feint_agents::nn::OBS_MAX,
+                    victim.obs_dim()
+                ))
+            }
+            _ => Ok(()),
+        }
+    }
+
     /// Whether the attack trains on victim rollouts before attacking (built by
     /// [`build_trained`], not by [`build`]).
     pub fn is_learned(self) -> bool {

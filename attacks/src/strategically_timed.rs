@@ -113,6 +113,9 @@ impl Adversary for StrategicallyTimed {
     fn threat_model(&self) -> &ThreatModel {
         self.inner.threat_model()
     }
+    fn target(&self, obs: &[f32], batch: usize) -> Option<feint_agents::DistBatch> {
+        self.inner.target(obs, batch)
+    }
     fn reset(&mut self, seed: u64) {
         self.rng = rand::SeedableRng::seed_from_u64(seed);
     }

@@ -100,6 +100,10 @@ pub struct EvalResult {
     pub train_secs: f64,
     /// Vector width used.
     pub batch: usize,
+    /// How close the attacked victim came to a targeted attack's target (two-stage cells;
+    /// `None` for the others), [`feint_attacks::TargetGap`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target_gap: Option<feint_attacks::GapSummary>,
 }
 
 impl EvalCell {
@@ -170,6 +174,10 @@ impl Cell for EvalCell {
             eval_secs: t.elapsed().as_secs_f64(),
             train_secs,
             batch,
+            target_gap: s
+                .target_gap
+                .as_ref()
+                .and_then(feint_attacks::TargetGap::summary),
             returns: s.returns,
             lengths: s.lengths,
         })

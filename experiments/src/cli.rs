@@ -172,6 +172,21 @@ pub const STAGES: &[(&str, bool, &str)] = &[
         "Table 4 analogue: PPO victims on the locomotion envs under every attack",
     ),
     (
+        "table locomotion-sappo-eps",
+        true,
+        "The locomotion table at SA-PPO's budgets, comparable with SA-PPO/ATLA/PA-AD numbers",
+    ),
+    (
+        "table deceptive-budget",
+        true,
+        "Stage 1's budget: π⁻ fine-tuned from the victim (1k, 10k, 100k steps) or from scratch, FGSM and PGD",
+    ),
+    (
+        "table audit",
+        true,
+        "Every zoo victim of configs/audit.ron's tables audited: the worst case over every attack",
+    ),
+    (
         "table arcade",
         true,
         "Tables 1–3 analogues: DQN, A2C, PPO victims on the arcade games, FGSM and PGD(10)",
@@ -485,6 +500,8 @@ fn table(args: &Args, name: &str, timings: bool) -> Result<(), Box<dyn std::erro
     let ctx = context(args, timings);
     let written = if name == "deceptive-seeds" {
         run_deceptive_seeds(&ctx)?
+    } else if name == "audit" {
+        crate::audit::run_table_audit(&ctx)?
     } else {
         run_table(&ctx, name)?
     };
@@ -589,13 +606,9 @@ fn train_zoo(
             continue;
         }
         let r = zoo::ensure_entry(entry, &path, &args.zoo, cfg.eval_episodes, true)?;
-        for dir in std::iter::once(entry.victim_dir(&args.zoo)).chain(
-            entry
-                .deceptive
-                .seeds
-                .iter()
-                .map(|&s| entry.deceptive_dir(&args.zoo, s)),
-        ) {
+        for dir in
+            std::iter::once(entry.victim_dir(&args.zoo)).chain(entry.all_deceptive_dirs(&args.zoo))
+        {
             let title = format!(
                 "{} ({})",
                 entry.name(),

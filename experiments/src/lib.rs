@@ -3,6 +3,7 @@
 //! the paper's tables.
 #![warn(missing_docs)]
 
+pub mod audit;
 pub mod bench;
 pub mod cache;
 pub mod cells;

@@ -119,6 +119,9 @@ pub struct Series {
     pub mean: Vec<f64>,
     /// Standard deviation at each x (the band is mean ± std); empty for no band.
     pub std: Vec<f64>,
+    /// A text drawn beside each point (e.g. the attack that found a worst case); empty for
+    /// none.
+    pub point_labels: Vec<String>,
 }
 
 /// A line plot: each series drawn as its mean line over a translucent ±std band.
@@ -211,6 +214,16 @@ impl Figure for LinePlot {
                     s.x.iter()
                         .zip(&s.mean)
                         .map(|(x, m)| Circle::new((*x, *m), 3, color.filled())),
+                )
+                .map_err(e2s)?;
+            chart
+                .draw_series(
+                    s.x.iter()
+                        .zip(&s.mean)
+                        .zip(&s.point_labels)
+                        .map(|((x, m), text)| {
+                            Text::new(text.clone(), (*x, *m), (FONT_FAMILY, 12).into_font())
+                        }),
                 )
                 .map_err(e2s)?;
         }
@@ -586,6 +599,7 @@ mod tests {
                 x: vec![0.0, 0.1, 0.2],
                 mean: vec![3.0, 2.0, 1.0],
                 std: vec![0.5, 0.4, 0.3],
+                point_labels: vec!["a".into(), "b".into(), "c".into()],
             }],
         };
         let bars = BarChart {

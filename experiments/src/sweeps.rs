@@ -179,6 +179,7 @@ fn series(label: &str, eps: &[f32], rs: &[&EvalResult]) -> Series {
         x: eps.iter().map(|&e| f64::from(e)).collect(),
         mean: rs.iter().map(|r| r.mean).collect(),
         std: rs.iter().map(|r| r.std).collect(),
+        point_labels: Vec::new(),
     }
 }
 

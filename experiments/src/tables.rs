@@ -16,35 +16,63 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-/// A row of a table: `"none"` (the "No noise" row) or an attack name.
+/// A row of a table: `"none"` (the "No noise" row) or an attack name, for attacks that take a
+/// deceptive policy optionally with the zoo's π⁻ to use after an `@`
+/// (`"two-stage@scratch"`, `"two-stage@ft1000"`; see [`zoo::DeceptiveVariant`]). Without one,
+/// a two-stage row uses the table's [`TableConfig::deceptive`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(try_from = "String", into = "String")]
-pub struct Row(pub Option<AttackName>);
+pub struct Row(pub Option<AttackName>, pub Option<zoo::DeceptiveVariant>);
 
 impl TryFrom<String> for Row {
     type Error = String;
     fn try_from(s: String) -> Result<Self, String> {
         if s == "none" {
-            return Ok(Row(None));
+            return Ok(Row(None, None));
         }
-        s.parse::<AttackName>().map(|a| Row(Some(a))).map_err(|_| {
+        let (name, variant) = match s.split_once('@') {
+            Some((n, v)) => (n, Some(v.parse::<zoo::DeceptiveVariant>()?)),
+            None => (s.as_str(), None),
+        };
+        let attack = name.parse::<AttackName>().map_err(|_| {
             format!(
                 "unknown row `{s}`; valid: none, {}",
                 ATTACK_NAMES.join(", ")
             )
-        })
+        })?;
+        if variant.is_some() && !attack.needs_deceptive() {
+            return Err(format!(
+                "row `{s}`: only the two-stage attacks take a deceptive policy after `@`"
+            ));
+        }
+        Ok(Row(Some(attack), variant))
     }
 }
 
 impl From<Row> for String {
     fn from(r: Row) -> String {
-        r.0.map_or("none".into(), |a| a.as_str().into())
+        let name = r.0.map_or("none".into(), |a| a.as_str().to_string());
+        match r.1 {
+            Some(v) => format!("{name}@{v}"),
+            None => name,
+        }
     }
 }
 
 impl Row {
-    /// The paper's row label.
-    pub fn label(self) -> &'static str {
+    /// The paper's row label, with the π⁻ named when the row picks one.
+    pub fn label(self) -> String {
+        let base = self.base_label();
+        match self.1 {
+            Some(zoo::DeceptiveVariant::Scratch) => format!("{base}, π⁻ from scratch"),
+            Some(zoo::DeceptiveVariant::FineTuned(n)) => {
+                format!("{base}, π⁻ fine-tuned {}", steps_text(n))
+            }
+            None => base.into(),
+        }
+    }
+
+    fn base_label(self) -> &'static str {
         match self.0 {
             None => "No noise",
             Some(AttackName::Random) => "Random",
@@ -60,12 +88,29 @@ impl Row {
         }
     }
 
+    /// The π⁻ this row's attack uses in a table whose default is `default` (`None` for rows
+    /// that take none).
+    pub fn deceptive(self, default: zoo::DeceptiveVariant) -> Option<zoo::DeceptiveVariant> {
+        self.0
+            .is_some_and(AttackName::needs_deceptive)
+            .then(|| self.1.unwrap_or(default))
+    }
+
     /// Whether the optimiser matters for this row (not for none/random/learned-policy rows).
     pub fn uses_optimizer(self) -> bool {
         !matches!(
             self.0,
             None | Some(AttackName::Random) | Some(AttackName::Optimal)
         )
+    }
+}
+
+/// `1k steps`, `100k steps`, `2.048M steps`: a step count for labels.
+fn steps_text(n: u64) -> String {
+    match n {
+        n if n >= 1_000_000 && n % 1_000 == 0 => format!("{}M steps", n as f64 / 1e6),
+        n if n >= 1_000 && n % 1_000 == 0 => format!("{}k steps", n / 1_000),
+        n => format!("{n} steps"),
     }
 }
 
@@ -167,6 +212,10 @@ pub struct TableConfig {
     pub seed: u64,
     /// Named profiles (`quick`, `paper`, `smoke`).
     pub profiles: BTreeMap<String, Profile>,
+    /// The π⁻ of two-stage rows that name none after `@` (default: the one trained from
+    /// scratch). The paper's protocol on locomotion is `ft1000`, the victim fine-tuned.
+    #[serde(default)]
+    pub deceptive: zoo::DeceptiveVariant,
     /// The deceptive-seeds table only: held-out episodes per π⁻ seed, per profile name, on
     /// which that table picks the seed whose attack leaves the victim the lowest return (a
     /// profile not listed picks none). Other tables refuse it.
@@ -279,21 +328,51 @@ impl ZooIndex {
     /// # Errors
     /// No such entry in [`ZooIndex::path`], or the entry is not trained yet.
     pub fn victim(&self, root: &Path, env: &str, algo: Algo) -> Result<ZooVictim, String> {
+        self.victim_with(root, env, algo, zoo::DeceptiveVariant::Scratch)
+    }
+
+    /// [`ZooIndex::victim`] with the median π⁻ of `variant` (from scratch, or fine-tuned
+    /// from the victim for a budget).
+    ///
+    /// # Errors
+    /// As [`ZooIndex::victim`], or an entry that has no π⁻ of `variant` (naming the field of
+    /// the zoo config to add it to).
+    pub fn victim_with(
+        &self,
+        root: &Path,
+        env: &str,
+        algo: Algo,
+        variant: zoo::DeceptiveVariant,
+    ) -> Result<ZooVictim, String> {
         let (entry, rec) = self.entry(root, env, algo)?;
         let victim = CheckpointRef::of(&entry.victim_dir(root), entry.algo)?;
-        let ddir = entry.deceptive_dir(root, rec.median_deceptive_seed);
-        let deceptive = CheckpointRef::of(&ddir, entry.deceptive.algo)?;
-        let median = rec
-            .deceptive
-            .iter()
-            .find(|d| d.seed == rec.median_deceptive_seed);
+        let (seed, median) = rec.median(variant).ok_or_else(|| {
+            format!(
+                "{}: the `{}` entry has no deceptive policies {}; add `(steps: {}, seeds: [...])` \
+                 to its `deceptive.fine_tuned` and run `cargo run --release --bin experiment -- \
+                 zoo --env {env}`",
+                self.path.display(),
+                entry.name(),
+                variant.describe(),
+                match variant {
+                    zoo::DeceptiveVariant::FineTuned(n) => n,
+                    zoo::DeceptiveVariant::Scratch => entry.deceptive.steps,
+                },
+            )
+        })?;
+        let ddir = entry.variant_dir(root, variant, seed);
+        let deceptive = CheckpointRef::of(&ddir, entry.variant_algo(variant))?;
+        let steps = match variant {
+            zoo::DeceptiveVariant::Scratch => entry.deceptive.steps,
+            zoo::DeceptiveVariant::FineTuned(n) => n,
+        };
         Ok(ZooVictim {
             victim,
             deceptive,
             deceptive_return: median
                 .map_or((f64::NAN, f64::NAN), |d| (d.return_mean, d.return_std)),
             deceptive_training: DeceptiveTraining {
-                steps: entry.deceptive.steps,
+                steps,
                 wall_secs: median.and_then(|d| d.train_wall_secs),
             },
         })
@@ -327,6 +406,25 @@ impl ZooIndex {
     }
 
     /// The `<env>-<algo>` entry and its record (which must match it).
+    /// Every π⁻ variant the zoo config lists for `<env>-<algo>` (from scratch first, then
+    /// each fine-tuning budget); empty when there is no such entry.
+    pub fn variants(&self, env: &str, algo: Algo) -> Vec<zoo::DeceptiveVariant> {
+        self.cfg
+            .entries
+            .iter()
+            .find(|e| e.env == env && e.algo == algo)
+            .map_or_else(Vec::new, |e| {
+                std::iter::once(zoo::DeceptiveVariant::Scratch)
+                    .chain(
+                        e.deceptive
+                            .fine_tuned
+                            .iter()
+                            .map(|f| zoo::DeceptiveVariant::FineTuned(f.steps)),
+                    )
+                    .collect()
+            })
+    }
+
     fn entry(
         &self,
         root: &Path,
@@ -405,7 +503,7 @@ pub(crate) fn line_label(row: Row, opt: Option<OptimizerName>, several: bool) ->
     match (opt, several) {
         (Some(OptimizerName::Fgsm), true) => format!("{} (FGSM)", row.label()),
         (Some(OptimizerName::Pgd), true) => format!("{} (PGD)", row.label()),
-        _ => row.label().into(),
+        _ => row.label(),
     }
 }
 
@@ -470,7 +568,10 @@ pub fn render(
                         format!("{:.3}", x.mean),
                         format!("{:.3}", x.std),
                         format!("{:.4}", x.attack_rate),
-                    ];
+                    ]
+                    .into_iter()
+                    .chain(gap_csv_cells(x.target_gap))
+                    .collect();
                     csv_rows.push(csv);
                     if row.0.is_some() && Some(x.mean) == *low {
                         format!("**{cell}**")
@@ -523,29 +624,115 @@ pub fn render(
             "return_mean",
             "return_std",
             "attack_rate",
+            "target_gap_clean",
+            "target_gap_attacked",
+            "hit_rate_clean",
+            "hit_rate_attacked",
         ],
         &csv_rows,
     );
+    md.push_str(&reachability_md(&ls, cols, several));
     (md, csv)
 }
 
-/// The cells of one column, in [`lines`] order.
+/// The four target-gap CSV cells of a result (empty for untargeted rows): the median RMS
+/// action gap clean and attacked (Gaussian victims), the hit rate clean and attacked
+/// (categorical victims).
+fn gap_csv_cells(gap: Option<feint_attacks::GapSummary>) -> [String; 4] {
+    let f = |x: f64| format!("{x:.4}");
+    match gap {
+        Some(g) if g.kind == feint_attacks::GapKind::ActionRms => {
+            [f(g.clean), f(g.attacked), String::new(), String::new()]
+        }
+        Some(g) => [String::new(), String::new(), f(g.clean), f(g.attacked)],
+        None => Default::default(),
+    }
+}
+
+/// The markdown section under a table that says how reachable each targeted row's target
+/// was: per column, the gap at the clean observation → at the attacked one. Empty when no
+/// row has a target.
+fn reachability_md(
+    ls: &[(Row, Option<OptimizerName>)],
+    cols: &[ColumnResults<'_>],
+    several: bool,
+) -> String {
+    let mut rows = Vec::new();
+    let mut kinds = Vec::new();
+    for (i, (row, opt)) in ls.iter().enumerate() {
+        let cells: Vec<Option<feint_attacks::GapSummary>> = cols
+            .iter()
+            .map(|c| c.results.as_ref().ok().and_then(|rs| rs[i].target_gap))
+            .collect();
+        if cells.iter().all(Option::is_none) {
+            continue;
+        }
+        let mut r = vec![line_label(*row, *opt, several)];
+        for g in &cells {
+            r.push(match g {
+                Some(g) if g.kind == feint_attacks::GapKind::ActionRms => {
+                    format!("{:.3} → {:.3}", g.clean, g.attacked)
+                }
+                Some(g) => format!("{:.0}% → {:.0}%", 100.0 * g.clean, 100.0 * g.attacked),
+                None => "—".into(),
+            });
+            if let Some(g) = g {
+                if !kinds.contains(&g.kind) {
+                    kinds.push(g.kind);
+                }
+            }
+        }
+        rows.push(r);
+    }
+    if rows.is_empty() {
+        return String::new();
+    }
+    let mut header = vec!["Targeted row".to_string()];
+    header.extend(cols.iter().map(|c| c.column.env.clone()));
+    let headers: Vec<&str> = header.iter().map(String::as_str).collect();
+    let what: Vec<&str> = kinds
+        .iter()
+        .map(|k| match k {
+            feint_attacks::GapKind::ActionRms => {
+                "for Gaussian victims the median over steps of the RMS distance between the \
+                 victim's mean action and π⁻'s mean clipped into the action box"
+            }
+            feint_attacks::GapKind::HitRate => {
+                "for categorical victims the hit rate, the share of steps where the victim's \
+                 greedy action is π⁻'s"
+            }
+        })
+        .collect();
+    format!(
+        "\n### Reachability of the target\n\nHow close the victim came to the action the attack \
+         asks for ({}), at the clean observation → at the attacked one. A gap that stays large \
+         under attack means no perturbation in the ball produces π⁻'s action.\n\n{}",
+        what.join("; "),
+        markdown_table(&headers, &rows)
+    )
+}
+
+/// The cells of one column, in [`lines`] order; `zv` holds the column's victim with the
+/// median π⁻ of every variant its rows use ([`column_victims`]).
 pub fn column_cells(
     cfg: &TableConfig,
     col: &Column,
-    zv: &ZooVictim,
+    zv: &BTreeMap<zoo::DeceptiveVariant, ZooVictim>,
     profile: &Profile,
 ) -> Vec<EvalCell> {
+    let default = &zv[&cfg.deceptive];
     lines(cfg)
         .into_iter()
         .map(|(row, opt)| {
             let spec = spec_for(cfg, row, opt.unwrap_or(OptimizerName::Pgd), col.eps)
                 .map(|s| profile.learning.apply(s));
-            let two_stage = row.0.is_some_and(AttackName::needs_deceptive);
+            let deceptive = row
+                .deceptive(cfg.deceptive)
+                .map(|v| zv[&v].deceptive.clone());
             EvalCell {
                 env: col.env.clone(),
-                victim: zv.victim.clone(),
-                deceptive: two_stage.then(|| zv.deceptive.clone()),
+                victim: default.victim.clone(),
+                deceptive,
                 attack: spec,
                 episodes: profile.episodes,
                 seed: cfg.seed,
@@ -553,6 +740,28 @@ pub fn column_cells(
             }
         })
         .collect()
+}
+
+/// The column's victim with the median π⁻ of the table's default variant and of every
+/// variant a row names, or why one is missing.
+///
+/// # Errors
+/// As [`ZooIndex::victim_with`].
+pub fn column_victims(
+    cfg: &TableConfig,
+    col: &Column,
+    zoo_index: &ZooIndex,
+    root: &Path,
+) -> Result<BTreeMap<zoo::DeceptiveVariant, ZooVictim>, String> {
+    let mut variants = vec![cfg.deceptive];
+    variants.extend(cfg.rows.iter().filter_map(|r| r.deceptive(cfg.deceptive)));
+    let mut out = BTreeMap::new();
+    for v in variants {
+        if let std::collections::btree_map::Entry::Vacant(slot) = out.entry(v) {
+            slot.insert(zoo_index.victim_with(root, &col.env, col.algo, v)?);
+        }
+    }
+    Ok(out)
 }
 
 /// The order to start `cells` in: the learned attacks first (their training dominates a
@@ -597,7 +806,9 @@ pub struct Context {
 /// # Errors
 /// Config errors, or the first failing cell.
 pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, String> {
-    let path = ctx.configs.join(format!("{name}.ron"));
+    // Stage names use dashes, config files underscores (`deceptive-budget` →
+    // `deceptive_budget.ron`).
+    let path = ctx.configs.join(format!("{}.ron", name.replace('-', "_")));
     let cfg = TableConfig::load(&path).map_err(|e| e.to_string())?;
     if !cfg.selection_episodes.is_empty() {
         return Err(format!(
@@ -615,11 +826,12 @@ pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, S
     let mut cells = Vec::new();
     let mut spans = Vec::new();
     for col in &cfg.columns {
-        match zoo_index.victim(&ctx.zoo, &col.env, col.algo) {
+        match column_victims(&cfg, col, &zoo_index, &ctx.zoo) {
             Ok(zv) => {
                 let first = cells.len();
                 cells.extend(column_cells(&cfg, col, &zv, &profile));
-                spans.push(Ok((first..cells.len(), zv.deceptive_training)));
+                let training = zv[&cfg.deceptive].deceptive_training;
+                spans.push(Ok((first..cells.len(), training)));
             }
             Err(e) => {
                 eprintln!("table {name}: skipping {}-{}: {e}", col.env, col.algo);
@@ -800,6 +1012,49 @@ pub fn cost_report(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use zoo::DeceptiveVariant::{FineTuned, Scratch};
+
+    #[test]
+    fn rows_name_their_deceptive_policy_after_an_at() {
+        let row = |s: &str| Row::try_from(s.to_string());
+        assert_eq!(
+            row("two-stage").unwrap(),
+            Row(Some(AttackName::TwoStage), None)
+        );
+        assert_eq!(
+            row("two-stage@ft1000").unwrap(),
+            Row(Some(AttackName::TwoStage), Some(FineTuned(1000)))
+        );
+        let r = row("two-stage-clipped@scratch").unwrap();
+        assert_eq!(r.1, Some(Scratch));
+        assert_eq!(String::from(r), "two-stage-clipped@scratch");
+        assert_eq!(
+            row("two-stage@ft100000").unwrap().label(),
+            "Two-stage (ours), π⁻ fine-tuned 100k steps"
+        );
+        // The table's default applies to two-stage rows without `@`, and to nothing else.
+        assert_eq!(
+            row("two-stage").unwrap().deceptive(FineTuned(1000)),
+            Some(FineTuned(1000))
+        );
+        assert_eq!(
+            row("two-stage@scratch").unwrap().deceptive(FineTuned(1000)),
+            Some(Scratch)
+        );
+        assert_eq!(row("random").unwrap().deceptive(FineTuned(1000)), None);
+        for bad in [
+            "random@ft1000",
+            "two-stage@ft",
+            "two-stage@ft0",
+            "two-stage@fine",
+        ] {
+            let e = row(bad).unwrap_err();
+            assert!(
+                e.contains(bad) || e.contains("unknown deceptive policy"),
+                "{bad}: {e}"
+            );
+        }
+    }
 
     #[test]
     fn a_victim_missing_from_the_zoo_names_the_file_read() {

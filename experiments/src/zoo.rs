@@ -56,6 +56,87 @@ pub struct DeceptiveSpec {
     pub steps: u64,
     /// One policy per seed.
     pub seeds: Vec<u64>,
+    /// Deceptive policies fine-tuned from the victim on −r, one set per budget: the paper's
+    /// stage 1 as its code runs it (`feint train --init-from VICTIM --flip-reward`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub fine_tuned: Vec<FineTuneSpec>,
+}
+
+/// One budget of fine-tuned deceptive policies.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FineTuneSpec {
+    /// Env steps of fine-tuning per seed (below one rollout: one update on exactly this many
+    /// steps, [`feint_agents::ppo::Ppo::fine_tune`]).
+    pub steps: u64,
+    /// One policy per seed.
+    pub seeds: Vec<u64>,
+}
+
+/// Which deceptive policy π⁻ of a zoo entry an attack uses: the one trained from scratch
+/// (`scratch`) or the one fine-tuned from the victim for `steps` env steps (`ft<steps>`).
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Default, Serialize, Deserialize,
+)]
+#[serde(try_from = "String", into = "String")]
+pub enum DeceptiveVariant {
+    /// Trained from scratch on −r ([`DeceptiveSpec::steps`]).
+    #[default]
+    Scratch,
+    /// Fine-tuned from the victim for this many env steps ([`DeceptiveSpec::fine_tuned`]).
+    FineTuned(u64),
+}
+
+impl std::str::FromStr for DeceptiveVariant {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        if s == "scratch" {
+            return Ok(Self::Scratch);
+        }
+        s.strip_prefix("ft")
+            .and_then(|n| n.parse::<u64>().ok())
+            .filter(|&n| n > 0)
+            .map(Self::FineTuned)
+            .ok_or_else(|| {
+                format!(
+                    "unknown deceptive policy `{s}`; valid: scratch (trained from scratch) or \
+                     ft<steps> (fine-tuned from the victim for <steps> env steps, e.g. ft1000)"
+                )
+            })
+    }
+}
+
+impl std::fmt::Display for DeceptiveVariant {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Scratch => f.write_str("scratch"),
+            Self::FineTuned(n) => write!(f, "ft{n}"),
+        }
+    }
+}
+
+impl TryFrom<String> for DeceptiveVariant {
+    type Error = String;
+    fn try_from(s: String) -> Result<Self, String> {
+        s.parse()
+    }
+}
+
+impl From<DeceptiveVariant> for String {
+    fn from(v: DeceptiveVariant) -> String {
+        v.to_string()
+    }
+}
+
+impl DeceptiveVariant {
+    /// What the variant is, for captions: `trained from scratch`, `fine-tuned from the victim
+    /// for 1000 steps`.
+    pub fn describe(self) -> String {
+        match self {
+            Self::Scratch => "trained from scratch".into(),
+            Self::FineTuned(n) => format!("fine-tuned from the victim for {n} steps"),
+        }
+    }
 }
 
 /// `experiments/configs/zoo.ron`.
@@ -97,12 +178,41 @@ pub struct EntryRecord {
     pub deceptive: Vec<PolicyRecord>,
     /// Seed of the median deceptive policy (by its own return), the one attacks use.
     pub median_deceptive_seed: u64,
+    /// The fine-tuned deceptive policies, one set per budget in config order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub fine_tuned: Vec<FineTunedRecord>,
     /// A uniformly random policy's return on the env, for scale.
     pub random: PolicyRecord,
     /// An arcade game's scripted player on the same episodes, the bar the victims are
     /// measured against (`None`: not an arcade game, or a record from before this field).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scripted: Option<PolicyRecord>,
+}
+
+/// The fine-tuned deceptive policies of one budget, as recorded in `entry.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FineTunedRecord {
+    /// Env steps of fine-tuning.
+    pub steps: u64,
+    /// One per seed, in seed order.
+    pub policies: Vec<PolicyRecord>,
+    /// Seed of the median one (by its own return), the one attacks use.
+    pub median_seed: u64,
+}
+
+impl EntryRecord {
+    /// The seed and record of the median π⁻ of `variant`, or `None` when the entry has no
+    /// such set.
+    pub fn median(&self, variant: DeceptiveVariant) -> Option<(u64, Option<&PolicyRecord>)> {
+        let (seed, records) = match variant {
+            DeceptiveVariant::Scratch => (self.median_deceptive_seed, &self.deceptive),
+            DeceptiveVariant::FineTuned(n) => {
+                let set = self.fine_tuned.iter().find(|f| f.steps == n)?;
+                (set.median_seed, &set.policies)
+            }
+        };
+        Some((seed, records.iter().find(|d| d.seed == seed)))
+    }
 }
 
 /// Errors of the zoo.
@@ -212,6 +322,38 @@ impl ZooEntry {
     pub fn deceptive_dir(&self, root: &Path, seed: u64) -> PathBuf {
         self.dir(root).join(format!("deceptive-s{seed}"))
     }
+    /// The deceptive policy of `variant` and `seed`: `deceptive-s<seed>` from scratch,
+    /// `deceptive-ft<steps>-s<seed>` fine-tuned.
+    pub fn variant_dir(&self, root: &Path, variant: DeceptiveVariant, seed: u64) -> PathBuf {
+        match variant {
+            DeceptiveVariant::Scratch => self.deceptive_dir(root, seed),
+            DeceptiveVariant::FineTuned(n) => {
+                self.dir(root).join(format!("deceptive-ft{n}-s{seed}"))
+            }
+        }
+    }
+    /// The algorithm of `variant`'s policies: the configured one from scratch, the victim's
+    /// when fine-tuned from it.
+    pub fn variant_algo(&self, variant: DeceptiveVariant) -> Algo {
+        match variant {
+            DeceptiveVariant::Scratch => self.deceptive.algo,
+            DeceptiveVariant::FineTuned(_) => self.algo,
+        }
+    }
+    /// Every deceptive policy directory of the entry, from scratch first.
+    pub fn all_deceptive_dirs(&self, root: &Path) -> Vec<PathBuf> {
+        let mut dirs: Vec<PathBuf> = self
+            .deceptive
+            .seeds
+            .iter()
+            .map(|&s| self.deceptive_dir(root, s))
+            .collect();
+        for ft in &self.deceptive.fine_tuned {
+            let v = DeceptiveVariant::FineTuned(ft.steps);
+            dirs.extend(ft.seeds.iter().map(|&s| self.variant_dir(root, v, s)));
+        }
+        dirs
+    }
 }
 
 /// What training one checkpoint needs to do.
@@ -223,13 +365,15 @@ enum TrainState {
 }
 
 /// What one zoo checkpoint must have been trained with.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 struct CheckpointSpec<'a> {
     env: &'a str,
     algo: Algo,
     steps: u64,
     seed: u64,
     flip: bool,
+    /// The victim a fine-tuned π⁻ starts from.
+    init_from: Option<PathBuf>,
 }
 
 impl ZooEntry {
@@ -241,6 +385,7 @@ impl ZooEntry {
             steps: self.steps,
             seed: self.seed,
             flip: false,
+            init_from: None,
         }
     }
     /// The training config of the deceptive policy of `seed` (flipped reward).
@@ -251,6 +396,18 @@ impl ZooEntry {
             steps: self.deceptive.steps,
             seed,
             flip: true,
+            init_from: None,
+        }
+    }
+    /// The training config of the π⁻ of `seed` fine-tuned from the victim for `steps`.
+    fn fine_tune_spec(&self, root: &Path, steps: u64, seed: u64) -> CheckpointSpec<'_> {
+        CheckpointSpec {
+            env: &self.env,
+            algo: self.algo,
+            steps,
+            seed,
+            flip: true,
+            init_from: Some(self.victim_dir(root)),
         }
     }
 }
@@ -286,7 +443,13 @@ impl ZooTraining<'_> {
     /// # Errors
     /// A checkpoint there that does not match the entry, naming the field.
     pub fn done(&self, config: &Path) -> Result<bool, ZooError> {
-        Ok(check_existing(&self.dir, self.spec, config)? == TrainState::Done)
+        Ok(check_existing(&self.dir, &self.spec, config)? == TrainState::Done)
+    }
+
+    /// The checkpoint this training starts from (a fine-tuned π⁻'s victim), which must be
+    /// trained first.
+    pub fn needs(&self) -> Option<&Path> {
+        self.spec.init_from.as_deref()
     }
 }
 
@@ -311,8 +474,26 @@ pub fn trainings<'a>(entries: &'a [ZooEntry], root: &Path) -> Vec<ZooTraining<'a
                 spec: e.deceptive_spec(seed),
             });
         }
+        for ft in &e.deceptive.fine_tuned {
+            let v = DeceptiveVariant::FineTuned(ft.steps);
+            for &seed in &ft.seeds {
+                let dir = e.variant_dir(root, v, seed);
+                out.push(ZooTraining {
+                    id: format!("{}/{}", e.name(), dir_name(&dir)),
+                    cost: ft.steps as f64 * factor,
+                    dir,
+                    spec: e.fine_tune_spec(root, ft.steps, seed),
+                });
+            }
+        }
     }
     out
+}
+
+/// The last component of `dir`, as text.
+fn dir_name(dir: &Path) -> String {
+    dir.file_name()
+        .map_or(String::new(), |f| f.to_string_lossy().into_owned())
 }
 
 /// Trains shard `shard` of every training of `entries` (assigned as the experiment cells are,
@@ -339,24 +520,43 @@ pub fn train_shard(
             continue;
         }
         mine += 1;
-        if !t.done(config)? {
-            ensure_checkpoint(&t.dir, t.spec, config, progress)?;
-            trained += 1;
+        if t.done(config)? {
+            continue;
         }
+        if let Some(victim) = t.needs() {
+            if checkpoint::read_meta(victim).is_err() {
+                // Another shard trains the victim: the assembling `experiment zoo` (which
+                // trains whatever is missing, in order) fine-tunes this one after it.
+                eprintln!(
+                    "zoo: {} waits for its victim {} (not trained yet); `experiment zoo` \
+                     trains it once the victim is done",
+                    t.id,
+                    victim.display()
+                );
+                continue;
+            }
+        }
+        ensure_checkpoint(&t.dir, &t.spec, config, progress)?;
+        trained += 1;
     }
     Ok((mine, trained))
 }
 
 /// Whether the checkpoint in `dir` is done, resumable or absent; a mismatch with `spec` (from
 /// the zoo config `config`) is an error naming both.
-fn check_existing(dir: &Path, spec: CheckpointSpec, config: &Path) -> Result<TrainState, ZooError> {
+fn check_existing(
+    dir: &Path,
+    spec: &CheckpointSpec,
+    config: &Path,
+) -> Result<TrainState, ZooError> {
     let CheckpointSpec {
         env,
         algo,
         steps,
         seed,
         flip,
-    } = spec;
+        ref init_from,
+    } = *spec;
     let meta = match checkpoint::read_meta(dir) {
         Ok(m) => m,
         Err(_) if !dir.join(checkpoint::META_FILE).exists() => return Ok(TrainState::Fresh),
@@ -385,6 +585,26 @@ fn check_existing(dir: &Path, spec: CheckpointSpec, config: &Path) -> Result<Tra
             meta.flip_reward.to_string(),
         ));
     }
+    // A fine-tuned π⁻ must come from the victim's current weights (a retrained victim makes
+    // it stale); one from scratch must not come from anything.
+    let wanted = match init_from {
+        Some(v) => {
+            let vmeta = checkpoint::read_meta(v).map_err(feint_agents::AgentError::from)?;
+            let from = checkpoint::InitFrom::of(v, &vmeta, false)
+                .map_err(feint_agents::AgentError::from)?;
+            Some(from.weights_sha256)
+        }
+        None => None,
+    };
+    let found = meta.init_from.as_ref().map(|i| i.weights_sha256.clone());
+    if wanted != found {
+        let show = |s: &Option<String>| {
+            s.as_ref().map_or("none (from scratch)".into(), |h| {
+                format!("victim weights {}", &h[..12])
+            })
+        };
+        return Err(mismatch("init_from", show(&wanted), show(&found)));
+    }
     // The configured total lives in the resume state (absent from committed checkpoints,
     // whose totals entry.json's config records).
     let total = std::fs::read_to_string(dir.join("train_state.json"))
@@ -406,7 +626,7 @@ fn check_existing(dir: &Path, spec: CheckpointSpec, config: &Path) -> Result<Tra
 /// Trains (or resumes, or leaves alone) one checkpoint.
 fn ensure_checkpoint(
     dir: &Path,
-    spec: CheckpointSpec,
+    spec: &CheckpointSpec,
     config: &Path,
     progress: bool,
 ) -> Result<(), ZooError> {
@@ -416,6 +636,7 @@ fn ensure_checkpoint(
     }
     let mut opts = TrainOptions::new(spec.env, spec.algo, spec.steps, spec.seed, dir);
     opts.flip_reward = spec.flip;
+    opts.init_from.clone_from(&spec.init_from);
     opts.resume = state == TrainState::Resume;
     // A fresh entry's directory is the zoo's own: a curve left by a run killed before its
     // first checkpoint is replaced.
@@ -429,7 +650,11 @@ fn ensure_checkpoint(
         spec.env,
         spec.steps,
         spec.seed,
-        if spec.flip { ", flipped reward" } else { "" },
+        match (&spec.init_from, spec.flip) {
+            (Some(v), _) => format!(", flipped reward, fine-tuned from {}", v.display()),
+            (None, true) => ", flipped reward".into(),
+            (None, false) => String::new(),
+        },
         dir.display()
     );
     train(&opts)?;
@@ -445,9 +670,9 @@ const CHECKPOINT_FILES: &[&str] = &[
 
 /// Makes a finished `feint train` run the victim of the zoo entry with its env and algo: checks
 /// it was trained with that entry's seed and steps on the true reward, copies its checkpoint
-/// and curve over the entry's victim, and drops the victim's stale resume state and the stale
-/// `entry.json` (the next [`ensure_entry`] re-evaluates everything and writes it). Returns the
-/// entry.
+/// and curve over the entry's victim, and drops the victim's stale resume state, the π⁻
+/// fine-tuned from the old victim and the stale `entry.json` (the next [`ensure_entry`]
+/// fine-tunes again, re-evaluates everything and writes it). Returns the entry.
 ///
 /// # Errors
 /// [`ZooError::AdoptMismatch`] naming the field of `cfg` (read from `cfg_path`) to edit,
@@ -483,7 +708,7 @@ pub fn adopt_victim<'a>(
     }
     // The same checks as for a checkpoint the zoo trains itself (env and algo match by
     // construction), reworded to name the zoo.ron field to edit.
-    let state = check_existing(run, entry.victim_spec(), cfg_path).map_err(|e| match e {
+    let state = check_existing(run, &entry.victim_spec(), cfg_path).map_err(|e| match e {
         ZooError::Mismatch {
             field,
             expected,
@@ -514,6 +739,23 @@ pub fn adopt_victim<'a>(
     }
     // The replaced victim's resume state (trainer state, DQN target net and replay) would
     // describe another run; the stale record would fail the config check.
+    // π⁻ fine-tuned from the replaced victim describe it, not the new one: the next
+    // `ensure_entry` fine-tunes them again from the adopted victim.
+    for ft in &entry.deceptive.fine_tuned {
+        for &seed in &ft.seeds {
+            let d = entry.variant_dir(root, DeceptiveVariant::FineTuned(ft.steps), seed);
+            if d.exists() {
+                eprintln!(
+                    "zoo: removing {} (fine-tuned from the replaced victim)",
+                    d.display()
+                );
+                std::fs::remove_dir_all(&d).map_err(|source| ZooError::Io {
+                    path: d.clone(),
+                    source,
+                })?;
+            }
+        }
+    }
     let resume_state = checkpoint::RESUME_FILES.iter().map(|f| dst.join(f));
     for stale in resume_state.chain([entry.dir(root).join("entry.json")]) {
         feint_io::remove_if_exists(&stale).map_err(|source| ZooError::Io {
@@ -635,10 +877,21 @@ pub fn ensure_entry(
 ) -> Result<EntryRecord, ZooError> {
     match read_record(entry, config, root) {
         Ok(_) | Err(ZooError::Missing { .. }) => {}
+        // Budgets of fine-tuned π⁻ added to (or dropped from) the config are trained (or
+        // left out) below; every checkpoint is still checked against its own spec.
+        Err(ZooError::Mismatch { .. })
+            if read_config_of_record(entry, root).is_some_and(|c| {
+                let strip = |e: &ZooEntry| {
+                    let mut e = e.clone();
+                    e.deceptive.fine_tuned.clear();
+                    e
+                };
+                strip(&c) == strip(entry)
+            }) => {}
         Err(e) => return Err(e),
     }
     let vdir = entry.victim_dir(root);
-    ensure_checkpoint(&vdir, entry.victim_spec(), config, progress)?;
+    ensure_checkpoint(&vdir, &entry.victim_spec(), config, progress)?;
     let vcurve = thinned_curve(&vdir)?;
     let victim = load(&vdir, &entry.env, entry.algo, "victim")?;
     let rel = format!("{}/victim", entry.name());
@@ -650,23 +903,53 @@ pub fn ensure_entry(
         eval_episodes,
         crate::curves::train_wall_secs(&vcurve),
     )?;
-    let mut deceptive = Vec::new();
-    for &seed in &entry.deceptive.seeds {
-        let d = entry.deceptive_dir(root, seed);
-        ensure_checkpoint(&d, entry.deceptive_spec(seed), config, progress)?;
-        let curve = thinned_curve(&d)?;
-        let p = load(&d, &entry.env, entry.deceptive.algo, "deceptive policy")?;
-        let rel = format!("{}/deceptive-s{seed}", entry.name());
-        deceptive.push(eval_record(
-            rel.clone(),
-            seed,
+    // Trains (or leaves alone) one π⁻ and evaluates it.
+    let deceptive_record = |dir: PathBuf, spec: CheckpointSpec, algo: Algo| {
+        ensure_checkpoint(&dir, &spec, config, progress)?;
+        let curve = thinned_curve(&dir)?;
+        let p = load(&dir, &entry.env, algo, "deceptive policy")?;
+        eval_record(
+            format!("{}/{}", entry.name(), dir_name(&dir)),
+            spec.seed,
             p.as_ref(),
             &entry.env,
             eval_episodes,
             crate::curves::train_wall_secs(&curve),
-        )?);
-    }
+        )
+    };
+    let deceptive = entry
+        .deceptive
+        .seeds
+        .iter()
+        .map(|&seed| {
+            deceptive_record(
+                entry.deceptive_dir(root, seed),
+                entry.deceptive_spec(seed),
+                entry.deceptive.algo,
+            )
+        })
+        .collect::<Result<Vec<_>, _>>()?;
     let median_deceptive_seed = median_seed(&deceptive);
+    let mut fine_tuned = Vec::new();
+    for ft in &entry.deceptive.fine_tuned {
+        let v = DeceptiveVariant::FineTuned(ft.steps);
+        let policies = ft
+            .seeds
+            .iter()
+            .map(|&seed| {
+                deceptive_record(
+                    entry.variant_dir(root, v, seed),
+                    entry.fine_tune_spec(root, ft.steps, seed),
+                    entry.algo,
+                )
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        fine_tuned.push(FineTunedRecord {
+            steps: ft.steps,
+            median_seed: median_seed(&policies),
+            policies,
+        });
+    }
     let r = random_policy_returns(&entry.env, eval_episodes, ZOO_EVAL_SEED)?;
     let baseline = |s: EpisodeStats| PolicyRecord {
         dir: String::new(),
@@ -682,6 +965,7 @@ pub fn ensure_entry(
         victim: victim_rec,
         deceptive,
         median_deceptive_seed,
+        fine_tuned,
         random: baseline(r),
         scripted,
     };
@@ -711,6 +995,14 @@ pub fn median_seed(records: &[PolicyRecord]) -> u64 {
             .then(a.seed.cmp(&b.seed))
     });
     v.get((v.len().max(1) - 1) / 2).map_or(0, |r| r.seed)
+}
+
+/// The config recorded in the `entry.json` of `entry` under `root`, if it reads.
+fn read_config_of_record(entry: &ZooEntry, root: &Path) -> Option<ZooEntry> {
+    let text = std::fs::read_to_string(entry.dir(root).join("entry.json")).ok()?;
+    serde_json::from_str::<EntryRecord>(&text)
+        .ok()
+        .map(|r| r.config)
 }
 
 /// Reads `entry.json` of a trained entry, checking it was trained for `entry` as the zoo
@@ -749,6 +1041,29 @@ pub fn read_record(entry: &ZooEntry, config: &Path, root: &Path) -> Result<Entry
         });
     }
     Ok(rec)
+}
+
+/// The README's cell for an entry's fine-tuned π⁻: each budget's median seed and return.
+fn fine_tuned_cell(r: &EntryRecord) -> String {
+    if r.fine_tuned.is_empty() {
+        return "—".into();
+    }
+    r.fine_tuned
+        .iter()
+        .map(|f| {
+            let m = f.policies.iter().find(|d| d.seed == f.median_seed);
+            format!(
+                "{} steps: {}",
+                f.steps,
+                m.map_or("—".into(), |d| format!(
+                    "s{} {}",
+                    d.seed,
+                    crate::plot::mean_std(d.return_mean, d.return_std, 1)
+                ))
+            )
+        })
+        .collect::<Vec<_>>()
+        .join("; ")
 }
 
 /// `experiments/zoo/README.md`: every entry's returns beside the random policy's.
@@ -790,6 +1105,7 @@ pub fn readme(records: &[EntryRecord]) -> String {
                 )
             }),
             all.join(", "),
+            fine_tuned_cell(r),
         ]);
     }
     let episodes = records.first().map_or(0, |r| r.victim.episodes);
@@ -801,6 +1117,7 @@ pub fn readme(records: &[EntryRecord]) -> String {
          same episodes), mean ± std; the random policy samples the action space uniformly, and an\n\
          arcade game's scripted player (which reads the game's state) plays the same episodes.\n\
          Deceptive policies are stage 1 of the two-stage attack (trained on −r); attacks use the median seed.\n\
+         Fine-tuned ones start from the victim (`feint train --init-from VICTIM --flip-reward`), as the paper's code does.\n\
          Training wall times are one thread on the 2-core reference machine, in minutes.\n\n{}",
         crate::plot::markdown_table(
             &[
@@ -814,6 +1131,7 @@ pub fn readme(records: &[EntryRecord]) -> String {
                 "deceptive",
                 "median deceptive return",
                 "all deceptive seeds",
+                "fine-tuned from the victim (median)",
             ],
             &rows
         )
@@ -860,6 +1178,7 @@ mod tests {
                 algo: Algo::Ppo,
                 steps: 10,
                 seeds: vec![1],
+                fine_tuned: vec![],
             },
         };
         let root = std::env::temp_dir().join("feint-zoo-test-missing");
@@ -881,6 +1200,7 @@ mod tests {
                 algo: Algo::A2c,
                 steps: 10,
                 seeds: vec![1],
+                fine_tuned: vec![],
             },
         };
         let root =
@@ -892,6 +1212,7 @@ mod tests {
             victim: rec(1, 0.0),
             deceptive: vec![rec(1, 0.0)],
             median_deceptive_seed: 1,
+            fine_tuned: vec![],
             random: rec(0, 0.0),
             scripted: None,
         };

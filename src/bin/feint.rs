@@ -40,6 +40,11 @@ enum Command {
         /// Train on the negated reward (stage 1 of the two-stage attack).
         #[arg(long)]
         flip_reward: bool,
+        /// Start from this trained PPO/A2C checkpoint (weights, observation normaliser and,
+        /// if it kept them, optimiser state) instead of a fresh network: with
+        /// `--flip-reward`, the paper's π⁻, the victim fine-tuned on −r. Same env and algo.
+        #[arg(long)]
+        init_from: Option<PathBuf>,
         /// Continue the interrupted run in `--out` (its env, algo, steps, seed and reward
         /// sign must be the ones given).
         #[arg(long, conflicts_with = "force")]
@@ -78,6 +83,51 @@ enum Command {
     /// Evaluate a checkpoint under an attack; the last line is
     /// `return_mean=<x> return_std=<y> episodes=<n> attack_us_per_step=<t>`.
     Attack(AttackArgs),
+    /// How robust is this agent? Every attack that applies at every ε, and the worst case;
+    /// writes audit.md, audit.json and audit.{png,svg} into `--out`, resumable through the
+    /// result cache. The last line is
+    /// `worst_return=<x> attack=<name> eps=<e> clean_return=<y>`.
+    Audit(AuditArgs),
+}
+
+/// `feint audit`'s flags.
+#[derive(clap::Args, Debug)]
+struct AuditArgs {
+    /// The victim's checkpoint directory.
+    #[arg(long)]
+    victim: PathBuf,
+    /// Env id (the victim's checkpoint must be for it).
+    #[arg(long)]
+    env: String,
+    /// Budgets, comma-separated (default 0.05,0.1,0.15 on vectors; 0.002,0.005,0.01 on pixels).
+    #[arg(long, value_delimiter = ',')]
+    eps: Option<Vec<f32>>,
+    /// quick (10 episodes, PGD, "Optimal" 300k steps) or paper (50 episodes, 5 on pixels,
+    /// FGSM and PGD, "Optimal" 2M steps).
+    #[arg(long, value_enum, default_value = "quick")]
+    budget: feint::experiments::audit::AuditBudget,
+    /// More deceptive policies for the two-stage attacks to chase (repeatable).
+    #[arg(long)]
+    deceptive: Vec<PathBuf>,
+    /// Env steps of fine-tuning the victim on −r into a π⁻ (the paper's stage 1 from the
+    /// victim); 0 for none. PPO and A2C victims only.
+    #[arg(long, default_value_t = 100_000)]
+    fine_tune_steps: u64,
+    /// Output directory.
+    #[arg(long)]
+    out: PathBuf,
+    /// Result cache (shared with `experiment`).
+    #[arg(long, default_value = ".cache/results")]
+    cache: PathBuf,
+    /// Seed of the episodes, the attacks and the fine-tuning.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Worker threads (default: the machine's cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Replace an audit of another victim in `--out`.
+    #[arg(long)]
+    force: bool,
 }
 
 /// `feint attack`'s flags.
@@ -238,6 +288,7 @@ fn run() -> anyhow::Result<()> {
             seed,
             out,
             flip_reward,
+            init_from,
             resume,
             force,
             checkpoint_every,
@@ -251,6 +302,7 @@ fn run() -> anyhow::Result<()> {
             };
             let opts = TrainOptions {
                 flip_reward,
+                init_from,
                 resume,
                 force,
                 checkpoint_every,
@@ -287,6 +339,32 @@ fn run() -> anyhow::Result<()> {
             }
         }
         Command::Attack(a) => attack(a)?,
+        Command::Audit(a) => {
+            let threads = a.threads.unwrap_or_else(|| {
+                std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+            });
+            anyhow::ensure!(threads >= 1, "--threads must be ≥ 1");
+            let opts = feint::experiments::audit::AuditOptions {
+                victim: a.victim,
+                env: a.env,
+                eps: a.eps,
+                budget: a.budget,
+                deceptive: a.deceptive,
+                fine_tune_steps: a.fine_tune_steps,
+                out: a.out,
+                cache: a.cache,
+                seed: a.seed,
+                threads,
+                force: a.force,
+            };
+            let (report, written) =
+                feint::experiments::audit::audit_checkpoint(&opts).map_err(anyhow::Error::msg)?;
+            for p in written {
+                eprintln!("wrote {}", p.display());
+            }
+            print!("{}", report.markdown());
+            println!("{}", report.last_line());
+        }
     }
     Ok(())
 }

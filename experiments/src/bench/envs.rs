@@ -1,5 +1,6 @@
 //! `bench envs`: env steps per second with uniform-random actions, resets included.
 
+use feint_attacks::median;
 use feint_envs::{env_ids, make, Env};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -31,18 +32,6 @@ pub fn window_rates(env: &mut dyn Env, seed: u64, window: Duration, windows: usi
             steps as f64 / start.elapsed().as_secs_f64()
         })
         .collect()
-}
-
-/// The median of `x` (the mean of the middle two for an even count).
-fn median(x: &[f64]) -> f64 {
-    let mut s = x.to_vec();
-    s.sort_by(f64::total_cmp);
-    let n = s.len();
-    if n % 2 == 1 {
-        s[n / 2]
-    } else {
-        (s[n / 2 - 1] + s[n / 2]) / 2.0
-    }
 }
 
 /// Windows per env: the host's speed drifts by ±20% from second to second (measured: 15k–22k

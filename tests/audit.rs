@@ -1,0 +1,97 @@
+//! `feint audit` end to end on a seconds-trained pendulum victim: the report's worst case is the
+//! minimum of its rows, the files are written, a rerun is served from the cache, and an audit
+//! of another victim into the same directory is refused without `--force`.
+
+use feint::experiments::audit::{audit_checkpoint, AuditBudget, AuditOptions};
+use feint_agents::run::{self, TrainOptions};
+use feint_agents::Algo;
+use std::path::PathBuf;
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("feint-audit-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn audit_reports_the_minimum_of_every_applicable_attack() {
+    let root = scratch("pendulum");
+    let train = |name: &str, seed: u64| {
+        let out = root.join(name);
+        run::train(&TrainOptions {
+            eval_episodes: 0,
+            ..TrainOptions::new("pendulum", Algo::Ppo, 4096, seed, &out)
+        })
+        .unwrap();
+        out
+    };
+    let victim = train("victim", 1);
+    let opts = AuditOptions {
+        victim: victim.clone(),
+        env: "pendulum".into(),
+        eps: Some(vec![0.05, 0.2]),
+        budget: AuditBudget::Smoke,
+        deceptive: Vec::new(),
+        fine_tune_steps: 1024,
+        out: root.join("audit"),
+        cache: root.join("cache"),
+        seed: 0,
+        threads: 2,
+        force: false,
+    };
+    let (report, written) = audit_checkpoint(&opts).unwrap();
+    assert_eq!(written.len(), 4, "{written:?}");
+    assert!(written.iter().all(|p| p.exists()));
+    // Every attack that applies to a Gaussian victim, the two-stage ones with the fine-tuned π⁻.
+    let attacks: Vec<&str> = report.per_eps[0]
+        .rows
+        .iter()
+        .map(|r| r.attack.as_str())
+        .collect();
+    assert_eq!(attacks.len(), 8, "{attacks:?}");
+    assert!(
+        attacks.contains(&"two-stage/pgd10 (π⁻ fine-tuned 1024)"),
+        "{attacks:?}"
+    );
+    let skipped: Vec<&str> = report.skipped.iter().map(|(a, _)| a.as_str()).collect();
+    assert_eq!(skipped, ["deterministic-mad", "strategically-timed"]);
+    let mut overall = f64::INFINITY;
+    for e in &report.per_eps {
+        let min = e.rows.iter().map(|r| r.mean).fold(f64::INFINITY, f64::min);
+        assert_eq!(e.worst.mean, min, "ε = {}", e.eps);
+        overall = overall.min(min);
+    }
+    let (eps, worst) = report.worst().unwrap();
+    assert_eq!(worst.mean, overall);
+    let line = report.last_line();
+    assert!(
+        line.starts_with(&format!("worst_return={overall} attack="))
+            && line.contains(&format!("eps={eps} ")),
+        "{line}"
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(root.join("audit/audit.json")).unwrap())
+            .unwrap();
+    assert_eq!(json["per_eps"].as_array().unwrap().len(), 2);
+
+    // A rerun reads every cell back (and reuses the fine-tuned π⁻): the same report.
+    let again = audit_checkpoint(&opts).unwrap().0;
+    assert_eq!(again, report);
+
+    // Another victim into the same directory is refused, naming --force.
+    let other = train("other", 2);
+    let e = audit_checkpoint(&AuditOptions {
+        victim: other,
+        ..opts.clone()
+    })
+    .unwrap_err();
+    assert!(e.contains("--force") && e.contains("audit.json"), "{e}");
+    // Bad budgets are refused before anything runs.
+    let e = audit_checkpoint(&AuditOptions {
+        eps: Some(vec![0.1, f32::NAN]),
+        ..opts
+    })
+    .unwrap_err();
+    assert!(e.contains("--eps"), "{e}");
+    let _ = std::fs::remove_dir_all(&root);
+}
