@@ -185,6 +185,7 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
         "eps_sweep_hopper_ppo.png",
         "eps_sweep_hopper_ppo.svg",
         "lowest_reward_hopper_ppo.png",
+        "target_gap_hopper_ppo.png",
         "filmstrip_hopper_ppo.png",
     ] {
         assert!(figures.join(f).is_file(), "{f} was not written");

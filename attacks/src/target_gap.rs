@@ -3,9 +3,11 @@
 //! evaluation loop. It tells a user *why* a targeted attack fails: a target no ε-ball
 //! perturbation can make the victim produce leaves a large gap however well PGD optimises.
 //!
-//! - Gaussian victims: the RMS over action dimensions of `μ_victim − clip(μ_target)` (the
-//!   target's mean clipped into the action box, as the env would execute it), per step; the
-//!   summary is the median over steps, at the clean and at the attacked observation.
+//! - Gaussian victims: the RMS over action dimensions of `clip(μ_victim) − clip(μ_target)`,
+//!   both means clipped into the action box: the distance between the actions the env
+//!   executes (a mean past a bound asks for nothing more than the bound, for either policy),
+//!   per step; the summary is the median over steps, at the clean and at the attacked
+//!   observation.
 //! - Categorical victims: whether the victim's argmax equals the target's (a hit); the
 //!   summary is the hit rate, the share of steps that hit.
 
@@ -17,7 +19,8 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum GapKind {
-    /// Median RMS distance between the victim's and the target's (clipped) mean action.
+    /// Median RMS distance between the victim's and the target's mean actions, both clipped
+    /// into the action box.
     ActionRms,
     /// Share of steps where the victim's argmax equals the target's.
     HitRate,
@@ -96,8 +99,8 @@ pub fn gap_kind(dist: &DistBatch) -> GapKind {
     }
 }
 
-/// Row `row`'s gap between `target` and `victim`: the RMS action distance, or 1 for a hit
-/// and 0 for a miss.
+/// Row `row`'s gap between `target` and `victim`: the RMS distance between their clipped
+/// mean actions, or 1 for a hit and 0 for a miss.
 fn step_gap(target: &DistBatch, victim: &DistBatch, row: usize, space: &Space) -> f64 {
     match (target, victim) {
         (DistBatch::Gaussian { mean: t, dim, .. }, DistBatch::Gaussian { mean: v, .. }) => {
@@ -110,11 +113,11 @@ fn step_gap(target: &DistBatch, victim: &DistBatch, row: usize, space: &Space) -
                 .zip(v)
                 .enumerate()
                 .map(|(j, (&tj, &vj))| {
-                    let tj = match space {
-                        Space::Box(b) => tj.clamp(b.low[j], b.high[j]),
-                        Space::Discrete(_) => tj,
+                    let clip = |x: f32| match space {
+                        Space::Box(b) => x.clamp(b.low[j], b.high[j]),
+                        Space::Discrete(_) => x,
                     };
-                    f64::from(vj - tj).powi(2)
+                    f64::from(clip(vj) - clip(tj)).powi(2)
                 })
                 .sum();
             (sq / *dim as f64).sqrt()
@@ -144,7 +147,7 @@ mod tests {
     use feint_envs::BoxSpace;
 
     #[test]
-    fn gaussian_gap_is_the_rms_distance_to_the_clipped_target() {
+    fn gaussian_gap_is_the_rms_distance_between_clipped_actions() {
         let space = Space::Box(BoxSpace::uniform(-1.0, 1.0, &[2]));
         let g = |mean: Vec<f32>| DistBatch::Gaussian {
             log_std: vec![0.0; mean.len()],

@@ -303,8 +303,61 @@ pub fn run_sweep(ctx: &Context, only_env: Option<&str>) -> Result<Vec<PathBuf>, 
             let stem = ctx.out.join(format!("lowest_reward_{}_{}", v.env, v.algo));
             written.extend(save(&fig, &stem).map_err(|e| e.to_string())?);
         }
+        if let Some(fig) = target_gap_figure(&name, &eps, &lines) {
+            let stem = ctx.out.join(format!("target_gap_{}_{}", v.env, v.algo));
+            written.extend(save(&fig, &stem).map_err(|e| e.to_string())?);
+        }
     }
     Ok(written)
+}
+
+/// The companion of a sweep: for each targeted (two-stage) line, how close the victim came to
+/// π⁻'s action at each ε > 0, attacked and (for reference) clean: the median RMS action gap
+/// for Gaussian victims, the hit rate for categorical ones. `None` when no line has a target.
+fn target_gap_figure(
+    name: &str,
+    eps: &[f32],
+    lines: &[(AttackName, Vec<&EvalResult>)],
+) -> Option<LinePlot> {
+    let mut series = Vec::new();
+    let mut kind = None;
+    for (a, pts) in lines {
+        let gaps: Vec<(f64, feint_attacks::GapSummary)> = eps
+            .iter()
+            .zip(pts)
+            .filter_map(|(e, r)| r.target_gap.map(|g| (f64::from(*e), g)))
+            .collect();
+        if gaps.is_empty() {
+            continue;
+        }
+        kind = Some(gaps[0].1.kind);
+        let x: Vec<f64> = gaps.iter().map(|(e, _)| *e).collect();
+        for (which, pick) in [
+            (
+                "attacked",
+                (|g: &feint_attacks::GapSummary| g.attacked) as fn(&_) -> f64,
+            ),
+            ("clean", |g: &feint_attacks::GapSummary| g.clean),
+        ] {
+            series.push(Series {
+                label: format!("{a}, {which}"),
+                x: x.clone(),
+                mean: gaps.iter().map(|(_, g)| pick(g)).collect(),
+                std: Vec::new(),
+                point_labels: Vec::new(),
+            });
+        }
+    }
+    let y_label = match kind? {
+        feint_attacks::GapKind::ActionRms => "median RMS gap to π⁻'s action (both clipped)",
+        feint_attacks::GapKind::HitRate => "hit rate (victim's greedy action = π⁻'s)",
+    };
+    Some(LinePlot {
+        title: format!("{name}: how close the victim came to π⁻'s action"),
+        x_label: "ε".into(),
+        y_label: y_label.into(),
+        series,
+    })
 }
 
 #[cfg(test)]

@@ -695,7 +695,8 @@ fn reachability_md(
         .map(|k| match k {
             feint_attacks::GapKind::ActionRms => {
                 "for Gaussian victims the median over steps of the RMS distance between the \
-                 victim's mean action and π⁻'s mean clipped into the action box"
+                 victim's and π⁻'s mean actions, both clipped into the action box (the actions \
+                 the env executes)"
             }
             feint_attacks::GapKind::HitRate => {
                 "for categorical victims the hit rate, the share of steps where the victim's \
