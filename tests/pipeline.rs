@@ -191,9 +191,12 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
         assert!(figures.join(f).is_file(), "{f} was not written");
     }
 
-    // The deceptive-seeds table attacks with each of the tiny zoo's three π⁻ from scratch; its
-    // median-seed cells are the locomotion table's two-stage cells with π⁻ from scratch.
+    // The deceptive-seeds table attacks with each of the tiny zoo's three π⁻ from scratch at
+    // SA-PPO's ε; its median-seed cells are that locomotion table's two-stage cells with π⁻
+    // from scratch.
     let seeds = std::fs::read_to_string(figures.join("tables/deceptive_seeds.md")).unwrap();
+    let sappo = std::fs::read_to_string(figures.join("tables/locomotion_sappo_eps.md")).unwrap();
+    let sappo_hopper = hopper_column(&sappo);
     for (label, other) in [
         ("Two-stage (ours)", "Two-stage (ours), π⁻ from scratch"),
         (
@@ -203,7 +206,7 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
     ] {
         let row: Vec<&str> = seeds
             .lines()
-            .find(|l| l.starts_with(&format!("| hopper-ppo | 0.07 | {label} |")))
+            .find(|l| l.starts_with(&format!("| hopper-ppo | 0.075 | {label} |")))
             .unwrap_or_else(|| panic!("no hopper {label} row:\n{seeds}"))
             .split('|')
             .map(str::trim)
@@ -231,10 +234,10 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
             .unwrap_or_else(|| panic!("no median seed in {row:?}"));
         assert_eq!(
             median.split(": ").nth(1).unwrap(),
-            hopper[other].trim_matches('*'),
+            sappo_hopper[other].trim_matches('*'),
             "{label}: the median seed's cell differs from the locomotion table's"
         );
-        assert_eq!(row[4], hopper["No noise"].trim_matches('*'), "{row:?}");
+        assert_eq!(row[4], sappo_hopper["No noise"].trim_matches('*'), "{row:?}");
     }
 
     // Per attack, the CSV gives every seed a held-out mean and marks exactly one picked.
