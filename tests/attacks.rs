@@ -541,7 +541,8 @@ fn bad_specs_and_victims_are_clear_errors() {
     };
     assert_eq!(
         trained(&misplaced, "cartpole"),
-        "attack `robust-sarsa`: field `train_steps`: only optimal takes train_steps"
+        "attack `robust-sarsa`: field `train_steps`: only optimal, pa-ad and two-stage-reachable \
+         take train_steps"
     );
 }
 

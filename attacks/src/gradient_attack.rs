@@ -241,6 +241,7 @@ impl GradientAttack {
                 AttackKind::StochasticMad { sgld_noise } => Some(sgld_noise),
                 _ => None,
             },
+            start: crate::Start::Standard,
         }
     }
 

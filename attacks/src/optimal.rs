@@ -4,17 +4,17 @@
 //! projected and clamped by the threat model (`r` its radius, `scale` its per-element scale).
 //! The victim acts deterministically on `ŝ`; the adversary's reward is `−r` of the env.
 //!
-//! [`AdversaryEnv`] is that MDP as a [`feint_envs::Env`], so the agents crate's PPO trains on it
-//! unchanged ([`feint_agents::train_ppo_on`]); [`OptimalConfig::total_steps`] is the stated
+//! It is the [`Squash`] map of the learned adversaries' one MDP ([`crate::AdversaryEnv`],
+//! trained by [`feint_agents::train_ppo_on`]); [`OptimalConfig::total_steps`] is the stated
 //! step budget. The trained adversary acts by its mean (deterministic) action.
 //!
 //! The pre-squash action space is the box `[−3, 3]ⁿ` (`tanh(3) ≈ 0.995`), because the PPO
 //! trainer clips sampled actions into the env's box and `check_env` needs finite bounds.
 
-use crate::{Adversary, AttackError, Perturbation, ThreatModel};
+use crate::{ActionMap, AdversaryEnv, AttackError, AttackRng, LearnedAdversary, ThreatModel};
 use feint_agents::ppo::PpoConfig;
-use feint_agents::{EnvFactory, NetPolicy, Policy};
-use feint_envs::{Action, BoxSpace, Env, EnvError, RgbFrame, Space, Step};
+use feint_agents::Policy;
+use feint_envs::{BoxSpace, Env};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
@@ -37,103 +37,53 @@ pub fn squash(threat: &ThreatModel, clean: &[f32], a: &[f32]) -> Vec<f32> {
     x
 }
 
-/// The adversary's MDP: env `env` with `victim` acting on the perturbed observation.
-pub struct AdversaryEnv {
-    env: Box<dyn Env>,
-    victim: Arc<dyn Policy>,
-    threat: ThreatModel,
-    id: String,
-    action_space: Space,
-    obs: Vec<f32>,
+/// The `optimal` attack's map: the action is a pre-squash perturbation ([`squash`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Squash;
+
+impl ActionMap for Squash {
+    fn attack(&self) -> &'static str {
+        "optimal"
+    }
+    fn action_space(&self, obs_dim: usize, _victim: &dyn Policy) -> Result<BoxSpace, AttackError> {
+        Ok(BoxSpace::uniform(
+            -PRE_SQUASH_BOUND,
+            PRE_SQUASH_BOUND,
+            &[obs_dim],
+        ))
+    }
+    fn realise(
+        &self,
+        clean: &[f32],
+        actions: &[f32],
+        threat: &ThreatModel,
+        _victim: &dyn Policy,
+        rngs: &mut [AttackRng],
+    ) -> Result<Vec<Vec<f32>>, AttackError> {
+        let n = clean.len() / rngs.len().max(1);
+        Ok(clean
+            .chunks(n.max(1))
+            .zip(actions.chunks(n.max(1)))
+            .map(|(c, a)| squash(threat, c, a))
+            .collect())
+    }
 }
 
-impl AdversaryEnv {
-    /// The adversary's MDP on `env` against `victim` within `threat`.
+impl AdversaryEnv<Squash> {
+    /// The `optimal` adversary's MDP on `env` against `victim` within `threat`.
     ///
     /// # Errors
-    /// [`AttackError::Unsupported`] when the victim's observation length, or the threat
-    /// model's scale length, differs from the env's observation length.
+    /// As [`AdversaryEnv::with_map`].
     pub fn new(
         env: Box<dyn Env>,
         victim: Arc<dyn Policy>,
         threat: ThreatModel,
     ) -> Result<Self, AttackError> {
-        let n = env.observation_space().len();
-        let scale_len = threat.scale.as_ref().map_or(n, Vec::len);
-        if victim.obs_dim() != n || scale_len != n {
-            return Err(AttackError::Unsupported {
-                attack: "optimal".into(),
-                detail: format!(
-                    "env `{}` emits {n}-float observations, but victim `{}` takes {} and the \
-                     threat model's scale has {scale_len} entries",
-                    env.id(),
-                    victim.name(),
-                    victim.obs_dim()
-                ),
-            });
-        }
-        Ok(Self {
-            id: format!("optimal-adversary:{}", env.id()),
-            action_space: Space::Box(BoxSpace::uniform(-PRE_SQUASH_BOUND, PRE_SQUASH_BOUND, &[n])),
-            env,
-            victim,
-            threat,
-            obs: Vec::new(),
-        })
+        Self::with_map(env, victim, threat, Squash)
     }
 }
 
-impl Env for AdversaryEnv {
-    fn id(&self) -> &str {
-        &self.id
-    }
-    fn observation_space(&self) -> &BoxSpace {
-        self.env.observation_space()
-    }
-    fn action_space(&self) -> &Space {
-        &self.action_space
-    }
-    fn reset(&mut self, seed: u64) -> Vec<f32> {
-        self.obs = self.env.reset(seed);
-        self.obs.clone()
-    }
-    fn step(&mut self, action: &Action) -> Result<Step, EnvError> {
-        let n = self.obs.len();
-        let a = match action {
-            Action::Continuous(v) if v.len() == n => v,
-            _ => {
-                return Err(EnvError::ActionMismatch {
-                    env: self.id.clone(),
-                    action: format!("{action:?}"),
-                    space: format!("{:?}", self.action_space),
-                })
-            }
-        };
-        if let Some((index, &value)) = a.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            return Err(EnvError::NonFiniteAction {
-                env: self.id.clone(),
-                index,
-                value,
-            });
-        }
-        let clipped: Vec<f32> = a
-            .iter()
-            .map(|v| v.clamp(-PRE_SQUASH_BOUND, PRE_SQUASH_BOUND))
-            .collect();
-        let shown = squash(&self.threat, &self.obs, &clipped);
-        let step = self.env.step(&self.victim.act(&shown))?;
-        self.obs = step.obs.clone();
-        Ok(Step {
-            reward: -step.reward,
-            ..step
-        })
-    }
-    fn render(&self) -> RgbFrame {
-        self.env.render()
-    }
-}
-
-/// The learned attack's config.
+/// A PPO-trained adversary's config (`optimal`, `pa-ad`, `two-stage-reachable`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct OptimalConfig {
@@ -153,20 +103,15 @@ impl Default for OptimalConfig {
     }
 }
 
-/// The trained learned adversary.
-pub struct OptimalAttack {
-    policy: NetPolicy,
-    threat: ThreatModel,
-    total_steps: u64,
-}
+/// The trained `optimal` adversary.
+pub type OptimalAttack = LearnedAdversary<Squash>;
 
 impl OptimalAttack {
     /// Trains a PPO adversary against `victim` on env `env_id` in `threat` for
     /// `cfg.total_steps` steps (`progress`: a bar). Deterministic given `seed`.
     ///
     /// # Errors
-    /// [`AttackError::Unsupported`] for an unknown env, mismatched dimensions, or a PPO
-    /// config or network error (its message names the field).
+    /// As [`LearnedAdversary::train_with`].
     pub fn train(
         env_id: &str,
         victim: Arc<dyn Policy>,
@@ -175,79 +120,6 @@ impl OptimalAttack {
         seed: u64,
         progress: bool,
     ) -> Result<Self, AttackError> {
-        let unsupported = |detail: String| AttackError::Unsupported {
-            attack: "optimal".into(),
-            detail,
-        };
-        // Build one adversary env up front so that every failure is reported here; the
-        // factory below can then only repeat a construction that succeeded.
-        let env = feint_envs::make(env_id).map_err(|e| unsupported(e.to_string()))?;
-        AdversaryEnv::new(env, victim.clone(), threat.clone())?;
-        let id = env_id.to_string();
-        let t = threat.clone();
-        let factory: Box<EnvFactory> = Box::new(move || -> Box<dyn Env> {
-            let env = feint_envs::make(&id).expect("env built once already");
-            Box::new(AdversaryEnv::new(env, victim.clone(), t.clone()).expect("checked above"))
-        });
-        let policy = feint_agents::train_ppo_on(
-            &format!("optimal:{env_id}"),
-            &*factory,
-            cfg.ppo.clone(),
-            seed,
-            cfg.total_steps,
-            progress,
-        )
-        .map_err(|e| unsupported(e.to_string()))?;
-        Ok(Self {
-            policy,
-            threat,
-            total_steps: cfg.total_steps,
-        })
-    }
-
-    /// The same adversary in another threat model: its learned directions `tanh(a)` are scaled
-    /// to the new ball, not retrained for it.
-    pub fn set_threat(&mut self, threat: ThreatModel) {
-        self.threat = threat;
-    }
-
-    /// The adversary's policy (observation → pre-squash perturbation).
-    pub fn policy(&self) -> &NetPolicy {
-        &self.policy
-    }
-
-    /// The step budget it was trained with.
-    pub fn total_steps(&self) -> u64 {
-        self.total_steps
-    }
-}
-
-impl Adversary for OptimalAttack {
-    fn name(&self) -> &str {
-        "optimal"
-    }
-    fn threat_model(&self) -> &ThreatModel {
-        &self.threat
-    }
-    fn perturb(&mut self, obs: &[f32], victim: &dyn Policy) -> Result<Perturbation, AttackError> {
-        if obs.len() != self.policy.obs_dim() {
-            return Err(AttackError::Unsupported {
-                attack: "optimal".into(),
-                detail: format!(
-                    "the adversary was trained on {}-float observations but got {} (victim \
-                     `{}`); train it on this env",
-                    self.policy.obs_dim(),
-                    obs.len(),
-                    victim.name()
-                ),
-            });
-        }
-        let Action::Continuous(a) = self.policy.act(obs) else {
-            unreachable!("the adversary's action space is a box")
-        };
-        Ok(Perturbation {
-            obs: squash(&self.threat, obs, &a),
-            attacked: true,
-        })
+        Self::train_with(Squash, env_id, victim, threat, cfg, seed, progress)
     }
 }

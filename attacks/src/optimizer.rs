@@ -16,6 +16,11 @@
 //!   it (ℓ2), `c` the configured scale (SA-PPO's attack uses `c = 1`, i.e. inverse
 //!   temperature β = 1: `noise_factor = sqrt(2 * step_eps) / (i + 2)`).
 //!
+//! - Where the search starts ([`Search::start`], [`Start`]): by default as above; PA-AD's
+//!   MuJoCo actor reads FGSM's gradient at a point uniform in the cube (ℓ∞) or ball (ℓ2) of
+//!   radius `r / FGSM_START_DIVISOR` and steps from the clean observation ([`Start::Jitter`]);
+//!   its Atari actor starts both FGSM and PGD at the clean observation ([`Start::Clean`]).
+//!
 //! Every iterate is projected onto the ball and the valid range. Each row returns its
 //! lowest-loss iterate evaluated (the clean observation included), so more steps never hurt.
 //! Rows are independent: row `i` draws only from `rngs[i]`, and every forward/gradient is one
@@ -55,13 +60,35 @@ pub struct Search {
     pub optimizer: Optimizer,
     /// SGLD noise scale `c` (see the module docs); `None`: plain FGSM/PGD.
     pub sgld_noise: Option<f32>,
+    /// Where the search starts.
+    pub start: Start,
 }
+
+/// Where FGSM reads its gradient and PGD starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Start {
+    /// FGSM at the clean observation; PGD at a random point within one step of it.
+    #[default]
+    Standard,
+    /// FGSM reads its gradient at a random point within `r / FGSM_START_DIVISOR` of the clean
+    /// observation and steps from the clean observation (PA-AD's MuJoCo actor: its objective
+    /// has no gradient at the clean observation itself); PGD as [`Start::Standard`].
+    Jitter,
+    /// FGSM and PGD both start at the clean observation, no random start (PA-AD's Atari
+    /// actor).
+    Clean,
+}
+
+/// [`Start::Jitter`]'s radius is `r / FGSM_START_DIVISOR`: PA-AD's reference draws
+/// `δ₀ ~ U(−ε/K, ε/K)` with `K = attack_steps = 10`.
+pub const FGSM_START_DIVISOR: f32 = 10.0;
 
 impl From<Optimizer> for Search {
     fn from(optimizer: Optimizer) -> Self {
         Self {
             optimizer,
             sgld_noise: None,
+            start: Start::Standard,
         }
     }
 }
@@ -207,10 +234,19 @@ pub fn optimize_batch(
         Optimizer::Pgd { steps } => (steps.max(1), PGD_STEP_FACTOR * r / steps.max(1) as f32),
     };
     let langevin = search.sgld_noise.filter(|c| *c > 0.0);
+    let pgd = matches!(search.optimizer, Optimizer::Pgd { .. });
+    // FGSM from a jittered start reads its gradient there but steps from the clean point.
+    let step_from_clean = !pgd && search.start == Start::Jitter;
+    let random = match search.start {
+        Start::Standard => pgd,
+        Start::Jitter => true,
+        Start::Clean => false,
+    };
     let mut x = clean.to_vec();
-    if matches!(search.optimizer, Optimizer::Pgd { .. }) && r > 0.0 {
+    if random && r > 0.0 {
+        let radius = if pgd { h } else { r / FGSM_START_DIVISOR };
         for (i, rng) in rngs.iter_mut().enumerate() {
-            let z = random_start(threat.norm, n, h, langevin.is_some(), rng);
+            let z = random_start(threat.norm, n, radius, langevin.is_some(), rng);
             let row = &mut x[i * n..(i + 1) * n];
             for j in 0..n {
                 row[j] += z[j] * scale[j];
@@ -260,6 +296,9 @@ pub fn optimize_batch(
             }
             step_direction(threat.norm, &mut gz);
             let row = &mut x[i * n..(i + 1) * n];
+            if step_from_clean {
+                row.copy_from_slice(&clean[i * n..(i + 1) * n]);
+            }
             for j in 0..n {
                 row[j] -= h * gz[j] * scale[j];
             }
@@ -376,6 +415,20 @@ mod tests {
             (&cat, Objective::MinValue),
             (&gau, Objective::AwayFromDist(gau.forward(&other, 1).dist)),
             (&gau, Objective::TowardDist(gau.forward(&other, 1).dist)),
+            (
+                &cat,
+                Objective::AlongDirection {
+                    clean: cat.forward(&other, 1).dist,
+                    directions: vec![0.5, -0.2, 0.4, -0.7],
+                },
+            ),
+            (
+                &gau,
+                Objective::AlongDirection {
+                    clean: gau.forward(&other, 1).dist,
+                    directions: vec![0.3, -1.0, 0.6],
+                },
+            ),
         ];
         for (p, obj) in cases {
             let (_, g) = p.gradient(&x, 1, &mut |out| obj.eval(out).1).unwrap();
@@ -434,6 +487,7 @@ mod tests {
                 let search = Search {
                     optimizer: Optimizer::Pgd { steps: 10 },
                     sgld_noise: noise,
+                    start: Start::Standard,
                 };
                 let mut rngs: Vec<ChaCha8Rng> =
                     (0..batch as u64).map(ChaCha8Rng::seed_from_u64).collect();

@@ -1,8 +1,9 @@
 //! Attacks as data: an [`AttackSpec`] (from a RON config or the CLI) names the attack, its
 //! optimiser, budget and per-attack parameters; [`build`] turns it, a victim and (for
 //! `two-stage`) a deceptive policy into a `Box<dyn Adversary>`. The learned attacks
-//! (`robust-sarsa`, `snooping`, `optimal`) first train on victim rollouts, so they also need
-//! the env and a seed: [`build_trained`] builds every attack.
+//! (`robust-sarsa`, `snooping`, `optimal`, `pa-ad`, `two-stage-reachable`) first train on
+//! the victim in its env, so they also need the env and a seed: [`build_trained`] builds every
+//! attack.
 //!
 //! A RON example (fields left out take their defaults):
 //! ```ron
@@ -14,8 +15,8 @@
 
 use crate::{
     Adversary, AttackError, AttackKind, DeceptiveTarget, GradientAttack, Norm, OptimalAttack,
-    OptimalConfig, Optimizer, Random, RobustSarsa, RobustSarsaConfig, Snooping, SnoopingConfig,
-    StrategicallyTimed, ThreatModel, SA_PPO_SGLD_NOISE,
+    OptimalConfig, Optimizer, PaAdAttack, Random, ReachableAttack, RobustSarsa, RobustSarsaConfig,
+    Snooping, SnoopingConfig, StrategicallyTimed, ThreatModel, SA_PPO_SGLD_NOISE,
 };
 use feint_agents::imitation::ImitationConfig;
 use feint_agents::sarsa::SarsaConfig;
@@ -35,6 +36,8 @@ pub const ATTACK_NAMES: &[&str] = &[
     "optimal",
     "two-stage",
     "two-stage-clipped",
+    "pa-ad",
+    "two-stage-reachable",
 ];
 
 /// An attack, by name (serialised as its string name, e.g. `"two-stage"`).
@@ -62,11 +65,17 @@ pub enum AttackName {
     /// This paper's attack toward π⁻'s executed action (its means clipped to the action box;
     /// Gaussian victims only).
     TwoStageClipped,
+    /// Sun et al. 2022: a learned director (a direction in the victim's policy space) and a
+    /// gradient actor that realises it ([`crate::PaAdAttack`]).
+    PaAd,
+    /// Beyond the paper: the two-stage attack with π⁻ trained with stage 2 in the loop, so
+    /// it proposes only targets the perturbation reaches ([`crate::ReachableAttack`]).
+    TwoStageReachable,
 }
 
 impl AttackName {
     /// Every attack, in [`ATTACK_NAMES`] order.
-    pub const ALL: [AttackName; 10] = [
+    pub const ALL: [AttackName; 12] = [
         AttackName::Random,
         AttackName::DeterministicMad,
         AttackName::StochasticMad,
@@ -77,6 +86,8 @@ impl AttackName {
         AttackName::Optimal,
         AttackName::TwoStage,
         AttackName::TwoStageClipped,
+        AttackName::PaAd,
+        AttackName::TwoStageReachable,
     ];
 
     /// The config/CLI name.
@@ -95,9 +106,16 @@ impl AttackName {
     /// Whether the attack trains on victim rollouts before attacking (built by
     /// [`build_trained`], not by [`build`]).
     pub fn is_learned(self) -> bool {
+        matches!(self, AttackName::RobustSarsa | AttackName::Snooping) || self.trains_ppo()
+    }
+
+    /// Whether the attack is a PPO-trained adversary on the learned adversaries' MDP
+    /// (`optimal`, `pa-ad`, `two-stage-reachable`), whose step budget is
+    /// [`AttackSpec::train_steps`].
+    pub fn trains_ppo(self) -> bool {
         matches!(
             self,
-            AttackName::RobustSarsa | AttackName::Snooping | AttackName::Optimal
+            AttackName::Optimal | AttackName::PaAd | AttackName::TwoStageReachable
         )
     }
 }
@@ -199,8 +217,9 @@ pub struct AttackSpec {
     /// `snooping` only: how the behaviour clone trains (default [`ImitationConfig::default`]).
     #[serde(default)]
     pub imitation: Option<ImitationConfig>,
-    /// `optimal` only: the learned adversary's step budget, in env steps of PPO training
-    /// (default [`OptimalConfig::default`]'s, which is sized for tests, not for results).
+    /// `optimal`, `pa-ad` and `two-stage-reachable` only: the learned adversary's step
+    /// budget, in env steps of PPO training (default [`OptimalConfig::default`]'s, which is
+    /// sized for tests, not for results).
     #[serde(default)]
     pub train_steps: Option<u64>,
 }
@@ -337,11 +356,12 @@ impl AttackSpec {
         };
         only("sarsa", self.sarsa.is_some(), AttackName::RobustSarsa)?;
         only("imitation", self.imitation.is_some(), AttackName::Snooping)?;
-        only(
-            "train_steps",
-            self.train_steps.is_some(),
-            AttackName::Optimal,
-        )?;
+        if self.train_steps.is_some() && !self.attack.trains_ppo() {
+            return Err(self.invalid(
+                "train_steps",
+                "only optimal, pa-ad and two-stage-reachable take train_steps",
+            ));
+        }
         if let Some(c) = &self.sarsa {
             c.validate()
                 .map_err(|e| self.invalid("sarsa", e.to_string()))?;
@@ -379,8 +399,8 @@ impl AttackSpec {
 /// Any [`AttackSpec::validate`] error; [`AttackError::InvalidSpec`] (field `deceptive`) for
 /// two-stage without a deceptive policy; the attack's own checks against the victim (e.g.
 /// [`AttackError::MissingHead`] for `critic` on a victim without Q/V head); and
-/// [`AttackError::NeedsTraining`] for `robust-sarsa`, `snooping` and `optimal` (use
-/// [`build_trained`]).
+/// [`AttackError::NeedsTraining`] for the learned attacks (`robust-sarsa`, `snooping`,
+/// `optimal`, `pa-ad`, `two-stage-reachable`; use [`build_trained`]).
 pub fn build(
     spec: &AttackSpec,
     victim: &dyn Policy,
@@ -467,8 +487,10 @@ pub struct Training<'a> {
 
 /// Builds any attack, the learned ones included: `robust-sarsa` trains its critic on the
 /// victim's rollouts in `training.env_id`, `snooping` behaviour-clones the victim there, and
-/// `optimal` trains its PPO adversary for [`AttackSpec::train_steps`]; the others are
-/// [`build`]. Deterministic given `training.seed`.
+/// `optimal`, `pa-ad` and `two-stage-reachable` train their PPO adversaries for
+/// [`AttackSpec::train_steps`] (the last two with the spec's optimiser as their actor / stage
+/// 2, in training and attack alike); the others are [`build`]. Deterministic given
+/// `training.seed`.
 ///
 /// # Errors
 /// As [`build`], plus [`AttackError::Unsupported`] carrying a training failure (an unknown
@@ -519,19 +541,35 @@ pub fn build_trained(
                 progress,
             )?)
         }
-        AttackName::Optimal => {
+        ppo if ppo.trains_ppo() => {
             let mut cfg = OptimalConfig::default();
             if let Some(n) = spec.train_steps {
                 cfg.total_steps = n;
             }
-            Box::new(OptimalAttack::train(
-                env_id,
-                victim.clone(),
-                threat,
-                &cfg,
-                seed,
-                progress,
-            )?)
+            let v = victim.clone();
+            match ppo {
+                AttackName::Optimal => Box::new(OptimalAttack::train(
+                    env_id, v, threat, &cfg, seed, progress,
+                )?),
+                AttackName::PaAd => Box::new(PaAdAttack::train(
+                    env_id,
+                    v,
+                    threat,
+                    spec.optimizer(),
+                    &cfg,
+                    seed,
+                    progress,
+                )?),
+                _ => Box::new(ReachableAttack::train(
+                    env_id,
+                    v,
+                    threat,
+                    spec.optimizer(),
+                    &cfg,
+                    seed,
+                    progress,
+                )?),
+            }
         }
         other => unreachable!("{other} is not learned"),
     })
@@ -557,7 +595,7 @@ mod tests {
             e,
             "unknown attack `two_stage`; valid: random, deterministic-mad, stochastic-mad, \
              critic, robust-sarsa, snooping, strategically-timed, optimal, two-stage, \
-             two-stage-clipped"
+             two-stage-clipped, pa-ad, two-stage-reachable"
         );
     }
 
@@ -590,6 +628,8 @@ mod tests {
             AttackName::RobustSarsa,
             AttackName::Snooping,
             AttackName::Optimal,
+            AttackName::PaAd,
+            AttackName::TwoStageReachable,
         ] {
             let e = build(&AttackSpec::new(name, 0.1), &victim(), None)
                 .err()

@@ -76,6 +76,15 @@ pub enum EnvError {
         /// The invariant broken, and what was seen.
         source: CheckError,
     },
+    /// A computation inside a step failed: an env that wraps another process (such as a
+    /// learned adversary's MDP, whose step runs a gradient attack on the victim) reports it.
+    #[error("env `{env}`: the step failed: {reason}")]
+    StepFailed {
+        /// The env id.
+        env: String,
+        /// What failed, and what to do.
+        reason: String,
+    },
     /// `make` was given a name it does not know.
     #[error("unknown env `{name}`; valid ids: {valid}")]
     UnknownEnv {

@@ -186,10 +186,12 @@ impl Cell for EvalCell {
                 feint_attacks::OptimizerName::Pgd => a.steps as f64 + 2.0,
                 feint_attacks::OptimizerName::Fgsm => 3.0,
             };
-            // "Optimal" trains a PPO adversary for `train_steps`; the Sarsa critic and the
-            // behaviour clone train for a fixed, shorter while.
+            // "Optimal" trains a PPO adversary for `train_steps`, PA-AD and the reachable
+            // two-stage attack too but with a gradient attack in every step; the Sarsa critic
+            // and the behaviour clone train for a fixed, shorter while.
             let training = match a.attack {
                 AttackName::Optimal => a.train_steps.unwrap_or(20_480) as f64 / 10.0,
+                ppo if ppo.trains_ppo() => a.train_steps.unwrap_or(20_480) as f64 / 10.0 * calls,
                 learned if learned.is_learned() => 500.0,
                 _ => 0.0,
             };

@@ -57,6 +57,8 @@ impl Row {
             Some(AttackName::Optimal) => "\"Optimal\"",
             Some(AttackName::TwoStage) => "Two-stage (ours)",
             Some(AttackName::TwoStageClipped) => "Two-stage, executed action (ours)",
+            Some(AttackName::PaAd) => "PA-AD",
+            Some(AttackName::TwoStageReachable) => "Two-stage, reachable π⁻ (ours)",
         }
     }
 
@@ -104,8 +106,9 @@ pub struct Profile {
 #[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LearningBudget {
-    /// `optimal`: env steps of the learned PPO adversary (`None`: the attack's default, sized
-    /// for tests).
+    /// `optimal`, and also `pa-ad` and `two-stage-reachable` (the same budget as
+    /// "Optimal"): env steps of the learned PPO adversary (`None`: the attack's default,
+    /// sized for tests).
     pub optimal_steps: Option<u64>,
     /// `robust-sarsa`: rollout-and-update iterations of its critic (`None`: SA-PPO's 30).
     pub sarsa_iterations: Option<usize>,
@@ -117,7 +120,7 @@ impl LearningBudget {
     /// `spec` with this budget applied to whichever learned attack it is.
     pub fn apply(&self, mut spec: AttackSpec) -> AttackSpec {
         match spec.attack {
-            AttackName::Optimal => spec.train_steps = self.optimal_steps,
+            a if a.trains_ppo() => spec.train_steps = self.optimal_steps,
             AttackName::RobustSarsa => {
                 if let Some(n) = self.sarsa_iterations {
                     let mut c = spec.sarsa.take().unwrap_or_default();
@@ -560,7 +563,7 @@ pub fn column_cells(
 /// long cell started last would leave the other core idle until it finished.
 pub fn longest_first(cells: &[EvalCell]) -> Vec<usize> {
     let rank = |c: &EvalCell| match c.attack.as_ref().map(|a| a.attack) {
-        Some(AttackName::Optimal) => 0,
+        Some(a) if a.trains_ppo() => 0,
         Some(a) if a.is_learned() => 1,
         _ => 2,
     };

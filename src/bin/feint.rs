@@ -127,8 +127,9 @@ struct AttackArgs {
     /// stochastic-mad: SGLD noise scale (default 1, SA-PPO's attack; 0 turns it off).
     #[arg(long)]
     sgld_noise: Option<f32>,
-    /// optimal: env steps of PPO training for the learned adversary (default 20,480; the
-    /// robust-sarsa critic and the snooping clone train with their defaults).
+    /// optimal, pa-ad, two-stage-reachable: env steps of PPO training for the learned
+    /// adversary (default 20,480; the robust-sarsa critic and the snooping clone train with
+    /// their defaults).
     #[arg(long)]
     train_steps: Option<u64>,
 }

@@ -67,7 +67,7 @@ fn token_budget(spec: &mut AttackSpec) {
                 ..ImitationConfig::default()
             })
         }
-        AttackName::Optimal => spec.train_steps = Some(2048),
+        a if a.trains_ppo() => spec.train_steps = Some(2048),
         _ => {}
     }
 }

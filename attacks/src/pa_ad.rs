@@ -1,0 +1,342 @@
+//! `pa-ad` (Sun et al., ICLR 2022, "Who is the strongest enemy?"): a *director* learns, by
+//! PPO on `−r`, a direction `d` in the victim's policy space at each clean state, and an
+//! *actor* realises it with a gradient step in the ε-ball.
+//!
+//! - Director action `a`: for a Gaussian victim over `m`-vectors, `d = a ∈ [−3, 3]ᵐ` (a
+//!   direction for the mean); for a categorical victim over `n` actions, `a ∈ [−3, 3]ⁿ⁻¹` and
+//!   `d = [a, −Σa]`, a vector on the probability simplex's tangent space (sums to zero), as
+//!   the reference's `p = [a, −sum(a)]`. `d` is normalised to unit length per row; the
+//!   objective's cosine is scale-invariant, so this changes nothing but makes `d` a
+//!   direction (the reference normalises A2C directions by the whole batch's norm, which is
+//!   the same up to a positive factor, and DQN directions not at all).
+//! - Actor: maximise `cos(Δ, d) + ‖Δ‖₂` with `Δ = f(s + δ) − sg[f(s)]`, `f` the victim's
+//!   Gaussian mean, action probabilities (A2C/PPO) or `softmax(Q)` (DQN), over the ball
+//!   ([`Objective::AlongDirection`]), by the shared FGSM/PGD optimiser. Gaussian victims
+//!   start as the reference MuJoCo actor: FGSM reads the gradient at a small random start
+//!   and steps `ε·sign(∇)` from the clean observation ([`Start::Jitter`]; PGD(k) from its
+//!   usual random start). Categorical victims and one-dimensional Gaussians start at the
+//!   clean observation as the reference Atari actor ([`Start::Clean`], [`actor_start`]),
+//!   where the objective's step is along `J^T d` ([`crate::direction_loss`] at `Δ = 0`):
+//!   from a random start on the wrong side of `d`, the cosine's gradient vanishes when `Δ`
+//!   can only be `±d` (two actions: `d = ±[1, −1]/√2`; one action dimension) and the norm
+//!   term pushes `Δ` further the wrong way. Measured on CartPole with the linear test victim
+//!   (8k director steps, ε = 0.1): 500 (no effect) from the random start, 129 from the clean
+//!   one.
+//!   This is the paper's intent: the actor *ascends* the alignment. The reference MuJoCo code
+//!   applies `+sign(∇loss)` to `loss = −(cos + ‖Δ‖)`, which descends it (see
+//!   `shared/reference/robust.md` §3); the Atari actor ascends, as here.
+//!
+//! The director trains through the learned adversaries' MDP ([`crate::AdversaryEnv`]) with the
+//! same PPO and step budget as `optimal` ([`crate::OptimalConfig`]; the tables give both the
+//! profile's `optimal_steps`). Each MDP step costs one actor run (FGSM: one victim gradient
+//! call and two forwards; PGD(k): k gradient calls).
+
+use crate::gradient_attack::checked_forward;
+use crate::{
+    optimize_batch, ActionMap, AttackError, AttackRng, LearnedAdversary, Objective, OptimalConfig,
+    Optimizer, Search, Start, ThreatModel,
+};
+use feint_agents::Policy;
+use feint_envs::{BoxSpace, Space};
+use std::sync::Arc;
+
+/// Bound of each element of the director's action box.
+pub const DIRECTION_BOUND: f32 = 3.0;
+
+/// PA-AD's actor: the map from a director action to the observation shown.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PaAdActor {
+    /// FGSM (from a small random start) or PGD(k).
+    pub optimizer: Optimizer,
+}
+
+/// Per-row unit directions in the victim's policy space from director actions (see the
+/// module docs): `a` itself (Gaussian victims) or `[a, −Σa]` (categorical victims, `n`
+/// actions); a zero direction stays zero.
+pub fn directions(actions: &[f32], victim_space: &Space) -> Vec<f32> {
+    let (m, categorical) = match victim_space {
+        Space::Discrete(n) => (n.saturating_sub(1).max(1), true),
+        Space::Box(b) => (b.len().max(1), false),
+    };
+    let mut out = Vec::with_capacity(actions.len() / m * (m + usize::from(categorical)));
+    for a in actions.chunks(m) {
+        let mut d = a.to_vec();
+        if categorical {
+            d.push(-a.iter().sum::<f32>());
+        }
+        let norm = d.iter().map(|v| v * v).sum::<f32>().sqrt();
+        if norm > 0.0 && norm.is_finite() {
+            d.iter_mut().for_each(|v| *v /= norm);
+        }
+        out.extend(d);
+    }
+    out
+}
+
+/// Where the actor starts for a victim acting in `space` (see the module docs): at a small
+/// random start ([`Start::Jitter`], the MuJoCo reference) for Gaussian victims with at least
+/// two action dimensions; at the clean observation ([`Start::Clean`], the Atari reference)
+/// for categorical victims and one-dimensional Gaussians, where `Δ`'s direction set is too
+/// small for a random start to be safe.
+pub fn actor_start(space: &Space) -> Start {
+    match space {
+        Space::Box(b) if b.len() >= 2 => Start::Jitter,
+        _ => Start::Clean,
+    }
+}
+
+impl ActionMap for PaAdActor {
+    fn attack(&self) -> &'static str {
+        "pa-ad"
+    }
+    fn action_space(&self, _obs_dim: usize, victim: &dyn Policy) -> Result<BoxSpace, AttackError> {
+        let m = match victim.action_space() {
+            Space::Discrete(n) if *n >= 2 => n - 1,
+            Space::Box(b) if !b.is_empty() => b.len(),
+            other => {
+                return Err(AttackError::Unsupported {
+                    attack: self.attack().into(),
+                    detail: format!(
+                        "victim `{}` acts in {other:?}; a direction needs at least two actions \
+                         or one action dimension",
+                        victim.name()
+                    ),
+                })
+            }
+        };
+        Ok(BoxSpace::uniform(-DIRECTION_BOUND, DIRECTION_BOUND, &[m]))
+    }
+    fn realise(
+        &self,
+        clean: &[f32],
+        actions: &[f32],
+        threat: &ThreatModel,
+        victim: &dyn Policy,
+        rngs: &mut [AttackRng],
+    ) -> Result<Vec<Vec<f32>>, AttackError> {
+        let clean_out = checked_forward(victim, clean, rngs.len())?;
+        let objective = Objective::AlongDirection {
+            clean: clean_out.dist.clone(),
+            directions: directions(actions, victim.action_space()),
+        };
+        let search = Search {
+            optimizer: self.optimizer,
+            sgld_noise: None,
+            start: actor_start(victim.action_space()),
+        };
+        let out = optimize_batch(victim, clean, &clean_out, threat, &objective, search, rngs)?;
+        Ok(out.into_iter().map(|o| o.obs).collect())
+    }
+}
+
+/// The trained PA-AD attack (director + actor).
+pub type PaAdAttack = LearnedAdversary<PaAdActor>;
+
+impl PaAdAttack {
+    /// Trains PA-AD's director against `victim` on env `env_id` in `threat` for
+    /// `cfg.total_steps` steps, the actor using `optimizer` (in training and attack alike).
+    /// Deterministic given `seed`.
+    ///
+    /// # Errors
+    /// As [`LearnedAdversary::train_with`].
+    pub fn train(
+        env_id: &str,
+        victim: Arc<dyn Policy>,
+        threat: ThreatModel,
+        optimizer: Optimizer,
+        cfg: &OptimalConfig,
+        seed: u64,
+        progress: bool,
+    ) -> Result<Self, AttackError> {
+        Self::train_with(
+            PaAdActor { optimizer },
+            env_id,
+            victim,
+            threat,
+            cfg,
+            seed,
+            progress,
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Norm;
+    use feint_agents::linear::LinearPolicy;
+    use feint_agents::DistBatch;
+    use proptest::prelude::*;
+    use rand::{Rng, SeedableRng};
+
+    fn victim(seed: u64, gaussian: bool) -> LinearPolicy {
+        victim_with(seed, gaussian, 3)
+    }
+
+    fn victim_with(seed: u64, gaussian: bool, out: usize) -> LinearPolicy {
+        let mut rng = AttackRng::seed_from_u64(seed);
+        let obs = 5;
+        let w = (0..obs * out).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        let b = (0..out).map(|_| rng.gen_range(-0.5..0.5)).collect();
+        if gaussian {
+            LinearPolicy::gaussian("g", obs, w, b, vec![-0.5; out])
+        } else {
+            LinearPolicy::categorical("c", obs, w, b)
+        }
+    }
+
+    /// `cos(Δ, d) + ‖Δ‖` at the shown observations (0 at the clean ones).
+    fn alignment(v: &LinearPolicy, clean: &[f32], shown: &[f32], d: &[f32], rows: usize) -> f64 {
+        let obj = Objective::AlongDirection {
+            clean: v.forward(clean, rows).dist,
+            directions: d.to_vec(),
+        };
+        -obj.eval(&v.forward(shown, rows)).0
+    }
+
+    #[test]
+    fn directions_are_unit_and_categorical_ones_sum_to_zero() {
+        let d = directions(&[0.3, -1.2, 0.0, 0.0], &Space::Discrete(3));
+        assert_eq!(d.len(), 6);
+        let row = &d[..3];
+        assert!(row.iter().sum::<f32>().abs() < 1e-6, "{row:?}");
+        assert!((row.iter().map(|v| v * v).sum::<f32>() - 1.0).abs() < 1e-6);
+        assert!((row[2] - 0.9 / (0.09f32 + 1.44 + 0.81).sqrt()).abs() < 1e-6);
+        assert_eq!(&d[3..], &[0.0, 0.0, 0.0], "a zero direction stays zero");
+        let g = directions(&[3.0, 4.0], &Space::Box(BoxSpace::uniform(-1.0, 1.0, &[2])));
+        assert_eq!(g, vec![0.6, 0.8]);
+    }
+
+    /// The actor *ascends* `cos(Δ, d) + ‖Δ‖` (the paper's intent, not the MuJoCo reference's
+    /// inverted sign): on 200 random rows per case it beats the clean observation (0) and a
+    /// random point of the ball on average, and `Δ` points along `d` (mean cosine > 0.5),
+    /// for FGSM and PGD, Gaussian and categorical (three and two actions) victims, ℓ∞ and ℓ2.
+    #[test]
+    fn the_actor_increases_alignment_with_the_direction() {
+        let mut rng = AttackRng::seed_from_u64(9);
+        for (gaussian, n) in [(true, 3), (false, 3), (false, 2)] {
+            let v = victim_with(3, gaussian, n);
+            let m = if gaussian { n } else { n - 1 };
+            for norm in [Norm::Linf, Norm::L2] {
+                let threat = ThreatModel::new(norm, 0.2).unwrap();
+                for optimizer in [Optimizer::Fgsm, Optimizer::Pgd { steps: 10 }] {
+                    let actor = PaAdActor { optimizer };
+                    let rows = 200;
+                    let clean: Vec<f32> = (0..rows * 5).map(|_| rng.gen_range(-1.0..1.0)).collect();
+                    let a: Vec<f32> = (0..rows * m).map(|_| rng.gen_range(-3.0..3.0)).collect();
+                    let d = directions(&a, v.action_space());
+                    let mut rngs: Vec<AttackRng> =
+                        (0..rows as u64).map(AttackRng::seed_from_u64).collect();
+                    let shown: Vec<f32> = actor
+                        .realise(&clean, &a, &threat, &v, &mut rngs)
+                        .unwrap()
+                        .concat();
+                    let mut random = clean.clone();
+                    for row in random.chunks_mut(5) {
+                        let c = row.to_vec();
+                        row.iter_mut().for_each(|x| *x += rng.gen_range(-0.2..0.2));
+                        threat.project(&c, row);
+                    }
+                    let attacked = alignment(&v, &clean, &shown, &d, rows) / rows as f64;
+                    let noise = alignment(&v, &clean, &random, &d, rows) / rows as f64;
+                    let case = format!("gaussian {gaussian} n {n} {norm:?} {}", optimizer.name());
+                    assert!(attacked > 0.5, "{case}: {attacked}");
+                    assert!(
+                        attacked > noise + 0.3,
+                        "{case}: {attacked} vs random {noise}"
+                    );
+                    // The cosine alone: Δ is along d, not against it.
+                    let (pc, ps) = (v.forward(&clean, rows).dist, v.forward(&shown, rows).dist);
+                    let mut cos = 0.0;
+                    for i in 0..rows {
+                        let (c, s) = match (&pc, &ps) {
+                            (
+                                DistBatch::Gaussian { mean: c, .. },
+                                DistBatch::Gaussian { mean: s, .. },
+                            ) => (
+                                c[i * n..(i + 1) * n].to_vec(),
+                                s[i * n..(i + 1) * n].to_vec(),
+                            ),
+                            _ => (pc.probs(i).unwrap(), ps.probs(i).unwrap()),
+                        };
+                        let delta: Vec<f32> = s.iter().zip(&c).map(|(a, b)| a - b).collect();
+                        let dd = &d[i * n..(i + 1) * n];
+                        let dot: f32 = delta.iter().zip(dd).map(|(a, b)| a * b).sum();
+                        let nn = delta.iter().map(|x| x * x).sum::<f32>().sqrt();
+                        cos += f64::from(dot / nn.max(1e-12));
+                    }
+                    let cos = cos / rows as f64;
+                    eprintln!("{case}: objective {attacked:.3} (random {noise:.3}), cos {cos:.3}");
+                    assert!(cos > 0.5, "{case}: mean cos {cos}");
+                }
+            }
+        }
+    }
+
+    /// A batch of rows gets exactly what each row gets alone with its own generator.
+    #[test]
+    fn batched_rows_equal_rows_attacked_alone() {
+        let mut rng = AttackRng::seed_from_u64(2);
+        for gaussian in [true, false] {
+            let v = victim(4, gaussian);
+            let m = if gaussian { 3 } else { 2 };
+            let threat = ThreatModel::new(Norm::Linf, 0.3).unwrap();
+            for optimizer in [Optimizer::Fgsm, Optimizer::Pgd { steps: 5 }] {
+                let actor = PaAdActor { optimizer };
+                let rows = 6;
+                let clean: Vec<f32> = (0..rows * 5).map(|_| rng.gen_range(-1.0..1.0)).collect();
+                let a: Vec<f32> = (0..rows * m).map(|_| rng.gen_range(-3.0..3.0)).collect();
+                let mut rngs: Vec<AttackRng> =
+                    (0..rows as u64).map(AttackRng::seed_from_u64).collect();
+                let all = actor.realise(&clean, &a, &threat, &v, &mut rngs).unwrap();
+                for (i, shown) in all.iter().enumerate() {
+                    let mut r = AttackRng::seed_from_u64(i as u64);
+                    let alone = actor
+                        .realise(
+                            &clean[i * 5..(i + 1) * 5],
+                            &a[i * m..(i + 1) * m],
+                            &threat,
+                            &v,
+                            std::slice::from_mut(&mut r),
+                        )
+                        .unwrap();
+                    assert_eq!(&alone[0], shown, "gaussian {gaussian} row {i}");
+                }
+            }
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// Whatever the director asks, the actor's observation is inside the ball (and the
+        /// clamp), single and batched, ℓ∞ and ℓ2, scaled or not.
+        #[test]
+        fn the_actor_stays_in_its_ball(
+            obs in prop::collection::vec(0.0f32..1.0, 10),
+            a in prop::collection::vec(-5.0f32..5.0, 6),
+            eps in 0.0f32..1.5,
+            l2 in any::<bool>(),
+            pgd in any::<bool>(),
+            clamp in any::<bool>(),
+            scaled in any::<bool>(),
+            gaussian in any::<bool>(),
+            seed in any::<u64>(),
+        ) {
+            let v = victim(seed % 7, gaussian);
+            let mut t = ThreatModel::new(if l2 { Norm::L2 } else { Norm::Linf }, eps).unwrap();
+            if clamp { t = t.with_clamp(0.0, 1.0); }
+            if scaled { t = t.with_scale(vec![0.5, 1.0, 2.0, 0.1, 1.5]).unwrap(); }
+            let optimizer = if pgd { Optimizer::Pgd { steps: 3 } } else { Optimizer::Fgsm };
+            let m = if gaussian { 3 } else { 2 };
+            let actions: Vec<f32> = a[..2 * m].to_vec();
+            let mut rngs = vec![AttackRng::seed_from_u64(seed), AttackRng::seed_from_u64(seed ^ 1)];
+            let out = PaAdActor { optimizer }.realise(&obs, &actions, &t, &v, &mut rngs).unwrap();
+            prop_assert_eq!(out.len(), 2);
+            for (i, shown) in out.iter().enumerate() {
+                let c = &obs[i * 5..(i + 1) * 5];
+                prop_assert!(t.contains(c, shown), "{:?}: d = {}", t, t.distance(c, shown));
+            }
+        }
+    }
+}
