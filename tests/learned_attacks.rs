@@ -290,21 +290,25 @@ impl Trained {
                 false,
             )
             .unwrap(),
-            pa: PaAdAttack::train(
+            pa: PaAdAttack::train_with(
+                PaAdActor {
+                    optimizer: Optimizer::Fgsm,
+                },
                 "cartpole",
                 Arc::new(victim.clone()),
                 linf(eps),
-                Optimizer::Fgsm,
                 &small_optimal(),
                 seed,
                 false,
             )
             .unwrap(),
-            reach: ReachableAttack::train(
+            reach: ReachableAttack::train_with(
+                ReachableTarget {
+                    optimizer: Optimizer::Pgd { steps: 3 },
+                },
                 "cartpole",
                 Arc::new(victim),
                 linf(eps),
-                Optimizer::Pgd { steps: 3 },
                 &small_optimal(),
                 seed,
                 false,
@@ -548,12 +552,14 @@ fn pa_ad_and_reachable_training_changes_the_return_deterministically() {
         let mut random = feint::attacks::Random::new(linf(eps));
         let noise = evaluate(env.as_mut(), victim.as_ref(), &mut random, 5, 3).unwrap();
         let run = || -> [f64; 2] {
-            let t = std::time::Instant::now();
-            let mut pa =
-                PaAdAttack::train(id, victim.clone(), linf(eps), opt, &cfg, 1, false).unwrap();
-            let mut reach =
-                ReachableAttack::train(id, victim.clone(), linf(eps), opt, &cfg, 1, false).unwrap();
-            let secs = t.elapsed().as_secs_f64();
+            let t0 = std::time::Instant::now();
+            let (v, t) = (victim.clone(), linf(eps));
+            let pa = PaAdActor { optimizer: opt };
+            let mut pa = PaAdAttack::train_with(pa, id, v, t, &cfg, 1, false).unwrap();
+            let (v, t) = (victim.clone(), linf(eps));
+            let reach = ReachableTarget { optimizer: opt };
+            let mut reach = ReachableAttack::train_with(reach, id, v, t, &cfg, 1, false).unwrap();
+            let secs = t0.elapsed().as_secs_f64();
             let mut env = feint::envs::make(id).unwrap();
             let a = evaluate(env.as_mut(), victim.as_ref(), &mut pa, 5, 3).unwrap();
             let b = evaluate(env.as_mut(), victim.as_ref(), &mut reach, 5, 3).unwrap();

@@ -309,3 +309,125 @@ impl<M: ActionMap> Adversary for LearnedAdversary<M> {
             .collect())
     }
 }
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::{Norm, Optimizer, PaAdActor, ReachableTarget, Squash};
+    use feint_agents::linear::LinearPolicy;
+    use proptest::prelude::*;
+    use rand::Rng;
+
+    /// A random linear victim on 5-float observations: Gaussian over `out` dims or
+    /// categorical over `out` actions.
+    pub(crate) fn linear_victim(seed: u64, gaussian: bool, out: usize) -> LinearPolicy {
+        let mut rng = AttackRng::seed_from_u64(seed);
+        let obs = 5;
+        let w = (0..obs * out).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        let b = (0..out).map(|_| rng.gen_range(-0.5..0.5)).collect();
+        if gaussian {
+            LinearPolicy::gaussian("g", obs, w, b, vec![-0.5; out])
+        } else {
+            LinearPolicy::categorical("c", obs, w, b)
+        }
+    }
+
+    /// `map`'s observations for `rows` rows of `clean`, row `i` drawing from generator `i`,
+    /// with actions of the map's action length taken from `pool`.
+    fn realise_rows<M: ActionMap>(
+        map: &M,
+        clean: &[f32],
+        pool: &[f32],
+        threat: &ThreatModel,
+        v: &LinearPolicy,
+        first_seed: u64,
+    ) -> Vec<Vec<f32>> {
+        let rows = clean.len() / 5;
+        let m = map.action_space(5, v).unwrap().len();
+        let mut rngs: Vec<AttackRng> = (0..rows as u64)
+            .map(|i| AttackRng::seed_from_u64(first_seed + i))
+            .collect();
+        map.realise(clean, &pool[..rows * m], threat, v, &mut rngs)
+            .unwrap()
+    }
+
+    /// Every map, on a batch of rows, gives each row exactly what it gets alone with its own
+    /// generator (Gaussian and categorical victims, FGSM and PGD, ℓ∞ and ℓ2).
+    fn batched_rows_equal_rows_alone<M: ActionMap>(map: M, seed: u64) {
+        let mut rng = AttackRng::seed_from_u64(seed);
+        for gaussian in [true, false] {
+            let v = linear_victim(seed, gaussian, 3);
+            let m = map.action_space(5, &v).unwrap().len();
+            for norm in [Norm::Linf, Norm::L2] {
+                let threat = ThreatModel::new(norm, 0.3).unwrap();
+                let rows = 6;
+                let clean: Vec<f32> = (0..rows * 5).map(|_| rng.gen_range(-1.0..1.0)).collect();
+                let pool: Vec<f32> = (0..rows * m).map(|_| rng.gen_range(-3.0..3.0)).collect();
+                let all = realise_rows(&map, &clean, &pool, &threat, &v, 0);
+                for (i, shown) in all.iter().enumerate() {
+                    let alone = realise_rows(
+                        &map,
+                        &clean[i * 5..(i + 1) * 5],
+                        &pool[i * m..(i + 1) * m],
+                        &threat,
+                        &v,
+                        i as u64,
+                    );
+                    assert_eq!(
+                        &alone[0],
+                        shown,
+                        "{} gaussian {gaussian} row {i}",
+                        map.attack()
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn every_map_attacks_batched_rows_as_rows_alone() {
+        batched_rows_equal_rows_alone(Squash, 1);
+        for optimizer in [Optimizer::Fgsm, Optimizer::Pgd { steps: 5 }] {
+            batched_rows_equal_rows_alone(PaAdActor { optimizer }, 2);
+            batched_rows_equal_rows_alone(ReachableTarget { optimizer }, 3);
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// Whatever action the adversary takes, every map's observation is inside the ball
+        /// (and the clamp), for two rows at once, ℓ∞ and ℓ2, scaled or not.
+        #[test]
+        fn every_map_stays_in_its_ball(
+            obs in prop::collection::vec(0.0f32..1.0, 10),
+            pool in prop::collection::vec(-5.0f32..5.0, 10),
+            eps in 0.0f32..1.5,
+            l2 in any::<bool>(),
+            pgd in any::<bool>(),
+            clamp in any::<bool>(),
+            scaled in any::<bool>(),
+            gaussian in any::<bool>(),
+            seed in any::<u64>(),
+        ) {
+            let v = linear_victim(seed % 7, gaussian, 3);
+            let mut t = ThreatModel::new(if l2 { Norm::L2 } else { Norm::Linf }, eps).unwrap();
+            if clamp { t = t.with_clamp(0.0, 1.0); }
+            if scaled { t = t.with_scale(vec![0.5, 1.0, 2.0, 0.1, 1.5]).unwrap(); }
+            let optimizer = if pgd { Optimizer::Pgd { steps: 3 } } else { Optimizer::Fgsm };
+            let seed = seed % (u64::MAX / 2);
+            let shown = [
+                realise_rows(&Squash, &obs, &pool, &t, &v, seed),
+                realise_rows(&PaAdActor { optimizer }, &obs, &pool, &t, &v, seed),
+                realise_rows(&ReachableTarget { optimizer }, &obs, &pool, &t, &v, seed),
+            ];
+            for (k, out) in shown.iter().enumerate() {
+                prop_assert_eq!(out.len(), 2);
+                for (i, x) in out.iter().enumerate() {
+                    let c = &obs[i * 5..(i + 1) * 5];
+                    prop_assert!(t.contains(c, x), "map {}: {:?}: d = {}", k, t, t.distance(c, x));
+                }
+            }
+        }
+    }
+}

@@ -33,12 +33,11 @@
 
 use crate::gradient_attack::checked_forward;
 use crate::{
-    optimize_batch, ActionMap, AttackError, AttackRng, LearnedAdversary, Objective, OptimalConfig,
-    Optimizer, Search, Start, ThreatModel,
+    optimize_batch, ActionMap, AttackError, AttackRng, LearnedAdversary, Objective, Optimizer,
+    Search, Start, ThreatModel,
 };
 use feint_agents::Policy;
 use feint_envs::{BoxSpace, Space};
-use std::sync::Arc;
 
 /// Bound of each element of the director's action box.
 pub const DIRECTION_BOUND: f32 = 3.0;
@@ -129,61 +128,18 @@ impl ActionMap for PaAdActor {
     }
 }
 
-/// The trained PA-AD attack (director + actor).
+/// The trained PA-AD attack (director + actor): train it with
+/// [`LearnedAdversary::train_with`] and a [`PaAdActor`].
 pub type PaAdAttack = LearnedAdversary<PaAdActor>;
-
-impl PaAdAttack {
-    /// Trains PA-AD's director against `victim` on env `env_id` in `threat` for
-    /// `cfg.total_steps` steps, the actor using `optimizer` (in training and attack alike).
-    /// Deterministic given `seed`.
-    ///
-    /// # Errors
-    /// As [`LearnedAdversary::train_with`].
-    pub fn train(
-        env_id: &str,
-        victim: Arc<dyn Policy>,
-        threat: ThreatModel,
-        optimizer: Optimizer,
-        cfg: &OptimalConfig,
-        seed: u64,
-        progress: bool,
-    ) -> Result<Self, AttackError> {
-        Self::train_with(
-            PaAdActor { optimizer },
-            env_id,
-            victim,
-            threat,
-            cfg,
-            seed,
-            progress,
-        )
-    }
-}
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::learned::tests::linear_victim;
     use crate::Norm;
     use feint_agents::linear::LinearPolicy;
     use feint_agents::DistBatch;
-    use proptest::prelude::*;
     use rand::{Rng, SeedableRng};
-
-    fn victim(seed: u64, gaussian: bool) -> LinearPolicy {
-        victim_with(seed, gaussian, 3)
-    }
-
-    fn victim_with(seed: u64, gaussian: bool, out: usize) -> LinearPolicy {
-        let mut rng = AttackRng::seed_from_u64(seed);
-        let obs = 5;
-        let w = (0..obs * out).map(|_| rng.gen_range(-1.0..1.0)).collect();
-        let b = (0..out).map(|_| rng.gen_range(-0.5..0.5)).collect();
-        if gaussian {
-            LinearPolicy::gaussian("g", obs, w, b, vec![-0.5; out])
-        } else {
-            LinearPolicy::categorical("c", obs, w, b)
-        }
-    }
 
     /// `cos(Δ, d) + ‖Δ‖` at the shown observations (0 at the clean ones).
     fn alignment(v: &LinearPolicy, clean: &[f32], shown: &[f32], d: &[f32], rows: usize) -> f64 {
@@ -215,7 +171,7 @@ mod tests {
     fn the_actor_increases_alignment_with_the_direction() {
         let mut rng = AttackRng::seed_from_u64(9);
         for (gaussian, n) in [(true, 3), (false, 3), (false, 2)] {
-            let v = victim_with(3, gaussian, n);
+            let v = linear_victim(3, gaussian, n);
             let m = if gaussian { n } else { n - 1 };
             for norm in [Norm::Linf, Norm::L2] {
                 let threat = ThreatModel::new(norm, 0.2).unwrap();
@@ -269,73 +225,6 @@ mod tests {
                     eprintln!("{case}: objective {attacked:.3} (random {noise:.3}), cos {cos:.3}");
                     assert!(cos > 0.5, "{case}: mean cos {cos}");
                 }
-            }
-        }
-    }
-
-    /// A batch of rows gets exactly what each row gets alone with its own generator.
-    #[test]
-    fn batched_rows_equal_rows_attacked_alone() {
-        let mut rng = AttackRng::seed_from_u64(2);
-        for gaussian in [true, false] {
-            let v = victim(4, gaussian);
-            let m = if gaussian { 3 } else { 2 };
-            let threat = ThreatModel::new(Norm::Linf, 0.3).unwrap();
-            for optimizer in [Optimizer::Fgsm, Optimizer::Pgd { steps: 5 }] {
-                let actor = PaAdActor { optimizer };
-                let rows = 6;
-                let clean: Vec<f32> = (0..rows * 5).map(|_| rng.gen_range(-1.0..1.0)).collect();
-                let a: Vec<f32> = (0..rows * m).map(|_| rng.gen_range(-3.0..3.0)).collect();
-                let mut rngs: Vec<AttackRng> =
-                    (0..rows as u64).map(AttackRng::seed_from_u64).collect();
-                let all = actor.realise(&clean, &a, &threat, &v, &mut rngs).unwrap();
-                for (i, shown) in all.iter().enumerate() {
-                    let mut r = AttackRng::seed_from_u64(i as u64);
-                    let alone = actor
-                        .realise(
-                            &clean[i * 5..(i + 1) * 5],
-                            &a[i * m..(i + 1) * m],
-                            &threat,
-                            &v,
-                            std::slice::from_mut(&mut r),
-                        )
-                        .unwrap();
-                    assert_eq!(&alone[0], shown, "gaussian {gaussian} row {i}");
-                }
-            }
-        }
-    }
-
-    proptest! {
-        #![proptest_config(ProptestConfig::with_cases(64))]
-
-        /// Whatever the director asks, the actor's observation is inside the ball (and the
-        /// clamp), single and batched, ℓ∞ and ℓ2, scaled or not.
-        #[test]
-        fn the_actor_stays_in_its_ball(
-            obs in prop::collection::vec(0.0f32..1.0, 10),
-            a in prop::collection::vec(-5.0f32..5.0, 6),
-            eps in 0.0f32..1.5,
-            l2 in any::<bool>(),
-            pgd in any::<bool>(),
-            clamp in any::<bool>(),
-            scaled in any::<bool>(),
-            gaussian in any::<bool>(),
-            seed in any::<u64>(),
-        ) {
-            let v = victim(seed % 7, gaussian);
-            let mut t = ThreatModel::new(if l2 { Norm::L2 } else { Norm::Linf }, eps).unwrap();
-            if clamp { t = t.with_clamp(0.0, 1.0); }
-            if scaled { t = t.with_scale(vec![0.5, 1.0, 2.0, 0.1, 1.5]).unwrap(); }
-            let optimizer = if pgd { Optimizer::Pgd { steps: 3 } } else { Optimizer::Fgsm };
-            let m = if gaussian { 3 } else { 2 };
-            let actions: Vec<f32> = a[..2 * m].to_vec();
-            let mut rngs = vec![AttackRng::seed_from_u64(seed), AttackRng::seed_from_u64(seed ^ 1)];
-            let out = PaAdActor { optimizer }.realise(&obs, &actions, &t, &v, &mut rngs).unwrap();
-            prop_assert_eq!(out.len(), 2);
-            for (i, shown) in out.iter().enumerate() {
-                let c = &obs[i * 5..(i + 1) * 5];
-                prop_assert!(t.contains(c, shown), "{:?}: d = {}", t, t.distance(c, shown));
             }
         }
     }

@@ -19,12 +19,11 @@
 
 use crate::gradient_attack::checked_forward;
 use crate::{
-    optimize_batch, ActionMap, AttackError, AttackRng, LearnedAdversary, Objective, OptimalConfig,
-    Optimizer, ThreatModel,
+    optimize_batch, ActionMap, AttackError, AttackRng, LearnedAdversary, Objective, Optimizer,
+    ThreatModel,
 };
 use feint_agents::{DistBatch, Policy};
 use feint_envs::{BoxSpace, Space};
-use std::sync::Arc;
 
 /// Bound of each target logit (categorical victims).
 pub const TARGET_LOGIT_BOUND: f32 = 3.0;
@@ -103,56 +102,16 @@ impl ActionMap for ReachableTarget {
     }
 }
 
-/// The trained reachable-target two-stage attack.
+/// The trained reachable-target two-stage attack: train it with
+/// [`LearnedAdversary::train_with`] and a [`ReachableTarget`].
 pub type ReachableAttack = LearnedAdversary<ReachableTarget>;
-
-impl ReachableAttack {
-    /// Trains the target proposer against `victim` on env `env_id` in `threat` for
-    /// `cfg.total_steps` steps, stage 2 using `optimizer` (in training and attack alike).
-    /// Deterministic given `seed`.
-    ///
-    /// # Errors
-    /// As [`LearnedAdversary::train_with`].
-    pub fn train(
-        env_id: &str,
-        victim: Arc<dyn Policy>,
-        threat: ThreatModel,
-        optimizer: Optimizer,
-        cfg: &OptimalConfig,
-        seed: u64,
-        progress: bool,
-    ) -> Result<Self, AttackError> {
-        Self::train_with(
-            ReachableTarget { optimizer },
-            env_id,
-            victim,
-            threat,
-            cfg,
-            seed,
-            progress,
-        )
-    }
-}
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::learned::tests::linear_victim;
     use crate::Norm;
-    use feint_agents::linear::LinearPolicy;
-    use proptest::prelude::*;
     use rand::{Rng, SeedableRng};
-
-    fn victim(seed: u64, gaussian: bool) -> LinearPolicy {
-        let mut rng = AttackRng::seed_from_u64(seed);
-        let (obs, out) = (5, 3);
-        let w = (0..obs * out).map(|_| rng.gen_range(-1.0..1.0)).collect();
-        let b = (0..out).map(|_| rng.gen_range(-0.5..0.5)).collect();
-        if gaussian {
-            LinearPolicy::gaussian("g", obs, w, b, vec![-0.5; out])
-        } else {
-            LinearPolicy::categorical("c", obs, w, b)
-        }
-    }
 
     /// The proposed target becomes the two-stage objective: a Gaussian target's mean is the
     /// action clipped into the victim's box with the victim's own std; at a large ε PGD puts
@@ -163,7 +122,7 @@ mod tests {
         let map = ReachableTarget {
             optimizer: Optimizer::Pgd { steps: 20 },
         };
-        let v = victim(1, true);
+        let v = linear_victim(1, true, 3);
         let space = map.action_space(5, &v).unwrap();
         assert_eq!(
             (space.low.clone(), space.high.clone()),
@@ -200,7 +159,7 @@ mod tests {
             .fold(0.0, f32::max);
         assert!(gap < 0.3, "victim mean {mean:?} vs target {target:?}");
 
-        let c = victim(2, false);
+        let c = linear_victim(2, false, 3);
         let mut hits = 0;
         for k in 0..50 {
             let obs: Vec<f32> = (0..5).map(|_| rng.gen_range(-1.0..1.0)).collect();
@@ -213,65 +172,5 @@ mod tests {
             hits += usize::from(c.act(&shown[0]).index() == want);
         }
         assert!(hits >= 45, "argmax on the target in {hits}/50");
-    }
-
-    /// A batch of rows gets exactly what each row gets alone with its own generator.
-    #[test]
-    fn batched_rows_equal_rows_attacked_alone() {
-        let mut rng = AttackRng::seed_from_u64(3);
-        for gaussian in [true, false] {
-            let v = victim(5, gaussian);
-            let threat = ThreatModel::new(Norm::L2, 0.3).unwrap();
-            for optimizer in [Optimizer::Fgsm, Optimizer::Pgd { steps: 5 }] {
-                let map = ReachableTarget { optimizer };
-                let rows = 5;
-                let clean: Vec<f32> = (0..rows * 5).map(|_| rng.gen_range(-1.0..1.0)).collect();
-                let a: Vec<f32> = (0..rows * 3).map(|_| rng.gen_range(-3.0..3.0)).collect();
-                let mut rngs: Vec<AttackRng> =
-                    (0..rows as u64).map(AttackRng::seed_from_u64).collect();
-                let all = map.realise(&clean, &a, &threat, &v, &mut rngs).unwrap();
-                for (i, shown) in all.iter().enumerate() {
-                    let mut r = AttackRng::seed_from_u64(i as u64);
-                    let alone = map
-                        .realise(
-                            &clean[i * 5..(i + 1) * 5],
-                            &a[i * 3..(i + 1) * 3],
-                            &threat,
-                            &v,
-                            std::slice::from_mut(&mut r),
-                        )
-                        .unwrap();
-                    assert_eq!(&alone[0], shown, "gaussian {gaussian} row {i}");
-                }
-            }
-        }
-    }
-
-    proptest! {
-        #![proptest_config(ProptestConfig::with_cases(64))]
-
-        /// Whatever target is proposed, the perturbation is inside the ball (and the clamp).
-        #[test]
-        fn the_perturbation_toward_any_target_stays_in_its_ball(
-            obs in prop::collection::vec(0.0f32..1.0, 10),
-            a in prop::collection::vec(-5.0f32..5.0, 6),
-            eps in 0.0f32..1.5,
-            l2 in any::<bool>(),
-            pgd in any::<bool>(),
-            clamp in any::<bool>(),
-            gaussian in any::<bool>(),
-            seed in any::<u64>(),
-        ) {
-            let v = victim(seed % 7, gaussian);
-            let mut t = ThreatModel::new(if l2 { Norm::L2 } else { Norm::Linf }, eps).unwrap();
-            if clamp { t = t.with_clamp(0.0, 1.0); }
-            let optimizer = if pgd { Optimizer::Pgd { steps: 3 } } else { Optimizer::Fgsm };
-            let mut rngs = vec![AttackRng::seed_from_u64(seed), AttackRng::seed_from_u64(seed ^ 1)];
-            let out = ReachableTarget { optimizer }.realise(&obs, &a, &t, &v, &mut rngs).unwrap();
-            for (i, shown) in out.iter().enumerate() {
-                let c = &obs[i * 5..(i + 1) * 5];
-                prop_assert!(t.contains(c, shown), "{:?}: d = {}", t, t.distance(c, shown));
-            }
-        }
     }
 }

@@ -14,9 +14,10 @@
 //! (the threat model takes its scale from [`Policy::obs_scale`]).
 
 use crate::{
-    Adversary, AttackError, AttackKind, DeceptiveTarget, GradientAttack, Norm, OptimalAttack,
-    OptimalConfig, Optimizer, PaAdAttack, Random, ReachableAttack, RobustSarsa, RobustSarsaConfig,
-    Snooping, SnoopingConfig, StrategicallyTimed, ThreatModel, SA_PPO_SGLD_NOISE,
+    ActionMap, Adversary, AttackError, AttackKind, DeceptiveTarget, GradientAttack,
+    LearnedAdversary, Norm, OptimalConfig, Optimizer, PaAdActor, Random, ReachableTarget,
+    RobustSarsa, RobustSarsaConfig, Snooping, SnoopingConfig, Squash, StrategicallyTimed,
+    ThreatModel, SA_PPO_SGLD_NOISE,
 };
 use feint_agents::imitation::ImitationConfig;
 use feint_agents::sarsa::SarsaConfig;
@@ -546,33 +547,35 @@ pub fn build_trained(
             if let Some(n) = spec.train_steps {
                 cfg.total_steps = n;
             }
-            let v = victim.clone();
+            let (v, optimizer) = (victim.clone(), spec.optimizer());
             match ppo {
-                AttackName::Optimal => Box::new(OptimalAttack::train(
-                    env_id, v, threat, &cfg, seed, progress,
-                )?),
-                AttackName::PaAd => Box::new(PaAdAttack::train(
-                    env_id,
-                    v,
-                    threat,
-                    spec.optimizer(),
-                    &cfg,
-                    seed,
-                    progress,
-                )?),
-                _ => Box::new(ReachableAttack::train(
-                    env_id,
-                    v,
-                    threat,
-                    spec.optimizer(),
-                    &cfg,
-                    seed,
-                    progress,
-                )?),
+                AttackName::Optimal => ppo_trained(Squash, training, v, threat, &cfg)?,
+                AttackName::PaAd => {
+                    ppo_trained(PaAdActor { optimizer }, training, v, threat, &cfg)?
+                }
+                _ => ppo_trained(ReachableTarget { optimizer }, training, v, threat, &cfg)?,
             }
         }
         other => unreachable!("{other} is not learned"),
     })
+}
+
+/// A PPO adversary of `map`'s kind, trained as `training` says.
+fn ppo_trained<M: ActionMap>(
+    map: M,
+    training: Training<'_>,
+    victim: Arc<dyn Policy>,
+    threat: ThreatModel,
+    cfg: &OptimalConfig,
+) -> Result<Box<dyn Adversary>, AttackError> {
+    let Training {
+        env_id,
+        seed,
+        progress,
+    } = training;
+    Ok(Box::new(LearnedAdversary::train_with(
+        map, env_id, victim, threat, cfg, seed, progress,
+    )?))
 }
 
 #[cfg(test)]

@@ -186,12 +186,15 @@ impl Cell for EvalCell {
                 feint_attacks::OptimizerName::Pgd => a.steps as f64 + 2.0,
                 feint_attacks::OptimizerName::Fgsm => 3.0,
             };
-            // "Optimal" trains a PPO adversary for `train_steps`, PA-AD and the reachable
-            // two-stage attack too but with a gradient attack in every step; the Sarsa critic
-            // and the behaviour clone train for a fixed, shorter while.
+            // "Optimal" trains a PPO adversary for `train_steps`; PA-AD and the reachable
+            // two-stage attack too, with their FGSM/PGD inside every step (`bench attacks`,
+            // 2048 hopper steps: 0.5 s for Optimal, 0.7 s with FGSM, 1.4 s with PGD(10), i.e.
+            // 1 + calls/6); the Sarsa critic and the behaviour clone train for a fixed,
+            // shorter while.
+            let steps = a.train_steps.unwrap_or(20_480) as f64 / 10.0;
             let training = match a.attack {
-                AttackName::Optimal => a.train_steps.unwrap_or(20_480) as f64 / 10.0,
-                ppo if ppo.trains_ppo() => a.train_steps.unwrap_or(20_480) as f64 / 10.0 * calls,
+                AttackName::Optimal => steps,
+                ppo if ppo.trains_ppo() => steps * (1.0 + calls / 6.0),
                 learned if learned.is_learned() => 500.0,
                 _ => 0.0,
             };
