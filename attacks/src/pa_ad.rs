@@ -165,8 +165,8 @@ mod tests {
 
     /// The actor *ascends* `cos(Δ, d) + ‖Δ‖` (the paper's intent, not the MuJoCo reference's
     /// inverted sign): on 200 random rows per case it beats the clean observation (0) and a
-    /// random point of the ball on average, and `Δ` points along `d` (mean cosine > 0.5),
-    /// for FGSM and PGD, Gaussian and categorical (three and two actions) victims, ℓ∞ and ℓ2.
+    /// random point of the ball on average, and `Δ` points along `d` (mean cosine > 0.5, and
+    /// a positive cosine in ≥ 95% of the rows), for FGSM and PGD, Gaussian and categorical (three and two actions) victims, ℓ∞ and ℓ2.
     #[test]
     fn the_actor_increases_alignment_with_the_direction() {
         let mut rng = AttackRng::seed_from_u64(9);
@@ -203,7 +203,7 @@ mod tests {
                     );
                     // The cosine alone: Δ is along d, not against it.
                     let (pc, ps) = (v.forward(&clean, rows).dist, v.forward(&shown, rows).dist);
-                    let mut cos = 0.0;
+                    let (mut cos, mut along) = (0.0, 0);
                     for i in 0..rows {
                         let (c, s) = match (&pc, &ps) {
                             (
@@ -220,10 +220,18 @@ mod tests {
                         let dot: f32 = delta.iter().zip(dd).map(|(a, b)| a * b).sum();
                         let nn = delta.iter().map(|x| x * x).sum::<f32>().sqrt();
                         cos += f64::from(dot / nn.max(1e-12));
+                        along += usize::from(dot > 0.0);
                     }
                     let cos = cos / rows as f64;
-                    eprintln!("{case}: objective {attacked:.3} (random {noise:.3}), cos {cos:.3}");
+                    eprintln!(
+                        "{case}: objective {attacked:.3} (random {noise:.3}), cos {cos:.3}, \
+                         along d in {along}/{rows}"
+                    );
                     assert!(cos > 0.5, "{case}: mean cos {cos}");
+                    // Measured: 194–198/200 for the Gaussian victim (FGSM, PGD from their
+                    // random starts), 200/200 for the categorical ones (clean start). From a
+                    // random start the two-action victim's mean cosine falls to 0.48.
+                    assert!(along >= 190, "{case}: Δ along d in {along}/{rows} rows");
                 }
             }
         }

@@ -559,7 +559,8 @@ pub fn column_cells(
 }
 
 /// The order to start `cells` in: the learned attacks first (their training dominates a
-/// cell's time; "Optimal", the longest, before the others), then the rest in input order. A
+/// cell's time; the PPO adversaries — "Optimal", PA-AD, the reachable two-stage — the
+/// longest, before the others), then the rest in input order. A
 /// long cell started last would leave the other core idle until it finished.
 pub fn longest_first(cells: &[EvalCell]) -> Vec<usize> {
     let rank = |c: &EvalCell| match c.attack.as_ref().map(|a| a.attack) {
