@@ -11,9 +11,9 @@ use feint::agents::ppo::PpoConfig;
 use feint::agents::sarsa::{self, SarsaConfig, SarsaCritic};
 use feint::agents::Policy;
 use feint::attacks::{
-    evaluate, Adversary, AdversaryEnv, NoAttack, Norm, OptimalAttack, OptimalConfig, Optimizer,
-    PaAdActor, PaAdAttack, ReachableAttack, ReachableTarget, RobustSarsa, RobustSarsaConfig,
-    Snooping, SnoopingConfig, ThreatModel,
+    evaluate, ActionMap, Adversary, AdversaryEnv, LearnedAdversary, NoAttack, Norm, OptimalAttack,
+    OptimalConfig, Optimizer, PaAdActor, PaAdAttack, ReachableAttack, ReachableTarget, RobustSarsa,
+    RobustSarsaConfig, Snooping, SnoopingConfig, Squash, ThreatModel,
 };
 use feint::envs::Env;
 use proptest::prelude::*;
@@ -258,6 +258,18 @@ fn pa_ad_and_reachable_adversary_envs_pass_check_env() {
     }
 }
 
+/// A PPO adversary of `map`'s kind against CartPole's linear victim, at the test budget.
+fn learned<M: ActionMap>(
+    map: M,
+    victim: &LinearPolicy,
+    eps: f32,
+    seed: u64,
+) -> LearnedAdversary<M> {
+    let v = Arc::new(victim.clone());
+    LearnedAdversary::train_with(map, "cartpole", v, linf(eps), &small_optimal(), seed, false)
+        .unwrap()
+}
+
 /// The five learned attacks, trained on CartPole against the linear victim.
 struct Trained {
     rs: RobustSarsa,
@@ -281,39 +293,23 @@ impl Trained {
         Self {
             rs: RobustSarsa::train("cartpole", &victim, linf(eps), &rs_cfg, seed, false).unwrap(),
             sn: Snooping::fit("cartpole", &victim, linf(eps), &sn_cfg, seed, false).unwrap(),
-            opt: OptimalAttack::train(
-                "cartpole",
-                Arc::new(victim.clone()),
-                linf(eps),
-                &small_optimal(),
-                seed,
-                false,
-            )
-            .unwrap(),
-            pa: PaAdAttack::train_with(
+            opt: learned(Squash, &victim, eps, seed),
+            pa: learned(
                 PaAdActor {
                     optimizer: Optimizer::Fgsm,
                 },
-                "cartpole",
-                Arc::new(victim.clone()),
-                linf(eps),
-                &small_optimal(),
+                &victim,
+                eps,
                 seed,
-                false,
-            )
-            .unwrap(),
-            reach: ReachableAttack::train_with(
+            ),
+            reach: learned(
                 ReachableTarget {
                     optimizer: Optimizer::Pgd { steps: 3 },
                 },
-                "cartpole",
-                Arc::new(victim),
-                linf(eps),
-                &small_optimal(),
+                &victim,
+                eps,
                 seed,
-                false,
-            )
-            .unwrap(),
+            ),
         }
     }
 

@@ -17,8 +17,11 @@
 //! `reset(seed)`, so an episode is a pure function of its seed (as `check_env` requires).
 
 use crate::adversary::perturb_as_one_row;
-use crate::{Adversary, AttackError, AttackRng, Perturbation, ThreatModel};
-use feint_agents::{DistBatch, EnvFactory, NetPolicy, Policy};
+use crate::gradient_attack::checked_forward;
+use crate::{
+    optimize_batch, Adversary, AttackError, AttackRng, Objective, Perturbation, Search, ThreatModel,
+};
+use feint_agents::{DistBatch, EnvFactory, NetPolicy, Policy, PolicyOutput};
 use feint_envs::{Action, BoxSpace, Env, EnvError, RgbFrame, SeedStream, Space, Step};
 use rand::SeedableRng;
 use std::sync::Arc;
@@ -48,6 +51,26 @@ pub trait ActionMap: Clone + Send + Sync + 'static {
         victim: &dyn Policy,
         rngs: &mut [AttackRng],
     ) -> Result<Vec<Vec<f32>>, AttackError>;
+}
+
+/// [`ActionMap::realise`] for maps that run the shared FGSM/PGD: the victim's clean output at
+/// `clean`, the objective `objective` builds from it, and `search` over the ball, one batched
+/// call per step.
+///
+/// # Errors
+/// As [`optimize_batch`], and whatever `objective` reports.
+pub(crate) fn realise_by_gradient(
+    clean: &[f32],
+    threat: &ThreatModel,
+    victim: &dyn Policy,
+    rngs: &mut [AttackRng],
+    search: Search,
+    objective: impl FnOnce(&PolicyOutput) -> Result<Objective, AttackError>,
+) -> Result<Vec<Vec<f32>>, AttackError> {
+    let clean_out = checked_forward(victim, clean, rngs.len())?;
+    let objective = objective(&clean_out)?;
+    let out = optimize_batch(victim, clean, &clean_out, threat, &objective, search, rngs)?;
+    Ok(out.into_iter().map(|o| o.obs).collect())
 }
 
 /// The adversary's MDP: env `env` with `victim` acting on what `map` makes of each action.

@@ -31,10 +31,10 @@
 //! profile's `optimal_steps`). Each MDP step costs one actor run (FGSM: one victim gradient
 //! call and two forwards; PGD(k): k gradient calls).
 
-use crate::gradient_attack::checked_forward;
+use crate::learned::realise_by_gradient;
 use crate::{
-    optimize_batch, ActionMap, AttackError, AttackRng, LearnedAdversary, Objective, Optimizer,
-    Search, Start, ThreatModel,
+    ActionMap, AttackError, AttackRng, LearnedAdversary, Objective, Optimizer, Search, Start,
+    ThreatModel,
 };
 use feint_agents::Policy;
 use feint_envs::{BoxSpace, Space};
@@ -113,18 +113,17 @@ impl ActionMap for PaAdActor {
         victim: &dyn Policy,
         rngs: &mut [AttackRng],
     ) -> Result<Vec<Vec<f32>>, AttackError> {
-        let clean_out = checked_forward(victim, clean, rngs.len())?;
-        let objective = Objective::AlongDirection {
-            clean: clean_out.dist.clone(),
-            directions: directions(actions, victim.action_space()),
-        };
         let search = Search {
             optimizer: self.optimizer,
             sgld_noise: None,
             start: actor_start(victim.action_space()),
         };
-        let out = optimize_batch(victim, clean, &clean_out, threat, &objective, search, rngs)?;
-        Ok(out.into_iter().map(|o| o.obs).collect())
+        realise_by_gradient(clean, threat, victim, rngs, search, |out| {
+            Ok(Objective::AlongDirection {
+                clean: out.dist.clone(),
+                directions: directions(actions, victim.action_space()),
+            })
+        })
     }
 }
 

@@ -17,10 +17,9 @@
 //! same PPO and step budget as `optimal` ([`crate::OptimalConfig`]); its stage 2 in the loop
 //! is the attack's own optimiser, so each MDP step costs a full FGSM or PGD(k) run.
 
-use crate::gradient_attack::checked_forward;
+use crate::learned::realise_by_gradient;
 use crate::{
-    optimize_batch, ActionMap, AttackError, AttackRng, LearnedAdversary, Objective, Optimizer,
-    ThreatModel,
+    ActionMap, AttackError, AttackRng, LearnedAdversary, Objective, Optimizer, ThreatModel,
 };
 use feint_agents::{DistBatch, Policy};
 use feint_envs::{BoxSpace, Space};
@@ -86,19 +85,12 @@ impl ActionMap for ReachableTarget {
         victim: &dyn Policy,
         rngs: &mut [AttackRng],
     ) -> Result<Vec<Vec<f32>>, AttackError> {
-        let clean_out = checked_forward(victim, clean, rngs.len())?;
         let space = self.action_space(victim.obs_dim(), victim)?;
-        let objective = Objective::TowardDist(self.targets(actions, &clean_out.dist, &space));
-        let out = optimize_batch(
-            victim,
-            clean,
-            &clean_out,
-            threat,
-            &objective,
-            self.optimizer.into(),
-            rngs,
-        )?;
-        Ok(out.into_iter().map(|o| o.obs).collect())
+        realise_by_gradient(clean, threat, victim, rngs, self.optimizer.into(), |out| {
+            Ok(Objective::TowardDist(
+                self.targets(actions, &out.dist, &space),
+            ))
+        })
     }
 }
 
