@@ -37,10 +37,9 @@ pub use learned::{ActionMap, AdversaryEnv, LearnedAdversary};
 pub use objective::{direction_loss, Objective, DIRECTION_TINY};
 pub use optimal::{squash, OptimalAttack, OptimalConfig, Squash, PRE_SQUASH_BOUND};
 pub use optimizer::{
-    optimize, optimize_batch, Optimized, Optimizer, Search, Start, FGSM_START_DIVISOR,
-    PGD_STEP_FACTOR,
+    optimize, optimize_batch, Optimized, Optimizer, Search, Start, PGD_STEP_FACTOR,
 };
-pub use pa_ad::{actor_start, directions, PaAdActor, PaAdAttack, DIRECTION_BOUND};
+pub use pa_ad::{directions, PaAdActor, PaAdAttack, DIRECTION_BOUND};
 pub use random::Random;
 pub use reachable::{ReachableAttack, ReachableTarget, TARGET_LOGIT_BOUND};
 pub use robust_sarsa::{RobustSarsa, RobustSarsaConfig};

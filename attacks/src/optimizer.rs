@@ -17,9 +17,7 @@
 //!   temperature β = 1: `noise_factor = sqrt(2 * step_eps) / (i + 2)`).
 //!
 //! - Where the search starts ([`Search::start`], [`Start`]): by default as above; PA-AD's
-//!   MuJoCo actor reads FGSM's gradient at a point uniform in the cube (ℓ∞) or ball (ℓ2) of
-//!   radius `r / FGSM_START_DIVISOR` and steps from the clean observation ([`Start::Jitter`]);
-//!   its Atari actor starts both FGSM and PGD at the clean observation ([`Start::Clean`]).
+//!   actor starts PGD at the clean observation too ([`Start::Clean`]).
 //!
 //! Every iterate is projected onto the ball and the valid range. Each row returns its
 //! lowest-loss iterate evaluated (the clean observation included), so more steps never hurt.
@@ -70,18 +68,10 @@ pub enum Start {
     /// FGSM at the clean observation; PGD at a random point within one step of it.
     #[default]
     Standard,
-    /// FGSM reads its gradient at a random point within `r / FGSM_START_DIVISOR` of the clean
-    /// observation and steps from the clean observation (PA-AD's MuJoCo actor: its objective
-    /// has no gradient at the clean observation itself); PGD as [`Start::Standard`].
-    Jitter,
     /// FGSM and PGD both start at the clean observation, no random start (PA-AD's Atari
     /// actor).
     Clean,
 }
-
-/// [`Start::Jitter`]'s radius is `r / FGSM_START_DIVISOR`: PA-AD's reference draws
-/// `δ₀ ~ U(−ε/K, ε/K)` with `K = attack_steps = 10`.
-pub const FGSM_START_DIVISOR: f32 = 10.0;
 
 impl From<Optimizer> for Search {
     fn from(optimizer: Optimizer) -> Self {
@@ -235,18 +225,10 @@ pub fn optimize_batch(
     };
     let langevin = search.sgld_noise.filter(|c| *c > 0.0);
     let pgd = matches!(search.optimizer, Optimizer::Pgd { .. });
-    // FGSM from a jittered start reads its gradient there but steps from the clean point.
-    let step_from_clean = !pgd && search.start == Start::Jitter;
-    let random = match search.start {
-        Start::Standard => pgd,
-        Start::Jitter => true,
-        Start::Clean => false,
-    };
     let mut x = clean.to_vec();
-    if random && r > 0.0 {
-        let radius = if pgd { h } else { r / FGSM_START_DIVISOR };
+    if pgd && search.start == Start::Standard && r > 0.0 {
         for (i, rng) in rngs.iter_mut().enumerate() {
-            let z = random_start(threat.norm, n, radius, langevin.is_some(), rng);
+            let z = random_start(threat.norm, n, h, langevin.is_some(), rng);
             let row = &mut x[i * n..(i + 1) * n];
             for j in 0..n {
                 row[j] += z[j] * scale[j];
@@ -296,9 +278,6 @@ pub fn optimize_batch(
             }
             step_direction(threat.norm, &mut gz);
             let row = &mut x[i * n..(i + 1) * n];
-            if step_from_clean {
-                row.copy_from_slice(&clean[i * n..(i + 1) * n]);
-            }
             for j in 0..n {
                 row[j] -= h * gz[j] * scale[j];
             }

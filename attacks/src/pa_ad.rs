@@ -11,17 +11,17 @@
 //!   the same up to a positive factor, and DQN directions not at all).
 //! - Actor: maximise `cos(Δ, d) + ‖Δ‖₂` with `Δ = f(s + δ) − sg[f(s)]`, `f` the victim's
 //!   Gaussian mean, action probabilities (A2C/PPO) or `softmax(Q)` (DQN), over the ball
-//!   ([`Objective::AlongDirection`]), by the shared FGSM/PGD optimiser. Gaussian victims
-//!   start as the reference MuJoCo actor: FGSM reads the gradient at a small random start
-//!   and steps `ε·sign(∇)` from the clean observation ([`Start::Jitter`]; PGD(k) from its
-//!   usual random start). Categorical victims and one-dimensional Gaussians start at the
-//!   clean observation as the reference Atari actor ([`Start::Clean`], [`actor_start`]),
-//!   where the objective's step is along `J^T d` ([`crate::direction_loss`] at `Δ = 0`):
-//!   from a random start on the wrong side of `d`, the cosine's gradient vanishes when `Δ`
-//!   can only be `±d` (two actions: `d = ±[1, −1]/√2`; one action dimension) and the norm
-//!   term pushes `Δ` further the wrong way. Measured on CartPole with the linear test victim
-//!   (8k director steps, ε = 0.1): 500 (no effect) from the random start, 129 from the clean
-//!   one.
+//!   ([`Objective::AlongDirection`]), by the shared FGSM/PGD optimiser started at the clean
+//!   observation ([`Start::Clean`]), as the reference Atari actor: there the step is along
+//!   `J^T d` ([`crate::direction_loss`] at `Δ = 0`), the first-order best move toward `d`.
+//!   The reference MuJoCo actor instead reads FGSM's gradient at a random start within
+//!   `ε/10`. That was measured weaker (it was this module's first version): on hopper's zoo
+//!   victim (ε = 0.075, 300k director steps, FGSM, 10 episodes, seed 0) 59.7 ± 2.0 against
+//!   44.1 ± 1.4 from the clean start; on the linear test victims a lower objective (FGSM
+//!   1.21 vs 1.41) and `Δ` against `d` in 3% of rows; and on a two-action victim (CartPole)
+//!   it fails outright: `Δ` can only be `±d`, the cosine's gradient vanishes on the wrong
+//!   side and the norm term pushes further the wrong way (8k director steps: 500, no effect,
+//!   vs 129 from the clean start).
 //!   This is the paper's intent: the actor *ascends* the alignment. The reference MuJoCo code
 //!   applies `+sign(∇loss)` to `loss = −(cos + ‖Δ‖)`, which descends it (see
 //!   `shared/reference/robust.md` §3); the Atari actor ascends, as here.
@@ -45,7 +45,7 @@ pub const DIRECTION_BOUND: f32 = 3.0;
 /// PA-AD's actor: the map from a director action to the observation shown.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PaAdActor {
-    /// FGSM (from a small random start) or PGD(k).
+    /// FGSM or PGD(k), both from the clean observation.
     pub optimizer: Optimizer,
 }
 
@@ -70,18 +70,6 @@ pub fn directions(actions: &[f32], victim_space: &Space) -> Vec<f32> {
         out.extend(d);
     }
     out
-}
-
-/// Where the actor starts for a victim acting in `space` (see the module docs): at a small
-/// random start ([`Start::Jitter`], the MuJoCo reference) for Gaussian victims with at least
-/// two action dimensions; at the clean observation ([`Start::Clean`], the Atari reference)
-/// for categorical victims and one-dimensional Gaussians, where `Δ`'s direction set is too
-/// small for a random start to be safe.
-pub fn actor_start(space: &Space) -> Start {
-    match space {
-        Space::Box(b) if b.len() >= 2 => Start::Jitter,
-        _ => Start::Clean,
-    }
 }
 
 impl ActionMap for PaAdActor {
@@ -116,7 +104,7 @@ impl ActionMap for PaAdActor {
         let search = Search {
             optimizer: self.optimizer,
             sgld_noise: None,
-            start: actor_start(victim.action_space()),
+            start: Start::Clean,
         };
         realise_by_gradient(clean, threat, victim, rngs, search, |out| {
             Ok(Objective::AlongDirection {
@@ -165,7 +153,7 @@ mod tests {
     /// The actor *ascends* `cos(Δ, d) + ‖Δ‖` (the paper's intent, not the MuJoCo reference's
     /// inverted sign): on 200 random rows per case it beats the clean observation (0) and a
     /// random point of the ball on average, and `Δ` points along `d` (mean cosine > 0.5, and
-    /// a positive cosine in ≥ 95% of the rows), for FGSM and PGD, Gaussian and categorical (three and two actions) victims, ℓ∞ and ℓ2.
+    /// a positive cosine in ≥ 99% of the rows), for FGSM and PGD, Gaussian and categorical (three and two actions) victims, ℓ∞ and ℓ2.
     #[test]
     fn the_actor_increases_alignment_with_the_direction() {
         let mut rng = AttackRng::seed_from_u64(9);
@@ -227,10 +215,10 @@ mod tests {
                          along d in {along}/{rows}"
                     );
                     assert!(cos > 0.5, "{case}: mean cos {cos}");
-                    // Measured: 194–198/200 for the Gaussian victim (FGSM, PGD from their
-                    // random starts), 200/200 for the categorical ones (clean start). From a
-                    // random start the two-action victim's mean cosine falls to 0.48.
-                    assert!(along >= 190, "{case}: Δ along d in {along}/{rows} rows");
+                    // Measured 200/200 in every case. From the MuJoCo reference's random start
+                    // the Gaussian victim had 194/200 and the two-action victim's mean cosine
+                    // fell to 0.48.
+                    assert!(along >= 198, "{case}: Δ along d in {along}/{rows} rows");
                 }
             }
         }
