@@ -48,11 +48,16 @@ fn audit_reports_the_minimum_of_every_applicable_attack() {
         .iter()
         .map(|r| r.attack.as_str())
         .collect();
-    assert_eq!(attacks.len(), 8, "{attacks:?}");
-    assert!(
-        attacks.contains(&"two-stage/pgd10 (π⁻ fine-tuned 1024)"),
-        "{attacks:?}"
-    );
+    // 10: random, stochastic MAD, critic, RS, snooping, "Optimal", both two-stage targets,
+    // PA-AD and the reachable π⁻.
+    assert_eq!(attacks.len(), 10, "{attacks:?}");
+    for a in [
+        "two-stage/pgd10 (π⁻ fine-tuned 1024)",
+        "pa-ad/pgd10",
+        "two-stage-reachable/pgd10",
+    ] {
+        assert!(attacks.contains(&a), "{a} missing: {attacks:?}");
+    }
     let skipped: Vec<&str> = report.skipped.iter().map(|(a, _)| a.as_str()).collect();
     assert_eq!(skipped, ["deterministic-mad", "strategically-timed"]);
     let mut overall = f64::INFINITY;

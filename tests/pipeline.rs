@@ -237,7 +237,11 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
             sappo_hopper[other].trim_matches('*'),
             "{label}: the median seed's cell differs from the locomotion table's"
         );
-        assert_eq!(row[4], sappo_hopper["No noise"].trim_matches('*'), "{row:?}");
+        assert_eq!(
+            row[4],
+            sappo_hopper["No noise"].trim_matches('*'),
+            "{row:?}"
+        );
     }
 
     // Per attack, the CSV gives every seed a held-out mean and marks exactly one picked.

@@ -16,6 +16,9 @@
 //!   it (ℓ2), `c` the configured scale (SA-PPO's attack uses `c = 1`, i.e. inverse
 //!   temperature β = 1: `noise_factor = sqrt(2 * step_eps) / (i + 2)`).
 //!
+//! - Where the search starts ([`Search::start`], [`Start`]): by default as above; PA-AD's
+//!   actor starts PGD at the clean observation too ([`Start::Clean`]).
+//!
 //! Every iterate is projected onto the ball and the valid range. Each row returns its
 //! lowest-loss iterate evaluated (the clean observation included), so more steps never hurt.
 //! Rows are independent: row `i` draws only from `rngs[i]`, and every forward/gradient is one
@@ -55,6 +58,19 @@ pub struct Search {
     pub optimizer: Optimizer,
     /// SGLD noise scale `c` (see the module docs); `None`: plain FGSM/PGD.
     pub sgld_noise: Option<f32>,
+    /// Where the search starts.
+    pub start: Start,
+}
+
+/// Where FGSM reads its gradient and PGD starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Start {
+    /// FGSM at the clean observation; PGD at a random point within one step of it.
+    #[default]
+    Standard,
+    /// FGSM and PGD both start at the clean observation, no random start (PA-AD's Atari
+    /// actor).
+    Clean,
 }
 
 impl From<Optimizer> for Search {
@@ -62,6 +78,7 @@ impl From<Optimizer> for Search {
         Self {
             optimizer,
             sgld_noise: None,
+            start: Start::Standard,
         }
     }
 }
@@ -207,8 +224,9 @@ pub fn optimize_batch(
         Optimizer::Pgd { steps } => (steps.max(1), PGD_STEP_FACTOR * r / steps.max(1) as f32),
     };
     let langevin = search.sgld_noise.filter(|c| *c > 0.0);
+    let pgd = matches!(search.optimizer, Optimizer::Pgd { .. });
     let mut x = clean.to_vec();
-    if matches!(search.optimizer, Optimizer::Pgd { .. }) && r > 0.0 {
+    if pgd && search.start == Start::Standard && r > 0.0 {
         for (i, rng) in rngs.iter_mut().enumerate() {
             let z = random_start(threat.norm, n, h, langevin.is_some(), rng);
             let row = &mut x[i * n..(i + 1) * n];
@@ -376,6 +394,20 @@ mod tests {
             (&cat, Objective::MinValue),
             (&gau, Objective::AwayFromDist(gau.forward(&other, 1).dist)),
             (&gau, Objective::TowardDist(gau.forward(&other, 1).dist)),
+            (
+                &cat,
+                Objective::AlongDirection {
+                    clean: cat.forward(&other, 1).dist,
+                    directions: vec![0.5, -0.2, 0.4, -0.7],
+                },
+            ),
+            (
+                &gau,
+                Objective::AlongDirection {
+                    clean: gau.forward(&other, 1).dist,
+                    directions: vec![0.3, -1.0, 0.6],
+                },
+            ),
         ];
         for (p, obj) in cases {
             let (_, g) = p.gradient(&x, 1, &mut |out| obj.eval(out).1).unwrap();
@@ -434,6 +466,7 @@ mod tests {
                 let search = Search {
                     optimizer: Optimizer::Pgd { steps: 10 },
                     sgld_noise: noise,
+                    start: Start::Standard,
                 };
                 let mut rngs: Vec<ChaCha8Rng> =
                     (0..batch as u64).map(ChaCha8Rng::seed_from_u64).collect();

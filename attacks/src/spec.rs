@@ -1,8 +1,9 @@
 //! Attacks as data: an [`AttackSpec`] (from a RON config or the CLI) names the attack, its
 //! optimiser, budget and per-attack parameters; [`build`] turns it, a victim and (for
 //! `two-stage`) a deceptive policy into a `Box<dyn Adversary>`. The learned attacks
-//! (`robust-sarsa`, `snooping`, `optimal`) first train on victim rollouts, so they also need
-//! the env and a seed: [`build_trained`] builds every attack.
+//! (`robust-sarsa`, `snooping`, `optimal`, `pa-ad`, `two-stage-reachable`) first train on
+//! the victim in its env, so they also need the env and a seed: [`build_trained`] builds every
+//! attack.
 //!
 //! A RON example (fields left out take their defaults):
 //! ```ron
@@ -13,9 +14,10 @@
 //! (the threat model takes its scale from [`Policy::obs_scale`]).
 
 use crate::{
-    Adversary, AttackError, AttackKind, DeceptiveTarget, GradientAttack, Norm, OptimalAttack,
-    OptimalConfig, Optimizer, Random, RobustSarsa, RobustSarsaConfig, Snooping, SnoopingConfig,
-    StrategicallyTimed, ThreatModel, SA_PPO_SGLD_NOISE,
+    ActionMap, Adversary, AttackError, AttackKind, DeceptiveTarget, GradientAttack,
+    LearnedAdversary, Norm, OptimalConfig, Optimizer, PaAdActor, Random, ReachableTarget,
+    RobustSarsa, RobustSarsaConfig, Snooping, SnoopingConfig, Squash, StrategicallyTimed,
+    ThreatModel, SA_PPO_SGLD_NOISE,
 };
 use feint_agents::imitation::ImitationConfig;
 use feint_agents::sarsa::SarsaConfig;
@@ -35,6 +37,8 @@ pub const ATTACK_NAMES: &[&str] = &[
     "optimal",
     "two-stage",
     "two-stage-clipped",
+    "pa-ad",
+    "two-stage-reachable",
 ];
 
 /// An attack, by name (serialised as its string name, e.g. `"two-stage"`).
@@ -62,11 +66,17 @@ pub enum AttackName {
     /// This paper's attack toward π⁻'s executed action (its means clipped to the action box;
     /// Gaussian victims only).
     TwoStageClipped,
+    /// Sun et al. 2022: a learned director (a direction in the victim's policy space) and a
+    /// gradient actor that realises it ([`crate::PaAdAttack`]).
+    PaAd,
+    /// Beyond the paper: the two-stage attack with π⁻ trained with stage 2 in the loop, so
+    /// it proposes only targets the perturbation reaches ([`crate::ReachableAttack`]).
+    TwoStageReachable,
 }
 
 impl AttackName {
     /// Every attack, in [`ATTACK_NAMES`] order.
-    pub const ALL: [AttackName; 10] = [
+    pub const ALL: [AttackName; 12] = [
         AttackName::Random,
         AttackName::DeterministicMad,
         AttackName::StochasticMad,
@@ -77,6 +87,8 @@ impl AttackName {
         AttackName::Optimal,
         AttackName::TwoStage,
         AttackName::TwoStageClipped,
+        AttackName::PaAd,
+        AttackName::TwoStageReachable,
     ];
 
     /// The config/CLI name.
@@ -134,9 +146,16 @@ impl AttackName {
     /// Whether the attack trains on victim rollouts before attacking (built by
     /// [`build_trained`], not by [`build`]).
     pub fn is_learned(self) -> bool {
+        matches!(self, AttackName::RobustSarsa | AttackName::Snooping) || self.trains_ppo()
+    }
+
+    /// Whether the attack is a PPO-trained adversary on the learned adversaries' MDP
+    /// (`optimal`, `pa-ad`, `two-stage-reachable`), whose step budget is
+    /// [`AttackSpec::train_steps`].
+    pub fn trains_ppo(self) -> bool {
         matches!(
             self,
-            AttackName::RobustSarsa | AttackName::Snooping | AttackName::Optimal
+            AttackName::Optimal | AttackName::PaAd | AttackName::TwoStageReachable
         )
     }
 }
@@ -238,8 +257,9 @@ pub struct AttackSpec {
     /// `snooping` only: how the behaviour clone trains (default [`ImitationConfig::default`]).
     #[serde(default)]
     pub imitation: Option<ImitationConfig>,
-    /// `optimal` only: the learned adversary's step budget, in env steps of PPO training
-    /// (default [`OptimalConfig::default`]'s, which is sized for tests, not for results).
+    /// `optimal`, `pa-ad` and `two-stage-reachable` only: the learned adversary's step
+    /// budget, in env steps of PPO training (default [`OptimalConfig::default`]'s, which is
+    /// sized for tests, not for results).
     #[serde(default)]
     pub train_steps: Option<u64>,
 }
@@ -376,11 +396,12 @@ impl AttackSpec {
         };
         only("sarsa", self.sarsa.is_some(), AttackName::RobustSarsa)?;
         only("imitation", self.imitation.is_some(), AttackName::Snooping)?;
-        only(
-            "train_steps",
-            self.train_steps.is_some(),
-            AttackName::Optimal,
-        )?;
+        if self.train_steps.is_some() && !self.attack.trains_ppo() {
+            return Err(self.invalid(
+                "train_steps",
+                "only optimal, pa-ad and two-stage-reachable take train_steps",
+            ));
+        }
         if let Some(c) = &self.sarsa {
             c.validate()
                 .map_err(|e| self.invalid("sarsa", e.to_string()))?;
@@ -418,8 +439,8 @@ impl AttackSpec {
 /// Any [`AttackSpec::validate`] error; [`AttackError::InvalidSpec`] (field `deceptive`) for
 /// two-stage without a deceptive policy; the attack's own checks against the victim (e.g.
 /// [`AttackError::MissingHead`] for `critic` on a victim without Q/V head); and
-/// [`AttackError::NeedsTraining`] for `robust-sarsa`, `snooping` and `optimal` (use
-/// [`build_trained`]).
+/// [`AttackError::NeedsTraining`] for the learned attacks (`robust-sarsa`, `snooping`,
+/// `optimal`, `pa-ad`, `two-stage-reachable`; use [`build_trained`]).
 pub fn build(
     spec: &AttackSpec,
     victim: &dyn Policy,
@@ -506,8 +527,10 @@ pub struct Training<'a> {
 
 /// Builds any attack, the learned ones included: `robust-sarsa` trains its critic on the
 /// victim's rollouts in `training.env_id`, `snooping` behaviour-clones the victim there, and
-/// `optimal` trains its PPO adversary for [`AttackSpec::train_steps`]; the others are
-/// [`build`]. Deterministic given `training.seed`.
+/// `optimal`, `pa-ad` and `two-stage-reachable` train their PPO adversaries for
+/// [`AttackSpec::train_steps`] (the last two with the spec's optimiser as their actor / stage
+/// 2, in training and attack alike); the others are [`build`]. Deterministic given
+/// `training.seed`.
 ///
 /// # Errors
 /// As [`build`], plus [`AttackError::Unsupported`] carrying a training failure (an unknown
@@ -558,22 +581,40 @@ pub fn build_trained(
                 progress,
             )?)
         }
-        AttackName::Optimal => {
+        ppo if ppo.trains_ppo() => {
             let mut cfg = OptimalConfig::default();
             if let Some(n) = spec.train_steps {
                 cfg.total_steps = n;
             }
-            Box::new(OptimalAttack::train(
-                env_id,
-                victim.clone(),
-                threat,
-                &cfg,
-                seed,
-                progress,
-            )?)
+            let (v, optimizer) = (victim.clone(), spec.optimizer());
+            match ppo {
+                AttackName::Optimal => ppo_trained(Squash, training, v, threat, &cfg)?,
+                AttackName::PaAd => {
+                    ppo_trained(PaAdActor { optimizer }, training, v, threat, &cfg)?
+                }
+                _ => ppo_trained(ReachableTarget { optimizer }, training, v, threat, &cfg)?,
+            }
         }
         other => unreachable!("{other} is not learned"),
     })
+}
+
+/// A PPO adversary of `map`'s kind, trained as `training` says.
+fn ppo_trained<M: ActionMap>(
+    map: M,
+    training: Training<'_>,
+    victim: Arc<dyn Policy>,
+    threat: ThreatModel,
+    cfg: &OptimalConfig,
+) -> Result<Box<dyn Adversary>, AttackError> {
+    let Training {
+        env_id,
+        seed,
+        progress,
+    } = training;
+    Ok(Box::new(LearnedAdversary::train_with(
+        map, env_id, victim, threat, cfg, seed, progress,
+    )?))
 }
 
 #[cfg(test)]
@@ -596,7 +637,7 @@ mod tests {
             e,
             "unknown attack `two_stage`; valid: random, deterministic-mad, stochastic-mad, \
              critic, robust-sarsa, snooping, strategically-timed, optimal, two-stage, \
-             two-stage-clipped"
+             two-stage-clipped, pa-ad, two-stage-reachable"
         );
     }
 
@@ -629,6 +670,8 @@ mod tests {
             AttackName::RobustSarsa,
             AttackName::Snooping,
             AttackName::Optimal,
+            AttackName::PaAd,
+            AttackName::TwoStageReachable,
         ] {
             let e = build(&AttackSpec::new(name, 0.1), &victim(), None)
                 .err()
