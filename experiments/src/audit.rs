@@ -36,6 +36,8 @@ pub struct AuditConfig {
     pub clamp: Option<(f32, f32)>,
     /// Training budgets of the learned attacks.
     pub learning: LearningBudget,
+    /// Attacks left out on purpose, with the reason (listed in the report as not run).
+    pub left_out: Vec<(AttackName, String)>,
 }
 
 /// The audit's named budgets (`feint audit --budget`).
@@ -69,6 +71,7 @@ impl AuditConfig {
                     sarsa_iterations: Some(2),
                     imitation_steps: Some(1000),
                 },
+                left_out: Vec::new(),
             };
         }
         let (episodes, optimizers, optimal_steps) = match (budget, pixels) {
@@ -95,6 +98,7 @@ impl AuditConfig {
                 optimal_steps: Some(optimal_steps),
                 ..LearningBudget::default()
             },
+            left_out: Vec::new(),
         }
     }
 }
@@ -182,6 +186,10 @@ pub fn lines(
         batch: cfg.batch,
     };
     for name in AttackName::ALL {
+        if let Some((_, why)) = cfg.left_out.iter().find(|(a, _)| *a == name) {
+            skipped.push((name.to_string(), format!("left out: {why}")));
+            continue;
+        }
         if let Err(why) = name.applies_to(policy) {
             skipped.push((name.to_string(), why));
             continue;
@@ -717,6 +725,10 @@ pub struct TableAuditConfig {
     /// Table stage names (`locomotion`, `locomotion-sappo-eps`, `arcade`): each column's victim
     /// is audited at the column's ε with the table's norm, optimisers, seed and profile.
     pub tables: Vec<String>,
+    /// Attacks not run, with the reason (e.g. a training cost past the run's budget); the
+    /// report lists them.
+    #[serde(default)]
+    pub left_out: Vec<(AttackName, String)>,
 }
 
 /// `experiment table audit`: every victim of the configured tables audited at its column's ε,
@@ -782,6 +794,7 @@ pub fn run_table_audit(ctx: &crate::tables::Context) -> Result<Vec<std::path::Pa
                 norm: table.norm,
                 clamp: table.clamp,
                 learning: profile.learning.clone(),
+                left_out: cfg.left_out.clone(),
             };
             let policy = v.victim.load(&v.env)?;
             let (cells, skipped) = cells(&v, policy.as_ref(), &acfg);
@@ -876,6 +889,12 @@ pub fn run_table_audit(ctx: &crate::tables::Context) -> Result<Vec<std::path::Pa
         )
     );
     let mut md = md;
+    if !cfg.left_out.is_empty() {
+        md.push_str("\nLeft out of this audit (run them with `feint audit`):\n\n");
+        for (a, why) in &cfg.left_out {
+            md.push_str(&format!("- `{a}`: {why}\n"));
+        }
+    }
     if !missing.is_empty() {
         md.push_str("\nNot audited:\n\n");
         md.push_str(&missing.join("\n"));

@@ -32,6 +32,26 @@ const KINDS: &[(&str, &str, &str)] = &[
         "every number of the gridworld lab",
     ),
     (
+        "tables/locomotion_sappo_eps",
+        "cargo run --release --bin experiment -- table locomotion-sappo-eps",
+        "the locomotion table at SA-PPO's budgets (hopper 0.075, walker2d 0.05)",
+    ),
+    (
+        "tables/deceptive_budget",
+        "cargo run --release --bin experiment -- table deceptive-budget",
+        "two-stage by π⁻ kind and budget: fine-tuned from the victim 1k/10k/100k steps or from scratch, FGSM and PGD, with the target gap",
+    ),
+    (
+        "tables/audit",
+        "cargo run --release --bin experiment -- table audit",
+        "robustness audit of the zoo: the worst case over every attack per victim, and the best two-stage",
+    ),
+    (
+        "target_gap_",
+        "cargo run --release --bin experiment -- figure eps-sweep",
+        "companion of the ε sweeps: how close the victim came to π⁻'s action, attacked and clean",
+    ),
+    (
         "tables/locomotion",
         "cargo run --release --bin experiment -- table locomotion",
         "Table 4 analogue: PPO victims × every attack, mean ± std",
