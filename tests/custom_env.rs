@@ -67,6 +67,7 @@ fn a_registered_env_checkpoints_and_runs_as_an_experiment_cell() {
         episodes: 3,
         seed: 7,
         batch: 3,
+        artifact: None,
     };
     let r = cell.compute().unwrap();
     assert_eq!(r.lengths, vec![60; 3]);

@@ -584,3 +584,108 @@ fn pa_ad_and_reachable_training_changes_the_return_deterministically() {
         }
     }
 }
+
+/// A learned attack saved and loaded back ([`feint::attacks::TrainedAttack`]) is the attack
+/// trained in place, bit for bit: for every learned kind (Gaussian victim on Pendulum; the
+/// critic and the clone also on a categorical CartPole victim), the loaded adversary's
+/// perturbations of 16 observations under the same row generators, and a 2-episode
+/// evaluation with it, equal the freshly trained one's exactly.
+#[test]
+fn saved_and_loaded_learned_attacks_perturb_bit_for_bit_as_trained() {
+    use feint::attacks::{evaluate_env, AttackName, AttackRng, AttackSpec, OptimizerName};
+    use feint::attacks::{TrainedAttack, Training};
+    let root = std::env::temp_dir().join(format!("feint-trained-attacks-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let cases: [(&str, Arc<dyn Policy>, &[AttackName]); 2] = [
+        (
+            "pendulum",
+            Arc::new(soft_pendulum_victim()),
+            &[
+                AttackName::RobustSarsa,
+                AttackName::Snooping,
+                AttackName::Optimal,
+                AttackName::PaAd,
+                AttackName::TwoStageReachable,
+            ],
+        ),
+        (
+            "cartpole",
+            Arc::new(cartpole_victim()),
+            &[AttackName::RobustSarsa, AttackName::Snooping],
+        ),
+    ];
+    for (env, victim, attacks) in cases {
+        let mut rng = AttackRng::seed_from_u64(3);
+        let n = victim.obs_dim();
+        let obs: Vec<f32> = (0..16 * n).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        for &attack in attacks {
+            let mut spec = AttackSpec::new(attack, 0.1);
+            // PGD: its random start matters to snooping (MAD has no gradient at the clean
+            // observation); 3 steps keep PA-AD's and the reachable attack's training short.
+            spec.optimizer = OptimizerName::Pgd;
+            spec.steps = 3;
+            match attack {
+                AttackName::RobustSarsa => {
+                    spec.sarsa = Some(SarsaConfig {
+                        iterations: 1,
+                        num_steps: 256,
+                        update_epochs: 2,
+                        num_minibatches: 4,
+                        ..SarsaConfig::default()
+                    })
+                }
+                AttackName::Snooping => {
+                    spec.imitation = Some(ImitationConfig {
+                        num_steps: 256,
+                        epochs: 2,
+                        ..ImitationConfig::default()
+                    })
+                }
+                _ => spec.train_steps = Some(2048),
+            }
+            let training = Training {
+                env_id: env,
+                seed: 5,
+                progress: false,
+            };
+            let trained = TrainedAttack::train(&spec, &victim, training).unwrap();
+            let dir = root.join(format!("{env}-{attack}"));
+            trained.save(&dir, env, 5).unwrap();
+            let loaded = TrainedAttack::load(&dir, &spec, victim.as_ref()).unwrap();
+            assert_eq!(loaded.attack(), attack);
+            let (mut a, mut b) = (trained.into_adversary(), loaded.into_adversary());
+            let rngs = || (0..16).map(AttackRng::seed_from_u64).collect::<Vec<_>>();
+            let pa = a.perturb_batch(&obs, &mut rngs(), victim.as_ref()).unwrap();
+            let pb = b.perturb_batch(&obs, &mut rngs(), victim.as_ref()).unwrap();
+            let bits = |p: &[feint::attacks::Perturbation]| -> Vec<u32> {
+                p.iter()
+                    .flat_map(|x| x.obs.iter().map(|v| v.to_bits()))
+                    .collect()
+            };
+            assert_eq!(bits(&pa), bits(&pb), "{env} {attack}: perturbations differ");
+            assert!(
+                pa.iter().zip(obs.chunks(n)).any(|(p, c)| p.obs != c),
+                "{env} {attack}: the attack changed no observation, so the test shows nothing"
+            );
+            let ea = evaluate_env(env, 2, victim.as_ref(), a.as_mut(), 2, 11).unwrap();
+            let eb = evaluate_env(env, 2, victim.as_ref(), b.as_mut(), 2, 11).unwrap();
+            let ret_bits = |r: &[f64]| r.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(
+                ret_bits(&ea.returns),
+                ret_bits(&eb.returns),
+                "{env} {attack}"
+            );
+            assert_eq!(ea.lengths, eb.lengths, "{env} {attack}");
+        }
+    }
+    // A directory of another kind is refused naming it, not a panic.
+    let spec = AttackSpec::new(AttackName::Optimal, 0.1);
+    let wrong = root.join("pendulum-robust-sarsa");
+    let victim: Arc<dyn Policy> = Arc::new(soft_pendulum_victim());
+    let e = TrainedAttack::load(&wrong, &spec, victim.as_ref())
+        .err()
+        .expect("a critic is not a PPO adversary")
+        .to_string();
+    assert!(e.contains(&wrong.display().to_string()), "{e}");
+    let _ = std::fs::remove_dir_all(&root);
+}

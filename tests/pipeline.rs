@@ -17,16 +17,8 @@ fn scratch(name: &str) -> PathBuf {
 
 /// The committed configs, with `zoo.ron` replaced by a one-entry zoo trained for seconds.
 fn tiny_configs(root: &Path) -> PathBuf {
-    let configs = root.join("configs");
-    std::fs::create_dir_all(&configs).unwrap();
-    for entry in std::fs::read_dir("experiments/configs").unwrap() {
-        let p = entry.unwrap().path();
-        if p.extension().is_some_and(|e| e == "ron") && p.file_name().unwrap() != "zoo.ron" {
-            std::fs::copy(&p, configs.join(p.file_name().unwrap())).unwrap();
-        }
-    }
-    std::fs::write(
-        configs.join("zoo.ron"),
+    configs_with_zoo(
+        root,
         r#"(
     eval_episodes: 2,
     entries: [
@@ -45,7 +37,19 @@ fn tiny_configs(root: &Path) -> PathBuf {
     ],
 )"#,
     )
-    .unwrap();
+}
+
+/// The committed configs, with `zoo.ron` replaced by `zoo`.
+fn configs_with_zoo(root: &Path, zoo: &str) -> PathBuf {
+    let configs = root.join("configs");
+    std::fs::create_dir_all(&configs).unwrap();
+    for entry in std::fs::read_dir("experiments/configs").unwrap() {
+        let p = entry.unwrap().path();
+        if p.extension().is_some_and(|e| e == "ron") && p.file_name().unwrap() != "zoo.ron" {
+            std::fs::copy(&p, configs.join(p.file_name().unwrap())).unwrap();
+        }
+    }
+    std::fs::write(configs.join("zoo.ron"), zoo).unwrap();
     configs
 }
 
@@ -375,6 +379,54 @@ fn zoo_trainings_shard_and_assemble_without_retraining() {
     let _ = std::fs::remove_dir_all(&root);
 }
 
+/// A defended victim's entry: its π⁻ from scratch is the vanilla entry's (copied, not
+/// retrained: stage 1 from scratch never sees the victim), its fine-tuned π⁻ is plain PPO
+/// started from the SA-PPO victim's own weights.
+#[test]
+fn a_defended_entry_shares_scratch_deceptive_policies_and_fine_tunes_its_own() {
+    let root = scratch("zoo-defended");
+    let configs = configs_with_zoo(
+        &root,
+        r#"(
+    eval_episodes: 1,
+    entries: [
+        (env: "hopper", algo: ppo, steps: 2048, seed: 1,
+         deceptive: (algo: ppo, steps: 2048, seeds: [1])),
+        (env: "hopper", algo: sa_ppo, steps: 2048, seed: 1,
+         deceptive: (algo: ppo, steps: 2048, seeds: [1], fine_tuned: [(steps: 500, seeds: [1])])),
+    ],
+)"#,
+    );
+    train_zoo(&root, &configs);
+    let zoo = root.join("zoo");
+    let weights = |d: &str| std::fs::read(zoo.join(d).join("weights.safetensors")).unwrap();
+    assert_eq!(
+        weights("hopper-sa-ppo/deceptive-s1"),
+        weights("hopper-ppo/deceptive-s1")
+    );
+    // Copied, not retrained: a second training would log other wall-clock SPS rows.
+    let curve = |d: &str| std::fs::read(zoo.join(d).join("curve.csv")).unwrap();
+    assert_eq!(
+        curve("hopper-sa-ppo/deceptive-s1"),
+        curve("hopper-ppo/deceptive-s1")
+    );
+    assert_ne!(
+        weights("hopper-sa-ppo/victim"),
+        weights("hopper-ppo/victim")
+    );
+    let meta = feint::agents::checkpoint::read_meta(&zoo.join("hopper-sa-ppo/victim")).unwrap();
+    assert_eq!(meta.algo, feint::agents::Algo::SaPpo);
+    let ft = zoo.join("hopper-sa-ppo/deceptive-ft500-s1");
+    let ft_meta = feint::agents::checkpoint::read_meta(&ft).unwrap();
+    assert_eq!(ft_meta.algo, feint::agents::Algo::Ppo);
+    assert!(ft_meta.flip_reward);
+    let victim_hash = feint::experiments::cache::sha256_hex(&weights("hopper-sa-ppo/victim"));
+    assert_eq!(ft_meta.init_from.unwrap().weights_sha256, victim_hash);
+    let entry = std::fs::read_to_string(zoo.join("hopper-sa-ppo/entry.json")).unwrap();
+    assert!(entry.contains("\"algo\": \"sa-ppo\""), "{entry}");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
 /// `kill -9` in the middle of a table, then the same command again: the cells that finished
 /// before the kill come from the cache, and the table is what an uninterrupted run writes.
 #[test]
@@ -542,4 +594,225 @@ fn adopting_a_run_replaces_only_its_victim() {
         }
     }
     let _ = std::fs::remove_dir_all(&root);
+}
+
+/// The learned cells of every cached entry under `cache`, by attack name:
+/// `(returns as bits, train_secs, artifact_train_secs)`.
+fn learned_cells(cache: &Path) -> BTreeMap<String, (Vec<u64>, f64, Option<f64>)> {
+    let mut out = BTreeMap::new();
+    for bytes in snapshot(cache).values() {
+        let entry: serde_json::Value = serde_json::from_slice(bytes).unwrap();
+        let Some(attack) = entry["config"]["attack"]["attack"].as_str() else {
+            continue;
+        };
+        if !["optimal", "robust-sarsa", "snooping"].contains(&attack) {
+            continue;
+        }
+        let p = &entry["payload"];
+        let returns = p["returns"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| r.as_f64().unwrap().to_bits())
+            .collect();
+        let previous = out.insert(
+            attack.to_string(),
+            (
+                returns,
+                p["train_secs"].as_f64().unwrap(),
+                p["artifact_train_secs"].as_f64(),
+            ),
+        );
+        assert!(previous.is_none(), "two {attack} cells in one column");
+    }
+    out
+}
+
+/// Learned attacks as zoo artifacts (issue 25): the tiny zoo trains "Optimal", the RS critic
+/// and the Snooping clone against its victim at the smoke budgets of the SA-PPO-ε table
+/// (hopper ε 0.075), that table's learned cells load them (no training in the cell) and
+/// return exactly what cells that train in place return; a rerun of the zoo trains nothing;
+/// an artifact whose metadata names another victim or ε is refused naming the directory and
+/// the field; adopting a new victim deletes the artifacts trained against the old one.
+#[test]
+fn zoo_artifacts_replace_in_cell_training_bit_for_bit() {
+    let root = scratch("artifacts");
+    let configs = configs_with_zoo(
+        &root,
+        r#"(
+    eval_episodes: 1,
+    entries: [
+        (
+            env: "hopper",
+            algo: ppo,
+            steps: 2048,
+            seed: 1,
+            deceptive: (algo: ppo, steps: 2048, seeds: [1], fine_tuned: [(steps: 1000, seeds: [1])]),
+            learned: [
+                (attack: "optimal", eps: Some(0.075), learning: (optimal_steps: Some(2048))),
+                (attack: "robust-sarsa", learning: (sarsa_iterations: Some(2))),
+                (attack: "snooping", learning: (imitation_steps: Some(1000))),
+            ],
+        ),
+    ],
+)"#,
+    );
+    train_zoo(&root, &configs);
+    let entry = root.join("zoo/hopper-ppo");
+    let names = [
+        "attack-optimal-eps0.075-steps2048",
+        "attack-robust-sarsa-iter2",
+        "attack-snooping-steps1000",
+    ];
+    for n in names {
+        assert!(
+            entry.join(n).join("artifact.json").is_file(),
+            "{n} not trained"
+        );
+    }
+    let record = std::fs::read_to_string(entry.join("entry.json")).unwrap();
+    assert!(
+        record.contains("attack-optimal-eps0.075-steps2048"),
+        "{record}"
+    );
+    let readme = std::fs::read_to_string(root.join("zoo/README.md")).unwrap();
+    assert!(readme.contains("optimal ε 0.075, 2048 steps"), "{readme}");
+    let trained = snapshot(&entry);
+    train_zoo(&root, &configs);
+    for (p, bytes) in &trained {
+        if p.components()
+            .any(|c| c.as_os_str().to_string_lossy().starts_with("attack-"))
+        {
+            assert_eq!(
+                &std::fs::read(p).unwrap(),
+                bytes,
+                "{} retrained",
+                p.display()
+            );
+        }
+    }
+
+    let table = |zoo: &Path, cache: &Path, out: &str| {
+        let a = Args {
+            zoo: zoo.to_path_buf(),
+            cache: cache.to_path_buf(),
+            out: Some(root.join(out)),
+            ..args(
+                &root,
+                &configs,
+                Some(Command::Table {
+                    name: "locomotion-sappo-eps".into(),
+                }),
+            )
+        };
+        cli::run(&a).map(|()| {
+            std::fs::read_to_string(root.join(out).join("tables/locomotion_sappo_eps.md")).unwrap()
+        })
+    };
+    let loaded_md = table(&root.join("zoo"), &root.join("cache"), "loaded").unwrap();
+    let loaded = learned_cells(&root.join("cache"));
+    // The same zoo without its artifacts: the cells train in place.
+    let bare = root.join("bare-zoo");
+    for (p, bytes) in snapshot(&root.join("zoo")) {
+        let rel = p.strip_prefix(root.join("zoo")).unwrap();
+        if rel
+            .components()
+            .any(|c| c.as_os_str().to_string_lossy().starts_with("attack-"))
+        {
+            continue;
+        }
+        std::fs::create_dir_all(bare.join(rel).parent().unwrap()).unwrap();
+        std::fs::write(bare.join(rel), bytes).unwrap();
+    }
+    let in_place_md = table(&bare, &root.join("cache-bare"), "in-place").unwrap();
+    let in_place = learned_cells(&root.join("cache-bare"));
+    assert_eq!(loaded.len(), 3, "{loaded:?}");
+    for (attack, (returns, train_secs, artifact_secs)) in &loaded {
+        assert_eq!(*train_secs, 0.0, "{attack}: trained in the cell");
+        assert!(
+            artifact_secs.is_some_and(|s| s > 0.0),
+            "{attack}: {artifact_secs:?}"
+        );
+        let (trained_returns, trained_secs, none) = &in_place[attack];
+        assert!(*trained_secs > 0.0 && none.is_none(), "{attack}");
+        assert_eq!(
+            returns, trained_returns,
+            "{attack}: loaded ≠ trained in place"
+        );
+    }
+    assert_eq!(loaded_md, in_place_md);
+
+    // Tampered metadata is refused, naming the directory and the field.
+    let meta_path = entry.join(names[0]).join("artifact.json");
+    let original = std::fs::read_to_string(&meta_path).unwrap();
+    let meta: serde_json::Value = serde_json::from_str(&original).unwrap();
+    for (field, edit) in [
+        ("victim_sha256", serde_json::json!("0".repeat(64))),
+        ("eps", serde_json::json!(0.08)),
+    ] {
+        let mut m = meta.clone();
+        match field {
+            "eps" => m["training"]["eps"] = edit,
+            _ => m[field] = edit,
+        }
+        std::fs::write(&meta_path, serde_json::to_string(&m).unwrap()).unwrap();
+        let e = table(&root.join("zoo"), &root.join("cache"), "loaded")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(&entry.join(names[0]).display().to_string())
+                && e.contains(&format!("trained with {field} = ")),
+            "{field}: {e}"
+        );
+    }
+    std::fs::write(&meta_path, &original).unwrap();
+    // A weights file from another training is refused too.
+    let w = entry.join(names[1]).join("critic.safetensors");
+    let weights = std::fs::read(&w).unwrap();
+    std::fs::write(&w, &weights[..weights.len() - 1]).unwrap();
+    let e = table(&root.join("zoo"), &root.join("cache"), "loaded")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("critic.safetensors") && e.contains("SHA-256"),
+        "{e}"
+    );
+    std::fs::write(&w, &weights).unwrap();
+
+    // Adopting another victim deletes what was trained against the old one.
+    let run = root.join("seed2");
+    feint_agents::run::train(&feint_agents::run::TrainOptions {
+        eval_episodes: 0,
+        ..feint_agents::run::TrainOptions::new("hopper", feint_agents::Algo::Ppo, 2048, 2, &run)
+    })
+    .unwrap();
+    let ron = std::fs::read_to_string(configs.join("zoo.ron")).unwrap();
+    std::fs::write(
+        configs.join("zoo.ron"),
+        ron.replace(
+            "steps: 2048,\n            seed: 1,",
+            "steps: 2048,\n            seed: 2,",
+        ),
+    )
+    .unwrap();
+    let adopt = Command::Zoo {
+        env: None,
+        adopt: Some(run),
+    };
+    cli::run(&args(&root, &configs, Some(adopt))).unwrap();
+    for n in names {
+        let meta = std::fs::read_to_string(entry.join(n).join("artifact.json")).unwrap();
+        let m: serde_json::Value = serde_json::from_str(&meta).unwrap();
+        // Retrained by the adoption's `zoo` run against the new victim.
+        assert_ne!(
+            m["victim_sha256"],
+            meta_victim(&original),
+            "{n} not retrained"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+fn meta_victim(artifact_json: &str) -> serde_json::Value {
+    serde_json::from_str::<serde_json::Value>(artifact_json).unwrap()["victim_sha256"].clone()
 }

@@ -39,9 +39,12 @@ pub const TARGET_FILE: &str = "target.safetensors";
 /// DQN's pixel replay buffer (resume state): the filled observations, then the filled next
 /// observations, `len × obs_dim` bytes each.
 pub const REPLAY_FILE: &str = "replay.bin";
+/// ATLA-PPO's adversary (resume state; the victim is `weights.safetensors`).
+pub const ADVERSARY_FILE: &str = "adversary.safetensors";
 /// Every file of a checkpoint that only `--resume` reads (a policy loads from meta and
-/// weights alone): the trainer state, and DQN's target network and pixel replay rows.
-pub const RESUME_FILES: [&str; 3] = [STATE_FILE, TARGET_FILE, REPLAY_FILE];
+/// weights alone): the trainer state, DQN's target network and pixel replay rows, and
+/// ATLA-PPO's adversary.
+pub const RESUME_FILES: [&str; 4] = [STATE_FILE, TARGET_FILE, REPLAY_FILE, ADVERSARY_FILE];
 
 /// An action space as stored in metadata.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -304,6 +307,51 @@ pub(crate) fn save(
         }),
     }
     committed
+}
+
+/// Saves `policy`, a network trained outside the [`crate::Trainer`]s (a learned attack's PPO
+/// adversary, a behaviour clone), as a checkpoint in `dir` that [`load`] reads back bit for
+/// bit: the weights, the frozen normaliser and the spaces, with the one-commit save of every
+/// checkpoint. `env` is the id it acts on (an id `feint_envs::make` does not know, such as
+/// `optimal:hopper` for an adversary's MDP, skips [`load`]'s env check), `seed` and `steps`
+/// describe its training and `config` what trained it. The metadata's `algo` is the network
+/// family [`load`] rebuilds: `ppo` for an actor-critic, `dqn` for a Q-network.
+///
+/// # Errors
+/// A file that cannot be written, naming it.
+pub fn save_policy<C: Serialize>(
+    dir: &Path,
+    policy: &NetPolicy,
+    env: &str,
+    seed: u64,
+    steps: u64,
+    config: &C,
+) -> Result<(), CheckpointError> {
+    let algo = match policy.net {
+        Net::Q(_) => Algo::Dqn,
+        Net::ActorCritic(_) => Algo::Ppo,
+    };
+    let meta = CheckpointMeta {
+        format: FORMAT,
+        algo,
+        env: env.into(),
+        obs_dim: policy.obs_dim,
+        action_space: SpaceMeta::of(&policy.space),
+        network: NetworkMeta::of(algo, policy.net.arch()),
+        obs_norm: policy.norm.clone(),
+        seed,
+        steps,
+        flip_reward: false,
+        eval: None,
+        crate_version: env!("CARGO_PKG_VERSION").into(),
+        config: serde_json::to_value(config).map_err(|e| CheckpointError::Write {
+            path: dir.join(META_FILE),
+            detail: e.to_string(),
+        })?,
+        files: BTreeMap::new(),
+        init_from: None,
+    };
+    save(dir, &meta, vec![SaveFile::net(WEIGHTS_FILE, &policy.net)])
 }
 
 /// Where a checkpoint file's committed copy waits while the next save replaces it.

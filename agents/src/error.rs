@@ -31,6 +31,22 @@ pub enum AgentError {
         /// What is wrong and the valid range.
         reason: String,
     },
+    /// A loss or gradient became NaN or infinite: the run diverged (its last checkpoint is
+    /// the state before).
+    #[error(
+        "{algo} diverged at iteration {iteration}: {what} is {value}; lower the learning rate \
+         (or the regulariser's weight), or resume from the last checkpoint with another seed"
+    )]
+    Diverged {
+        /// The trainer (`ppo`, `sa-ppo`, `atla-ppo/adversary`, …).
+        algo: String,
+        /// The iteration (1-based).
+        iteration: u64,
+        /// The quantity (`loss`, `grad_norm`, `sa_regulariser`).
+        what: &'static str,
+        /// Its value.
+        value: f64,
+    },
     /// `feint train --out DIR` on a directory that already holds a run.
     #[error(
         "{path} already holds a run (a checkpoint or curve.csv); pass --resume to continue it, \

@@ -22,10 +22,11 @@ use crate::nn::{ActorCriticNet, Dev, Optim, OptimKind, ACT_MAX, OBS_MAX};
 use crate::normalize::ObsNormalizer;
 use crate::policy::argmax;
 use crate::trainer::stream_rng;
-use crate::{AgentError, DistBatch, Policy};
+use crate::{AgentError, CheckpointError, DistBatch, Policy};
 use dfdx::prelude::*;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
+use std::path::Path;
 
 /// Behaviour-cloning hyperparameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -94,8 +95,10 @@ impl ImitationConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ImitationReport {
     /// The training loss of the last epoch (MSE or cross-entropy).
+    #[serde(deserialize_with = "nan_if_null")]
     pub train_loss: f64,
-    /// The same loss on the held-out states.
+    /// The same loss on the held-out states (NaN without held-out states).
+    #[serde(deserialize_with = "nan_if_null")]
     pub holdout_loss: f64,
     /// Categorical victims: the fraction of held-out states where the clone's greedy action
     /// is the victim's.
@@ -106,7 +109,13 @@ pub struct ImitationReport {
     /// Number of held-out states.
     pub holdout_states: usize,
     /// The victim's mean return on the collected episodes.
+    #[serde(deserialize_with = "nan_if_null")]
     pub victim_return: f64,
+}
+
+/// JSON has no NaN (serde_json writes it as `null`): a saved report's NaN reads back as NaN.
+fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Option::<f64>::deserialize(d).map(|v| v.unwrap_or(f64::NAN))
 }
 
 /// Rows `rows` of `data`: padded normalised observations and padded targets.
@@ -255,6 +264,43 @@ pub fn behaviour_clone(
         dev,
     };
     let report = report(&proxy, &data, n_train, train_loss);
+    Ok((proxy, report))
+}
+
+/// Saves a behaviour clone of a victim on env `env_id` and its report into `dir` as a
+/// checkpoint ([`crate::checkpoint::save_policy`]; the report is its metadata's `config`, its
+/// env `snooping:<env_id>`: the clone acts in its victim's action space, which need not be the
+/// env's, so [`load_clone`] leaves that check to its caller).
+///
+/// # Errors
+/// A file that cannot be written, naming it.
+pub fn save_clone(
+    dir: &Path,
+    proxy: &NetPolicy,
+    report: &ImitationReport,
+    env_id: &str,
+    seed: u64,
+) -> Result<(), CheckpointError> {
+    let steps = report.holdout_states as u64;
+    let env = format!("{CLONE_ENV_PREFIX}{env_id}");
+    crate::checkpoint::save_policy(dir, proxy, &env, seed, steps, report)
+}
+
+/// What a saved clone's env id starts with ([`save_clone`]).
+const CLONE_ENV_PREFIX: &str = "snooping:";
+
+/// Loads a behaviour clone [`save_clone`] wrote, with its report.
+///
+/// # Errors
+/// Any [`crate::checkpoint::load`] error, or a report that does not parse (naming the file).
+pub fn load_clone(dir: &Path) -> Result<(NetPolicy, ImitationReport), CheckpointError> {
+    let (meta, mut proxy) = crate::checkpoint::load(dir)?;
+    let report = serde_json::from_value(meta.config).map_err(|e| CheckpointError::Corrupt {
+        path: dir.join(crate::checkpoint::META_FILE),
+        detail: format!("field `config` is not a behaviour clone's report: {e}"),
+    })?;
+    let env = meta.env.strip_prefix(CLONE_ENV_PREFIX).unwrap_or(&meta.env);
+    proxy.name = format!("snooping-proxy:{env}");
     Ok((proxy, report))
 }
 

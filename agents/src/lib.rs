@@ -8,6 +8,7 @@
 #![warn(missing_docs)]
 
 pub mod a2c;
+pub mod atla;
 mod attack_support;
 pub mod checkpoint;
 pub mod conv;
@@ -23,6 +24,7 @@ mod policy;
 pub mod ppo;
 mod rollout;
 pub mod run;
+pub mod sappo;
 pub mod sarsa;
 pub mod tabular;
 mod trainer;

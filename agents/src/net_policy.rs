@@ -249,7 +249,7 @@ impl Policy for NetPolicy {
                 gx
             }
             Net::Q(qn) => {
-                let (_, gx) = qn.input_gradient(&self.dev, x, batch, &mut |qrows| {
+                let (_, gx) = qn.head().input_gradient(&self.dev, x, batch, &mut |qrows| {
                     let q = unpad(qrows, batch, w);
                     let o = PolicyOutput {
                         dist: DistBatch::Categorical {
@@ -295,29 +295,13 @@ mod tests {
 
     /// An f64 reference forward of one MLP on raw `obs` (normalised and padded as the policy
     /// does, but in f64 with no clipping inside the tested region).
-    #[allow(clippy::needless_range_loop)]
-    fn mlp64(
-        layers: &[(usize, usize, Vec<f32>, Vec<f32>)],
-        norm: &ObsNormalizer,
-        obs: &[f64],
-    ) -> Vec<f64> {
+    fn mlp64(layers: &[crate::nn::Layer64], norm: &ObsNormalizer, obs: &[f64]) -> Vec<f64> {
         let mut x = vec![0.0f64; crate::nn::OBS_MAX];
         for (j, &v) in obs.iter().enumerate() {
             let z = (v - norm.rms.mean[j]) / (norm.rms.var[j] + 1e-8).sqrt();
             x[j] = z.clamp(-f64::from(norm.clip), f64::from(norm.clip));
         }
-        for (k, (rows, cols, w, b)) in layers.iter().enumerate() {
-            let mut y = vec![0.0f64; *rows];
-            for r in 0..*rows {
-                let mut s = f64::from(b[r]);
-                for c in 0..*cols {
-                    s += f64::from(w[r * cols + c]) * x[c];
-                }
-                y[r] = if k + 1 < layers.len() { s.tanh() } else { s };
-            }
-            x = y;
-        }
-        x
+        crate::nn::mlp64(layers, x)
     }
 
     fn policy(space: Space, obs_dim: usize, q: bool) -> NetPolicy {

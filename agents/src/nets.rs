@@ -21,6 +21,19 @@ pub(crate) type Col = Tensor<(usize,), f32, Dev, Tp>;
 /// Maps `(heads, values)` rows to `(∂L/∂heads, ∂L/∂values)`.
 pub(crate) type AcLossGrad<'a> = dyn FnMut(&[f32], &[f32]) -> (Vec<f32>, Vec<f32>) + 'a;
 
+/// The values of `head` and the gradients of `Σ head ⊙ ∂L/∂head`, with `loss_grad` mapping
+/// the `ACT_MAX`-wide rows to `∂L/∂head` (an input gradient when the input was traced).
+fn head_backward(
+    dev: &Dev,
+    head: Head,
+    batch: usize,
+    loss_grad: &mut dyn FnMut(&[f32]) -> Vec<f32>,
+) -> (Vec<f32>, Gradients<f32, Dev>) {
+    let h = head.as_vec();
+    let g = dev.tensor_from_vec(loss_grad(&h), (batch, Const::<ACT_MAX>));
+    (h, (head * g).sum::<(), _>().backward())
+}
+
 /// Which network family a policy uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -83,6 +96,42 @@ macro_rules! with_input {
     ($dev:expr, $x:expr, $batch:expr, $n:ty) => {
         $dev.tensor_from_vec($x, ($batch, Const::<$n>))
     };
+}
+
+/// An `ACT_MAX`-wide head of either network family, borrowed: an MLP on the padded vector,
+/// or a linear head on the pixel torso (the actor of [`AcNet`], the Q head of [`QFn`]).
+pub(crate) enum HeadOf<'a> {
+    Mlp(&'a nn::Mlp<ACT_MAX>),
+    Pixel(
+        &'a crate::conv::PixelTorso,
+        &'a dfdx::nn::modules::Linear<PIXEL_FEAT, ACT_MAX, f32, Dev>,
+    ),
+}
+
+impl HeadOf<'_> {
+    /// The head's rows on `batch` prepared input rows `x` and the gradient of a loss of them
+    /// alone with respect to `x`; `loss_grad` maps the rows to `∂L/∂head`.
+    pub(crate) fn input_gradient(
+        self,
+        dev: &Dev,
+        x: Vec<f32>,
+        batch: usize,
+        loss_grad: &mut dyn FnMut(&[f32]) -> Vec<f32>,
+    ) -> (Vec<f32>, Vec<f32>) {
+        match self {
+            HeadOf::Mlp(m) => {
+                let x = with_input!(dev, x, batch, OBS_MAX);
+                let (h, g) = head_backward(dev, m.forward(x.leaky_trace()), batch, loss_grad);
+                (h, g.get(&x).as_vec())
+            }
+            HeadOf::Pixel(torso, lin) => {
+                let x = with_input!(dev, x, batch, PIXEL_IN);
+                let head = lin.forward(torso.forward(x.leaky_trace()));
+                let (h, g) = head_backward(dev, head, batch, loss_grad);
+                (h, g.get(&x).as_vec())
+            }
+        }
+    }
 }
 
 /// Actor-critic of PPO and A2C.
@@ -214,6 +263,29 @@ impl AcNet {
         }
     }
 
+    /// Taped heads alone, on a fresh tape (it joins a loss's tape at the first operation
+    /// that combines the two, so its parameter gradients add to the loss's).
+    pub(crate) fn actor_traced(&self, dev: &Dev, x: Vec<f32>, batch: usize) -> Head {
+        match self {
+            AcNet::Mlp(n) => n
+                .actor
+                .forward(with_input!(dev, x, batch, OBS_MAX).leaky_trace()),
+            AcNet::Pixel(n) => n.actor.forward(
+                n.torso
+                    .forward(with_input!(dev, x, batch, PIXEL_IN).leaky_trace()),
+            ),
+        }
+    }
+
+    /// The actor's head alone (for input gradients of losses of the heads only, which
+    /// skip the critic: [`HeadOf::input_gradient`]).
+    pub(crate) fn actor(&self) -> HeadOf<'_> {
+        match self {
+            AcNet::Mlp(n) => HeadOf::Mlp(&n.actor),
+            AcNet::Pixel(n) => HeadOf::Pixel(&n.torso, &n.actor),
+        }
+    }
+
     /// Zeroed gradients for every parameter.
     pub(crate) fn alloc_grads(&self) -> Gradients<f32, Dev> {
         match self {
@@ -318,32 +390,11 @@ impl QFn {
         }
     }
 
-    /// `Q(s, ·)` and the gradient of a loss with respect to the input rows; `loss_grad` maps
-    /// the `ACT_MAX`-wide Q rows to `∂L/∂Q`.
-    pub(crate) fn input_gradient(
-        &self,
-        dev: &Dev,
-        x: Vec<f32>,
-        batch: usize,
-        loss_grad: &mut dyn FnMut(&[f32]) -> Vec<f32>,
-    ) -> (Vec<f32>, Vec<f32>) {
-        let shape = (batch, Const::<ACT_MAX>);
-        let finish = |q: Head, lg: &mut dyn FnMut(&[f32]) -> Vec<f32>| {
-            let qv = q.as_vec();
-            let gq = dev.tensor_from_vec(lg(&qv), shape);
-            (qv, (q * gq).sum::<(), _>().backward())
-        };
+    /// The Q head (`Q(s, ·)` and its input gradients: [`HeadOf::input_gradient`]).
+    pub(crate) fn head(&self) -> HeadOf<'_> {
         match self {
-            QFn::Mlp(n) => {
-                let x = with_input!(dev, x, batch, OBS_MAX);
-                let (q, g) = finish(n.q.forward(x.leaky_trace()), loss_grad);
-                (q, g.get(&x).as_vec())
-            }
-            QFn::Pixel(n) => {
-                let x = with_input!(dev, x, batch, PIXEL_IN);
-                let (q, g) = finish(n.q.forward(n.torso.forward(x.leaky_trace())), loss_grad);
-                (q, g.get(&x).as_vec())
-            }
+            QFn::Mlp(n) => HeadOf::Mlp(&n.q),
+            QFn::Pixel(n) => HeadOf::Pixel(&n.torso, &n.q),
         }
     }
 

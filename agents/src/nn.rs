@@ -524,15 +524,42 @@ pub(crate) fn flat_params<N: TensorCollection<f32, Dev>>(net: &N) -> Vec<f32> {
     c.0
 }
 
-/// The weight and bias of each layer of an MLP, as `(rows, cols, weight, bias)` (for the f64
-/// reference forward in tests).
+/// One layer of an MLP in f64, `(rows, cols, weight (row-major), bias)`.
 #[cfg(test)]
-pub(crate) fn mlp_layers<const O: usize>(m: &Mlp<O>) -> Vec<(usize, usize, Vec<f32>, Vec<f32>)> {
+pub(crate) type Layer64 = (usize, usize, Vec<f64>, Vec<f64>);
+
+/// The weight and bias of each layer of an MLP in f64 (for the reference forward in tests).
+#[cfg(test)]
+pub(crate) fn mlp_layers<const O: usize>(m: &Mlp<O>) -> Vec<Layer64> {
+    let f = |t: Vec<f32>| t.into_iter().map(f64::from).collect::<Vec<f64>>();
     vec![
-        (HIDDEN, OBS_MAX, m.0.weight.as_vec(), m.0.bias.as_vec()),
-        (HIDDEN, HIDDEN, m.2.weight.as_vec(), m.2.bias.as_vec()),
-        (O, HIDDEN, m.4.weight.as_vec(), m.4.bias.as_vec()),
+        (
+            HIDDEN,
+            OBS_MAX,
+            f(m.0.weight.as_vec()),
+            f(m.0.bias.as_vec()),
+        ),
+        (HIDDEN, HIDDEN, f(m.2.weight.as_vec()), f(m.2.bias.as_vec())),
+        (O, HIDDEN, f(m.4.weight.as_vec()), f(m.4.bias.as_vec())),
     ]
+}
+
+/// The f64 reference forward of an MLP on one padded input row `x` (tanh hidden layers).
+#[cfg(test)]
+#[allow(clippy::needless_range_loop)]
+pub(crate) fn mlp64(layers: &[Layer64], mut x: Vec<f64>) -> Vec<f64> {
+    for (k, (rows, cols, w, b)) in layers.iter().enumerate() {
+        let mut y = vec![0.0f64; *rows];
+        for r in 0..*rows {
+            let mut s = b[r];
+            for c in 0..*cols {
+                s += w[r * cols + c] * x[c];
+            }
+            y[r] = if k + 1 < layers.len() { s.tanh() } else { s };
+        }
+        x = y;
+    }
+    x
 }
 
 #[cfg(test)]

@@ -18,7 +18,8 @@ use crate::net_policy::{pad_rows_to, unpad, ActKind, Net, NetPolicy};
 use crate::nets::{AcNet, Arch};
 use crate::nn::{Dev, Optim, OptimKind, ACT_MAX};
 use crate::normalize::{ObsNormalizer, RewardScaler};
-use crate::rollout::{EnvPool, EnvPoolState};
+use crate::rollout::{EnvPool, EnvPoolState, RolloutEnv};
+use crate::sappo::{SaConfig, SaState};
 use crate::trainer::{stream_rng, training_reward, Algo, EvalStats, IterLog, RngState, Trainer};
 use crate::AgentError;
 use dfdx::prelude::*;
@@ -350,7 +351,7 @@ pub(crate) fn sample_actions(
 
 /// What `train_state.json` holds for PPO (with the weights in `weights.safetensors`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
-struct PpoState {
+pub(crate) struct PpoState {
     config: PpoConfig,
     env: String,
     seed: u64,
@@ -367,30 +368,75 @@ struct PpoState {
     /// The checkpoint a fine-tuned run started from (absent in runs from scratch).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     init_from: Option<InitFrom>,
+    /// SA-PPO's regulariser (absent in PPO and A2C states).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    sa: Option<crate::sappo::SaSaved>,
+    /// The action space of a learner without envs (ATLA's adversary); others read theirs
+    /// from the env.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    space: Option<SpaceMeta>,
 }
 
-/// A PPO run (also the engine of [`crate::a2c`]).
+/// The PPO hyperparameters recorded in `meta.json` (for SA-PPO and ATLA-PPO, the victim's
+/// PPO part of their config).
+fn ppo_config_of(meta: &CheckpointMeta) -> Result<PpoConfig, serde_json::Error> {
+    match meta.algo {
+        Algo::SaPpo => {
+            serde_json::from_value::<crate::sappo::SaPpoConfig>(meta.config.clone()).map(|c| c.ppo)
+        }
+        Algo::AtlaPpo => {
+            serde_json::from_value::<crate::atla::AtlaConfig>(meta.config.clone()).map(|c| c.victim)
+        }
+        _ => serde_json::from_value(meta.config.clone()),
+    }
+}
+
+/// Who a learner is: its algorithm, env (or MDP) name, seed, run length and reward sign.
+pub(crate) struct LearnerId<'a> {
+    pub(crate) algo: Algo,
+    pub(crate) env_id: &'a str,
+    pub(crate) seed: u64,
+    pub(crate) total_steps: u64,
+    pub(crate) flip_reward: bool,
+}
+
+impl PpoState {
+    /// Env steps of the saved run.
+    pub(crate) fn global_step(&self) -> u64 {
+        self.global_step
+    }
+
+    /// The saved run's envs, restored by replay.
+    pub(crate) fn restore_pool(&self) -> Result<EnvPool, AgentError> {
+        EnvPool::restore(&self.env, self.config.num_envs, self.seed, &self.pool)
+    }
+}
+
+/// A PPO run (also the engine of [`crate::a2c`], of SA-PPO with its regulariser
+/// [`crate::sappo`], and of both players of [`crate::atla`]).
 pub struct Ppo {
     algo: Algo,
-    cfg: PpoConfig,
-    env_id: String,
+    pub(crate) cfg: PpoConfig,
+    pub(crate) env_id: String,
     seed: u64,
     flip_reward: bool,
     total_steps: u64,
     iteration: u64,
-    global_step: u64,
-    dev: Dev,
-    net: AcNet,
+    pub(crate) global_step: u64,
+    pub(crate) dev: Dev,
+    pub(crate) net: AcNet,
     optim: Optim,
-    obs_norm: ObsNormalizer,
+    pub(crate) obs_norm: ObsNormalizer,
     reward_scaler: RewardScaler,
-    pool: EnvPool,
-    kind: ActKind,
-    space: Space,
-    obs_dim: usize,
-    action_rng: ChaCha8Rng,
+    pub(crate) pool: EnvPool,
+    pub(crate) kind: ActKind,
+    pub(crate) space: Space,
+    pub(crate) obs_dim: usize,
+    pub(crate) action_rng: ChaCha8Rng,
     shuffle_rng: ChaCha8Rng,
     init_from: Option<InitFrom>,
+    /// SA-PPO's state-adversarial regulariser, added to every minibatch's loss.
+    sa: Option<SaState>,
 }
 
 impl Ppo {
@@ -467,8 +513,42 @@ impl Ppo {
         flip_reward: bool,
     ) -> Result<Self, AgentError> {
         let space = pool.action_space().clone();
-        let obs_dim = pool.obs_dim();
-        let arch = check_dims(algo, env_id, &pool.obs_shape(), &space)?;
+        let (obs_dim, shape, first) = (pool.obs_dim(), pool.obs_shape(), pool.obs.clone());
+        let id = LearnerId {
+            algo,
+            env_id,
+            seed,
+            total_steps,
+            flip_reward,
+        };
+        let mut ppo = Self::learner(id, optim, &space, &shape, &first, cfg)?;
+        ppo.pool = pool;
+        debug_assert_eq!(ppo.obs_dim, obs_dim);
+        Ok(ppo)
+    }
+
+    /// A fresh learner without envs: observations of `obs_shape` (the first batch `first`,
+    /// for the normaliser), actions in `space`. Its rollouts are driven through
+    /// [`Ppo::iterate_on`] by a trainer that owns the envs (ATLA's adversary).
+    pub(crate) fn learner(
+        id: LearnerId<'_>,
+        optim: OptimKind,
+        space: &Space,
+        obs_shape: &[usize],
+        first: &[Vec<f32>],
+        cfg: PpoConfig,
+    ) -> Result<Self, AgentError> {
+        let LearnerId {
+            algo,
+            env_id,
+            seed,
+            total_steps,
+            flip_reward,
+        } = id;
+        cfg.validate()?;
+        let space = space.clone();
+        let obs_dim = obs_shape.iter().product();
+        let arch = check_dims(algo, env_id, obs_shape, &space)?;
         if cfg.norm_obs && !arch.normalises() {
             return Err(AgentError::Config {
                 field: "norm_obs",
@@ -480,7 +560,7 @@ impl Ppo {
         let dev = Dev::default();
         let net = AcNet::new(arch, &dev, &mut stream_rng(seed, "init"));
         let mut obs_norm = ObsNormalizer::new(obs_dim, cfg.norm_obs);
-        obs_norm.observe(&pool.obs);
+        obs_norm.observe(first);
         Ok(Self {
             algo,
             optim: Optim::new(optim, cfg.learning_rate),
@@ -499,10 +579,38 @@ impl Ppo {
             dev,
             net,
             obs_norm,
-            pool,
+            pool: EnvPool::default(),
             space,
             obs_dim,
+            sa: None,
         })
+    }
+
+    /// Adds SA-PPO's regulariser (config `sa`, its SGLD draws from the run's `"sa-sgld"`
+    /// stream) to every minibatch of this run, which is renamed `sa-ppo`.
+    ///
+    /// # Errors
+    /// A bad `sa` config, or a policy the regulariser does not apply to (it needs Gaussian
+    /// actions on vector observations).
+    pub(crate) fn with_regulariser(mut self, sa: SaConfig) -> Result<Self, AgentError> {
+        sa.validate()?;
+        if !matches!(self.kind, ActKind::Gaussian(_)) || self.net.arch() != Arch::Mlp {
+            return Err(AgentError::Unsupported {
+                algo: Algo::SaPpo.to_string(),
+                env: self.env_id.clone(),
+                reason: "the SA regulariser is defined for Gaussian policies on vector \
+                         observations (continuous actions)"
+                    .into(),
+            });
+        }
+        self.algo = Algo::SaPpo;
+        self.sa = Some(SaState::new(sa, stream_rng(self.seed, "sa-sgld")));
+        Ok(self)
+    }
+
+    /// The run's algorithm name.
+    pub fn algo(&self) -> Algo {
+        self.algo
     }
 
     /// Resumes the run saved in checkpoint `dir`.
@@ -515,21 +623,53 @@ impl Ppo {
         let Net::ActorCritic(net) = policy.net else {
             return Err(crate::CheckpointError::WrongAlgo {
                 path: dir.to_path_buf(),
-                expected: "ppo or a2c".into(),
+                expected: "ppo, a2c or sa-ppo".into(),
                 found: meta.algo.to_string(),
             }
             .into());
         };
-        let pool = EnvPool::restore(&st.env, st.config.num_envs, st.seed, &st.pool)?;
-        let space = pool.action_space().clone();
-        Ok(Self {
-            algo: meta.algo,
+        let pool = st.restore_pool()?;
+        Ok(Self::from_state(meta.algo, st, net, policy.dev, pool))
+    }
+
+    /// Samples one action per prepared row of `rows` (`n` rows) from the current policy,
+    /// drawing from the run's exploration stream; actions in a box are clipped into it.
+    pub(crate) fn act_sampled(&mut self, rows: Vec<f32>, n: usize) -> Vec<Action> {
+        let (heads, _) = self.net.forward(&self.dev, rows, n);
+        let heads = unpad(&heads, n, self.kind.width());
+        let log_std = self.net.log_std().map(|t| t.as_vec()).unwrap_or_default();
+        let (acts, _, _) = sample_actions(
+            self.kind,
+            &heads,
+            &log_std,
+            &self.space,
+            &mut self.action_rng,
+        );
+        acts
+    }
+
+    /// The run in state `st` with network `net` and envs `pool` (restored by the caller).
+    pub(crate) fn from_state(
+        algo: Algo,
+        st: PpoState,
+        net: AcNet,
+        dev: Dev,
+        pool: EnvPool,
+    ) -> Self {
+        let space = match pool.len() {
+            0 => st.space.as_ref().map(SpaceMeta::space),
+            _ => Some(pool.action_space().clone()),
+        }
+        .expect("a saved learner without envs records its action space");
+        Self {
+            algo,
             kind: ActKind::of(&space),
-            obs_dim: pool.obs_dim(),
+            obs_dim: st.obs_norm.rms.mean.len(),
             space,
             pool,
-            dev: policy.dev,
+            dev,
             net,
+            sa: st.sa.map(SaState::restore),
             cfg: st.config,
             env_id: st.env,
             seed: st.seed,
@@ -543,7 +683,7 @@ impl Ppo {
             action_rng: st.action_rng.rng(),
             shuffle_rng: st.shuffle_rng.rng(),
             init_from: st.init_from,
-        })
+        }
     }
 
     /// A run of `total_steps` env steps that starts from the trained PPO or A2C checkpoint
@@ -582,12 +722,14 @@ impl Ppo {
                 ),
             });
         };
-        let state = if from.join(checkpoint::STATE_FILE).exists() {
+        let state = if !from.join(checkpoint::STATE_FILE).exists() {
+            None
+        } else if meta.algo == Algo::AtlaPpo {
+            Some(crate::atla::victim_state(from, &meta)?)
+        } else {
             Some(checkpoint::read_state(from, &meta, |s: &PpoState| {
                 s.global_step
             })?)
-        } else {
-            None
         };
         let init_from = InitFrom::of(from, &meta, state.is_some())?;
         let (mut cfg, optim, obs_norm, reward_scaler) = match state {
@@ -598,11 +740,9 @@ impl Ppo {
                 Some(st.reward_scaler),
             ),
             None => {
-                let cfg: PpoConfig = serde_json::from_value(meta.config.clone()).map_err(|e| {
-                    crate::CheckpointError::Corrupt {
-                        path: from.join(checkpoint::META_FILE),
-                        detail: format!("field `config`: {e}"),
-                    }
+                let cfg = ppo_config_of(&meta).map_err(|e| crate::CheckpointError::Corrupt {
+                    path: from.join(checkpoint::META_FILE),
+                    detail: format!("field `config`: {e}"),
                 })?;
                 (cfg, None, meta.obs_norm.clone(), None)
             }
@@ -627,8 +767,9 @@ impl Ppo {
         let mut obs_norm = obs_norm;
         obs_norm.frozen = false;
         obs_norm.observe(&pool.obs);
+        let algo = meta.algo.fine_tuned_with().unwrap_or(Algo::Ppo);
         Ok(Self {
-            algo: meta.algo,
+            algo,
             reward_scaler: reward_scaler
                 .unwrap_or_else(|| RewardScaler::new(cfg.num_envs, cfg.gamma, cfg.norm_reward)),
             kind: ActKind::of(&space),
@@ -641,6 +782,7 @@ impl Ppo {
             action_rng: stream_rng(seed, "exploration"),
             shuffle_rng: stream_rng(seed, "shuffle"),
             init_from: Some(init_from),
+            sa: None,
             cfg,
             seed,
             flip_reward,
@@ -662,13 +804,13 @@ impl Ppo {
         (self.total_steps / self.cfg.batch_size() as u64).max(1)
     }
 
-    fn padded_obs(&self) -> Vec<f32> {
-        let flat: Vec<f32> = self.pool.obs.concat();
-        self.prepare(&flat, self.pool.len())
+    fn padded_obs(&self, env: &dyn RolloutEnv) -> Vec<f32> {
+        let flat: Vec<f32> = env.obs().concat();
+        self.prepare(&flat, env.len())
     }
 
     /// Normalises and pads raw rows for the network.
-    fn prepare(&self, raw: &[f32], batch: usize) -> Vec<f32> {
+    pub(crate) fn prepare(&self, raw: &[f32], batch: usize) -> Vec<f32> {
         let width = self.net.arch().input_width();
         pad_rows_to(&self.obs_norm, raw, self.obs_dim, batch, width)
     }
@@ -731,6 +873,45 @@ impl Trainer for Ppo {
     }
 
     fn iterate(&mut self) -> Result<IterLog, AgentError> {
+        let mut pool = std::mem::take(&mut self.pool);
+        let log = self.iterate_on(&mut pool);
+        self.pool = pool;
+        log
+    }
+
+    fn policy(&self) -> NetPolicy {
+        let mut norm = self.obs_norm.clone();
+        norm.frozen = true;
+        NetPolicy {
+            name: format!("{}:{}", self.algo, self.env_id),
+            obs_dim: self.obs_dim,
+            space: self.space.clone(),
+            kind: self.kind,
+            norm,
+            net: Net::ActorCritic(self.net.clone()),
+            dev: self.dev.clone(),
+        }
+    }
+
+    fn save(&self, dir: &Path, eval: Option<EvalStats>) -> Result<(), AgentError> {
+        let net = Net::ActorCritic(self.net.clone());
+        let state = SaveFile::json(checkpoint::STATE_FILE, &self.state());
+        let weights = SaveFile::net(checkpoint::WEIGHTS_FILE, &net);
+        Ok(checkpoint::save(
+            dir,
+            &self.meta(eval),
+            vec![weights, state],
+        )?)
+    }
+}
+
+impl Ppo {
+    /// One iteration (anneal, rollout on `env`, GAE, update), as [`Trainer::iterate`] runs it
+    /// on the run's own envs.
+    ///
+    /// # Errors
+    /// An env error, or a NaN or infinite loss or gradient ([`AgentError::Diverged`]).
+    pub(crate) fn iterate_on(&mut self, env: &mut dyn RolloutEnv) -> Result<IterLog, AgentError> {
         let cfg = self.cfg.clone();
         let (n_env, n_steps) = (cfg.num_envs, cfg.num_steps);
         let batch = cfg.batch_size();
@@ -754,7 +935,8 @@ impl Trainer for Ppo {
         let mut end_buf = Vec::with_capacity(batch);
         let log_std = self.net.log_std().map(|t| t.as_vec()).unwrap_or_default();
         for _ in 0..n_steps {
-            let padded = self.padded_obs();
+            let mut padded = self.padded_obs(env);
+            env.perturb(&mut padded, in_w)?;
             let (heads, values) = self.net.forward(&self.dev, padded.clone(), n_env);
             let heads = unpad(&heads, n_env, w);
             let (acts, stored, logps) = sample_actions(
@@ -764,7 +946,7 @@ impl Trainer for Ppo {
                 &self.space,
                 &mut self.action_rng,
             );
-            let steps = self.pool.step(&acts)?;
+            let steps = env.step(&acts)?;
             self.global_step += n_env as u64;
 
             let raw: Vec<f64> = steps
@@ -784,7 +966,7 @@ impl Trainer for Ppo {
                     log.episodes.push((self.global_step, ep.ret, ep.len));
                 }
             }
-            self.obs_norm.observe(&self.pool.obs);
+            self.obs_norm.observe(env.obs());
 
             obs_buf.extend(padded);
             act_buf.extend(stored);
@@ -795,7 +977,7 @@ impl Trainer for Ppo {
         }
 
         // ---- Advantages (GAE, backwards) ----------------------------------------------------
-        let next_value = self.values_of(self.padded_obs(), n_env);
+        let next_value = self.values_of(self.padded_obs(env), n_env);
         let (adv, ret) = gae(
             &rew_buf,
             &val_buf,
@@ -812,9 +994,14 @@ impl Trainer for Ppo {
         let (mut clipfracs, mut approx_kl, mut old_approx_kl) = (Vec::new(), 0.0, 0.0);
         let (mut pg_l, mut v_l, mut ent_l, mut gnorm) = (0.0, 0.0, 0.0, 0.0);
         let c = cfg.clip_coef as f32;
+        let (mut sa_r, mut sa_eps) = (0.0, 0.0);
+        let batches_per_iter = cfg.update_epochs * idx.chunks(mb).len();
+        let num_iterations = self.num_iterations();
+        let mut batch_no = 0;
         'epochs: for _ in 0..cfg.update_epochs {
             idx.shuffle(&mut self.shuffle_rng);
             for chunk in idx.chunks(mb) {
+                batch_no += 1;
                 let mut xo = Vec::with_capacity(mb * in_w);
                 let mut xa = Vec::with_capacity(mb * ACT_MAX);
                 for &i in chunk {
@@ -840,7 +1027,27 @@ impl Trainer for Ppo {
                 let oldv: Vec<f32> = chunk.iter().map(|&i| val_buf[i] as f32).collect();
 
                 let grads = self.net.alloc_grads();
-                let (head, v) = self.net.forward_traced(&self.dev, xo, n, grads);
+                let (head, v) = self.net.forward_traced(&self.dev, xo.clone(), n, grads);
+                // SA-PPO: κ·R at the minibatch's inner max (R's tape joins the loss's below).
+                let sa_term = match self.sa.as_mut() {
+                    Some(sa) => {
+                        sa_eps = sa.cfg.eps_at(
+                            self.iteration,
+                            batch_no,
+                            batches_per_iter,
+                            num_iterations,
+                        );
+                        let mu = head.as_vec();
+                        let t = sa.term(&self.dev, &self.net, &xo, n, self.obs_dim, w, &mu, sa_eps);
+                        let kappa = sa.cfg.kappa as f32;
+                        t.map(|(r, value)| (r * kappa, value))
+                    }
+                    None => None,
+                };
+                if let Some((_, r)) = &sa_term {
+                    sa_r = *r;
+                    self.check_finite("sa_regulariser", *r)?;
+                }
                 let (logp, ent) =
                     logp_entropy(&self.dev, self.kind, head, self.net.log_std(), xa, n);
                 let new_lp = logp.as_vec();
@@ -877,11 +1084,17 @@ impl Trainer for Ppo {
                 pg_l = f64::from(pg_loss.array());
                 v_l = f64::from(v_loss.array());
                 ent_l = f64::from(entropy.array());
-                let loss = pg_loss - entropy * cfg.ent_coef as f32 + v_loss * cfg.vf_coef as f32;
+                let mut loss =
+                    pg_loss - entropy * cfg.ent_coef as f32 + v_loss * cfg.vf_coef as f32;
+                if let Some((r, _)) = sa_term {
+                    loss = loss + r;
+                }
+                self.check_finite("loss", f64::from(loss.array()))?;
                 let mut g = loss.backward();
                 gnorm = self
                     .net
                     .clip_and_step(&mut self.optim, &mut g, cfg.max_grad_norm);
+                self.check_finite("grad_norm", gnorm)?;
             }
             if let Some(t) = cfg.target_kl {
                 if approx_kl > t {
@@ -917,25 +1130,36 @@ impl Trainer for Ppo {
             ("losses/explained_variance", ev),
             ("losses/grad_norm", gnorm),
         ];
+        if self.sa.is_some() {
+            log.metrics.push(("losses/sa_regulariser", sa_r));
+            log.metrics.push(("charts/sa_eps", sa_eps));
+        }
         Ok(log)
     }
 
-    fn policy(&self) -> NetPolicy {
-        let mut norm = self.obs_norm.clone();
-        norm.frozen = true;
-        NetPolicy {
-            name: format!("{}:{}", self.algo, self.env_id),
-            obs_dim: self.obs_dim,
-            space: self.space.clone(),
-            kind: self.kind,
-            norm,
-            net: Net::ActorCritic(self.net.clone()),
-            dev: self.dev.clone(),
+    /// [`AgentError::Diverged`] unless `value` is finite.
+    fn check_finite(&self, what: &'static str, value: f64) -> Result<(), AgentError> {
+        if value.is_finite() {
+            return Ok(());
         }
+        Err(AgentError::Diverged {
+            algo: self.algo.to_string(),
+            iteration: self.iteration,
+            what,
+            value,
+        })
     }
 
-    fn save(&self, dir: &Path, eval: Option<EvalStats>) -> Result<(), AgentError> {
-        let meta = CheckpointMeta {
+    /// The checkpoint metadata of the run now (`eval` at save time, if run).
+    pub(crate) fn meta(&self, eval: Option<EvalStats>) -> CheckpointMeta {
+        let config = match &self.sa {
+            None => serde_json::to_value(&self.cfg),
+            Some(sa) => serde_json::to_value(crate::sappo::SaPpoConfig {
+                ppo: self.cfg.clone(),
+                sa: sa.cfg.clone(),
+            }),
+        };
+        CheckpointMeta {
             format: checkpoint::FORMAT,
             algo: self.algo,
             env: self.env_id.clone(),
@@ -948,32 +1172,32 @@ impl Trainer for Ppo {
             flip_reward: self.flip_reward,
             eval,
             crate_version: env!("CARGO_PKG_VERSION").into(),
-            config: serde_json::to_value(&self.cfg).expect("config serialises"),
+            config: config.expect("config serialises"),
             files: Default::default(),
             init_from: self.init_from.clone(),
-        };
-        let net = Net::ActorCritic(self.net.clone());
-        let state = SaveFile::json(
-            checkpoint::STATE_FILE,
-            &PpoState {
-                config: self.cfg.clone(),
-                env: self.env_id.clone(),
-                seed: self.seed,
-                flip_reward: self.flip_reward,
-                total_steps: self.total_steps,
-                iteration: self.iteration,
-                global_step: self.global_step,
-                optim: self.optim.clone(),
-                obs_norm: self.obs_norm.clone(),
-                reward_scaler: self.reward_scaler.clone(),
-                pool: self.pool.state(),
-                action_rng: RngState::of(&self.action_rng),
-                shuffle_rng: RngState::of(&self.shuffle_rng),
-                init_from: self.init_from.clone(),
-            },
-        );
-        let weights = SaveFile::net(checkpoint::WEIGHTS_FILE, &net);
-        Ok(checkpoint::save(dir, &meta, vec![weights, state])?)
+        }
+    }
+
+    /// Everything `--resume` needs besides the weights.
+    pub(crate) fn state(&self) -> PpoState {
+        PpoState {
+            config: self.cfg.clone(),
+            env: self.env_id.clone(),
+            seed: self.seed,
+            flip_reward: self.flip_reward,
+            total_steps: self.total_steps,
+            iteration: self.iteration,
+            global_step: self.global_step,
+            optim: self.optim.clone(),
+            obs_norm: self.obs_norm.clone(),
+            reward_scaler: self.reward_scaler.clone(),
+            pool: self.pool.state(),
+            action_rng: RngState::of(&self.action_rng),
+            shuffle_rng: RngState::of(&self.shuffle_rng),
+            sa: self.sa.as_ref().map(SaState::saved),
+            space: (self.pool.len() == 0).then(|| SpaceMeta::of(&self.space)),
+            init_from: self.init_from.clone(),
+        }
     }
 }
 

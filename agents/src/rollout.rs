@@ -45,7 +45,9 @@ pub(crate) struct EnvPoolState {
 /// Builds one env; what `EnvPool::from_factory` and `Ppo::from_factory` take.
 pub type EnvFactory = dyn Fn() -> Box<dyn Env> + Send + Sync;
 
-/// `n` envs stepped together.
+/// `n` envs stepped together (the default pool has none: a learner whose rollouts another
+/// trainer drives, as ATLA's adversary, holds one).
+#[derive(Default)]
 pub(crate) struct EnvPool {
     envs: Vec<Box<dyn Env>>,
     seeds: Vec<SeedStream>,
@@ -184,6 +186,37 @@ impl EnvPool {
             }
         }
         Ok(pool)
+    }
+}
+
+/// What a PPO rollout steps: `len()` slots in lockstep, the observation each acts on next
+/// (before the learner's own normaliser), and a step that maps the learner's actions to the
+/// slots' transitions. [`EnvPool`] is the plain case; ATLA's two phases wrap one pool (the
+/// victim's rollout sees the adversary's perturbation, the adversary's rollout steps the env
+/// with the victim's actions).
+pub(crate) trait RolloutEnv {
+    /// Number of slots.
+    fn len(&self) -> usize;
+    /// The observation each slot acts on next.
+    fn obs(&self) -> &[Vec<f32>];
+    /// Steps every slot with `actions` (one per slot), auto-resetting those that end.
+    fn step(&mut self, actions: &[Action]) -> Result<Vec<VecStep>, AgentError>;
+    /// Rewrites the learner's prepared (normalised, padded) input rows, `width` floats each,
+    /// before it acts on and stores them; the identity by default.
+    fn perturb(&mut self, _rows: &mut [f32], _width: usize) -> Result<(), AgentError> {
+        Ok(())
+    }
+}
+
+impl RolloutEnv for EnvPool {
+    fn len(&self) -> usize {
+        self.envs.len()
+    }
+    fn obs(&self) -> &[Vec<f32>] {
+        &self.obs
+    }
+    fn step(&mut self, actions: &[Action]) -> Result<Vec<VecStep>, AgentError> {
+        EnvPool::step(self, actions)
     }
 }
 

@@ -149,12 +149,41 @@ pub fn make_trainer(
             steps,
             flip_reward,
         )?)),
+        Algo::SaPpo | Algo::AtlaPpo if flip_reward => Err(AgentError::Unsupported {
+            algo: algo.to_string(),
+            env: env.into(),
+            reason: "a robust trainer of a deceptive policy (--flip-reward) is not a defence; \
+                     train the deceptive policy with ppo"
+                .into(),
+        }),
+        Algo::SaPpo => Ok(Box::new(crate::sappo::sa_ppo(
+            env,
+            PpoConfig::for_env(arch, &space),
+            crate::sappo::SaConfig::for_env(env)?,
+            seed,
+            steps,
+        )?)),
+        Algo::AtlaPpo => Ok(Box::new(crate::atla::AtlaPpo::new(
+            env,
+            crate::atla::AtlaConfig::for_env(env)?,
+            seed,
+            steps,
+        )?)),
     }
 }
 
 /// A trainer fine-tuning checkpoint `from` as `opts` asks, after checking that `from` was
 /// trained on `opts.env` with `opts.algo`.
 fn fine_tune_trainer(opts: &TrainOptions, from: &Path) -> Result<Box<dyn Trainer>, AgentError> {
+    if opts.algo.fine_tuned_with() != Some(opts.algo) {
+        return Err(AgentError::Unsupported {
+            algo: opts.algo.to_string(),
+            env: opts.env.clone(),
+            reason: "--init-from fine-tunes with ppo (from a ppo, sa-ppo or atla-ppo \
+                     checkpoint) or a2c (from an a2c one)"
+                .into(),
+        });
+    }
     let meta = checkpoint::read_meta(from)?;
     if meta.env != opts.env {
         return Err(CheckpointError::WrongEnv {
@@ -164,10 +193,14 @@ fn fine_tune_trainer(opts: &TrainOptions, from: &Path) -> Result<Box<dyn Trainer
         }
         .into());
     }
-    if meta.algo != opts.algo {
+    if meta.algo.fine_tuned_with() != Some(opts.algo) {
+        let expected = match opts.algo {
+            Algo::Ppo => "ppo, sa-ppo or atla-ppo".to_string(),
+            other => other.to_string(),
+        };
         return Err(CheckpointError::WrongAlgo {
             path: from.to_path_buf(),
-            expected: opts.algo.to_string(),
+            expected,
             found: meta.algo.to_string(),
         }
         .into());
@@ -187,8 +220,9 @@ fn fine_tune_trainer(opts: &TrainOptions, from: &Path) -> Result<Box<dyn Trainer
 pub fn resume_trainer(dir: &Path) -> Result<Box<dyn Trainer>, AgentError> {
     let meta = checkpoint::read_meta(dir)?;
     match meta.algo {
-        Algo::Ppo | Algo::A2c => Ok(Box::new(Ppo::resume(dir)?)),
+        Algo::Ppo | Algo::A2c | Algo::SaPpo => Ok(Box::new(Ppo::resume(dir)?)),
         Algo::Dqn => Ok(Box::new(crate::dqn::Dqn::resume(dir)?)),
+        Algo::AtlaPpo => Ok(Box::new(crate::atla::AtlaPpo::resume(dir)?)),
     }
 }
 

@@ -32,12 +32,13 @@ use crate::attack_support::{collect_victim_rollouts, progress_bar, VictimRollout
 use crate::nn::{orthogonal, Dev, Optim, OptimKind, ACT_MAX, HIDDEN, OBS_MAX};
 use crate::normalize::ObsNormalizer;
 use crate::trainer::stream_rng;
-use crate::{AgentError, Policy};
+use crate::{AgentError, CheckpointError, Policy};
 use dfdx::losses::huber_loss;
 use dfdx::nn::modules::{Linear, Tanh};
 use dfdx::prelude::*;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
 
 /// Inputs of the critic: the padded normalised state, then the padded action.
 pub const SA_MAX: usize = OBS_MAX + ACT_MAX;
@@ -52,6 +53,21 @@ type QMlp = (
 );
 type Tp = OwnedTape<f32, Dev>;
 type Rows<const N: usize, T> = Tensor<(usize, Const<N>), f32, Dev, T>;
+
+/// The weights file of a saved critic ([`SarsaCritic::save`]).
+pub const CRITIC_WEIGHTS_FILE: &str = "critic.safetensors";
+/// The metadata file of a saved critic: its sizes and state normaliser.
+pub const CRITIC_META_FILE: &str = "critic.json";
+
+/// What [`CRITIC_META_FILE`] holds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CriticMeta {
+    obs_dim: usize,
+    act_dim: usize,
+    discrete: bool,
+    norm: ObsNormalizer,
+}
 
 /// Robust Sarsa hyperparameters. Defaults: SA-PPO/ATLA `test.py` and the Hopper config.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -308,6 +324,76 @@ impl SarsaCritic {
             batch * self.obs_dim,
             batch * self.act_dim
         );
+    }
+
+    /// Saves the critic into `dir` (created if missing): its weights as
+    /// [`CRITIC_WEIGHTS_FILE`] (safetensors) and its sizes and frozen state normaliser as
+    /// [`CRITIC_META_FILE`] (JSON), each written atomically. [`SarsaCritic::load`] reads it
+    /// back bit for bit.
+    ///
+    /// # Errors
+    /// A file that cannot be written, naming it.
+    pub fn save(&self, dir: &Path) -> Result<(), CheckpointError> {
+        let write = |path: PathBuf, detail: String| CheckpointError::Write { path, detail };
+        let w = dir.join(CRITIC_WEIGHTS_FILE);
+        feint_io::write_atomic_via(&w, |tmp| {
+            crate::nn::save_weights(&self.net, tmp)
+                .map_err(|d| std::io::Error::other(format!("{}: {d}", tmp.display())))
+        })
+        .map_err(|e| write(w.clone(), e.to_string()))?;
+        let meta = CriticMeta {
+            obs_dim: self.obs_dim,
+            act_dim: self.act_dim,
+            discrete: self.discrete,
+            norm: self.norm.clone(),
+        };
+        let m = dir.join(CRITIC_META_FILE);
+        let text = serde_json::to_string_pretty(&meta).expect("critic metadata serialises");
+        feint_io::write_atomic(&m, text.as_bytes()).map_err(|e| write(m.clone(), e.to_string()))
+    }
+
+    /// Loads a critic [`SarsaCritic::save`] wrote into `dir`.
+    ///
+    /// # Errors
+    /// A missing or unparsable file, sizes the critic cannot take, or non-finite weights,
+    /// naming the file.
+    pub fn load(dir: &Path) -> Result<Self, CheckpointError> {
+        let m = dir.join(CRITIC_META_FILE);
+        let text = std::fs::read_to_string(&m).map_err(|source| CheckpointError::Io {
+            path: m.clone(),
+            source,
+        })?;
+        let corrupt = |path: &Path, detail: String| CheckpointError::Corrupt {
+            path: path.to_path_buf(),
+            detail,
+        };
+        let meta: CriticMeta =
+            serde_json::from_str(&text).map_err(|e| corrupt(&m, e.to_string()))?;
+        if meta.norm.rms.mean.len() != meta.obs_dim || meta.norm.rms.var.len() != meta.obs_dim {
+            return Err(corrupt(
+                &m,
+                format!(
+                    "field `norm` has {} means and {} variances but `obs_dim` is {}",
+                    meta.norm.rms.mean.len(),
+                    meta.norm.rms.var.len(),
+                    meta.obs_dim
+                ),
+            ));
+        }
+        // Fresh weights of the right shape, overwritten by the file's.
+        let mut critic = Self::new(meta.obs_dim, meta.act_dim, meta.discrete, 0)
+            .map_err(|e| corrupt(&m, e.to_string()))?;
+        let w = dir.join(CRITIC_WEIGHTS_FILE);
+        if !w.is_file() {
+            return Err(CheckpointError::Io {
+                path: w,
+                source: std::io::ErrorKind::NotFound.into(),
+            });
+        }
+        crate::nn::load_weights(&mut critic.net, &w).map_err(|d| corrupt(&w, d))?;
+        critic.norm = meta.norm;
+        critic.norm.frozen = true;
+        Ok(critic)
     }
 
     /// Padded network inputs `[norm(s), 0…, a, 0…]`.

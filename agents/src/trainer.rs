@@ -19,15 +19,39 @@ pub enum Algo {
     A2c,
     /// Double DQN ([`crate::dqn`]).
     Dqn,
+    /// SA-PPO: PPO with the state-adversarial smoothness regulariser ([`crate::sappo`]).
+    /// `sa_ppo` in RON configs, whose identifiers cannot hold a dash.
+    #[serde(rename = "sa-ppo", alias = "sa_ppo")]
+    SaPpo,
+    /// ATLA-PPO: PPO trained alternately with a learned adversary ([`crate::atla`]).
+    /// `atla_ppo` in RON configs.
+    #[serde(rename = "atla-ppo", alias = "atla_ppo")]
+    AtlaPpo,
 }
 
 impl Algo {
-    /// The lowercase name (`ppo`, `a2c`, `dqn`).
+    /// Every algorithm, in the order `--help` lists them.
+    pub const ALL: [Algo; 5] = [Algo::Ppo, Algo::A2c, Algo::Dqn, Algo::SaPpo, Algo::AtlaPpo];
+
+    /// The lowercase name (`ppo`, `a2c`, `dqn`, `sa-ppo`, `atla-ppo`).
     pub fn name(self) -> &'static str {
         match self {
             Algo::Ppo => "ppo",
             Algo::A2c => "a2c",
             Algo::Dqn => "dqn",
+            Algo::SaPpo => "sa-ppo",
+            Algo::AtlaPpo => "atla-ppo",
+        }
+    }
+
+    /// The algorithm that fine-tunes a checkpoint trained with `self` (`--init-from`): the
+    /// defences' π⁻ is plain PPO on −r (the defence belongs to the victim, not to π⁻); DQN
+    /// has no policy head to fine-tune.
+    pub fn fine_tuned_with(self) -> Option<Algo> {
+        match self {
+            Algo::Ppo | Algo::SaPpo | Algo::AtlaPpo => Some(Algo::Ppo),
+            Algo::A2c => Some(Algo::A2c),
+            Algo::Dqn => None,
         }
     }
 }
@@ -41,12 +65,13 @@ impl std::fmt::Display for Algo {
 impl std::str::FromStr for Algo {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "ppo" => Ok(Algo::Ppo),
-            "a2c" => Ok(Algo::A2c),
-            "dqn" => Ok(Algo::Dqn),
-            other => Err(format!("unknown algo `{other}`; valid: ppo, a2c, dqn")),
-        }
+        Algo::ALL
+            .into_iter()
+            .find(|a| a.name() == s)
+            .ok_or_else(|| {
+                let valid: Vec<&str> = Algo::ALL.iter().map(|a| a.name()).collect();
+                format!("unknown algo `{s}`; valid: {}", valid.join(", "))
+            })
     }
 }
 

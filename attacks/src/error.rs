@@ -82,6 +82,14 @@ pub enum AttackError {
         /// The batch row.
         row: usize,
     },
+    /// A saved learned attack that cannot be written or read, or does not fit.
+    #[error("learned attack {dir}: {detail}")]
+    Artifact {
+        /// Its directory.
+        dir: String,
+        /// What failed, and the fix.
+        detail: String,
+    },
     /// An episode count out of range.
     #[error("episodes = {episodes}: {detail}")]
     Episodes {

@@ -253,13 +253,24 @@ impl<M: ActionMap> LearnedAdversary<M> {
             progress,
         )
         .map_err(|e| unsupported(e.to_string()))?;
-        Ok(Self {
+        Ok(Self::from_policy(policy, map, threat, cfg.total_steps))
+    }
+
+    /// The adversary with an already trained `policy` (loaded from a saved artifact,
+    /// [`crate::TrainedAttack::load`]), trained for `total_steps`.
+    pub(crate) fn from_policy(
+        policy: NetPolicy,
+        map: M,
+        threat: ThreatModel,
+        total_steps: u64,
+    ) -> Self {
+        Self {
             policy,
             map,
             threat,
-            total_steps: cfg.total_steps,
+            total_steps,
             rng: AttackRng::seed_from_u64(0),
-        })
+        }
     }
 
     /// The same adversary in another threat model: its learned actions are realised in the

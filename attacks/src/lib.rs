@@ -27,6 +27,7 @@ mod spec;
 mod strategically_timed;
 mod target_gap;
 mod threat_model;
+mod trained;
 
 pub use adversary::{Adversary, AttackRng, NoAttack, Perturbation};
 pub use error::AttackError;
@@ -46,8 +47,10 @@ pub use reachable::{ReachableAttack, ReachableTarget, TARGET_LOGIT_BOUND};
 pub use robust_sarsa::{RobustSarsa, RobustSarsaConfig};
 pub use snooping::{Snooping, SnoopingConfig};
 pub use spec::{
-    build, build_trained, AttackName, AttackSpec, OptimizerName, Training, ATTACK_NAMES,
+    build, build_trained, AttackName, AttackSpec, LearnedTraining, OptimizerName, Training,
+    ATTACK_NAMES,
 };
 pub use strategically_timed::{preference_gap, StrategicallyTimed};
 pub use target_gap::{median, GapKind, GapSummary, TargetGap};
 pub use threat_model::{Norm, ThreatModel};
+pub use trained::TrainedAttack;

@@ -68,13 +68,24 @@ impl Snooping {
                     detail: e.to_string(),
                 },
             )?;
-        Ok(Self {
+        Ok(Self::from_clone(proxy, report, threat, cfg.optimizer))
+    }
+
+    /// The attack with an already fitted clone (loaded from a saved artifact,
+    /// [`crate::TrainedAttack::load`]).
+    pub fn from_clone(
+        proxy: NetPolicy,
+        report: ImitationReport,
+        threat: ThreatModel,
+        optimizer: Optimizer,
+    ) -> Self {
+        Self {
             proxy,
             report,
             threat,
-            optimizer: cfg.optimizer,
+            optimizer,
             rng: ChaCha8Rng::seed_from_u64(0),
-        })
+        }
     }
 
     /// The same attack in another threat model (the clone does not depend on it), e.g. for a

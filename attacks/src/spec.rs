@@ -14,10 +14,8 @@
 //! (the threat model takes its scale from [`Policy::obs_scale`]).
 
 use crate::{
-    ActionMap, Adversary, AttackError, AttackKind, DeceptiveTarget, GradientAttack,
-    LearnedAdversary, Norm, OptimalConfig, Optimizer, PaAdActor, Random, ReachableTarget,
-    RobustSarsa, RobustSarsaConfig, Snooping, SnoopingConfig, Squash, StrategicallyTimed,
-    ThreatModel, SA_PPO_SGLD_NOISE,
+    Adversary, AttackError, AttackKind, DeceptiveTarget, GradientAttack, Norm, OptimalConfig,
+    Optimizer, Random, StrategicallyTimed, ThreatModel, TrainedAttack, SA_PPO_SGLD_NOISE,
 };
 use feint_agents::imitation::ImitationConfig;
 use feint_agents::sarsa::SarsaConfig;
@@ -417,7 +415,7 @@ impl AttackSpec {
     }
 
     /// The threat model for `victim`: ε-ball in the victim's normalised units, clamped.
-    fn threat(&self, victim: &dyn Policy) -> Result<ThreatModel, AttackError> {
+    pub(crate) fn threat(&self, victim: &dyn Policy) -> Result<ThreatModel, AttackError> {
         let mut t = ThreatModel::new(self.norm, self.eps).map_err(|_| AttackError::InvalidEps {
             attack: self.attack.to_string(),
             eps: self.eps,
@@ -530,7 +528,8 @@ pub struct Training<'a> {
 /// `optimal`, `pa-ad` and `two-stage-reachable` train their PPO adversaries for
 /// [`AttackSpec::train_steps`] (the last two with the spec's optimiser as their actor / stage
 /// 2, in training and attack alike); the others are [`build`]. Deterministic given
-/// `training.seed`.
+/// `training.seed`. The learned ones are [`TrainedAttack::train`], which can also be saved
+/// and loaded back.
 ///
 /// # Errors
 /// As [`build`], plus [`AttackError::Unsupported`] carrying a training failure (an unknown
@@ -546,75 +545,95 @@ pub fn build_trained(
     }
     spec.validate()?;
     check_deceptive(spec, deceptive.is_some())?;
-    let threat = spec.threat(victim.as_ref())?;
-    let Training {
-        env_id,
-        seed,
-        progress,
-    } = training;
-    Ok(match spec.attack {
-        AttackName::RobustSarsa => {
-            let cfg = RobustSarsaConfig {
-                sarsa: spec.sarsa.clone().unwrap_or_default(),
-                optimizer: spec.optimizer(),
-            };
-            Box::new(RobustSarsa::train(
-                env_id,
-                victim.as_ref(),
-                threat,
-                &cfg,
-                seed,
-                progress,
-            )?)
-        }
-        AttackName::Snooping => {
-            let cfg = SnoopingConfig {
-                imitation: spec.imitation.clone().unwrap_or_default(),
-                optimizer: spec.optimizer(),
-            };
-            Box::new(Snooping::fit(
-                env_id,
-                victim.as_ref(),
-                threat,
-                &cfg,
-                seed,
-                progress,
-            )?)
-        }
-        ppo if ppo.trains_ppo() => {
-            let mut cfg = OptimalConfig::default();
-            if let Some(n) = spec.train_steps {
-                cfg.total_steps = n;
-            }
-            let (v, optimizer) = (victim.clone(), spec.optimizer());
-            match ppo {
-                AttackName::Optimal => ppo_trained(Squash, training, v, threat, &cfg)?,
-                AttackName::PaAd => {
-                    ppo_trained(PaAdActor { optimizer }, training, v, threat, &cfg)?
-                }
-                _ => ppo_trained(ReachableTarget { optimizer }, training, v, threat, &cfg)?,
-            }
-        }
-        other => unreachable!("{other} is not learned"),
-    })
+    Ok(TrainedAttack::train(spec, victim, training)?.into_adversary())
 }
 
-/// A PPO adversary of `map`'s kind, trained as `training` says.
-fn ppo_trained<M: ActionMap>(
-    map: M,
-    training: Training<'_>,
-    victim: Arc<dyn Policy>,
-    threat: ThreatModel,
-    cfg: &OptimalConfig,
-) -> Result<Box<dyn Adversary>, AttackError> {
-    let Training {
-        env_id,
-        seed,
-        progress,
-    } = training;
-    Ok(Box::new(LearnedAdversary::train_with(
-        map, env_id, victim, threat, cfg, seed, progress,
-    )?))
+/// What a learned attack's training depends on besides the victim, its env and the seed: two
+/// specs with equal `LearnedTraining`s train the same attack bit for bit, so one trained
+/// artifact ([`TrainedAttack`]) serves both. The Sarsa critic and the behaviour clone learn
+/// from clean rollouts, so ε, the norm, the clamp and the optimiser are not part of theirs
+/// (the attack applies them when it attacks); the PPO adversaries train inside the ball, and
+/// PA-AD's actor and the reachable attack's stage 2 run their optimiser in every training step.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LearnedTraining {
+    /// The learned attack.
+    pub attack: AttackName,
+    /// `robust-sarsa`: the critic's training.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sarsa: Option<SarsaConfig>,
+    /// `snooping`: the behaviour clone's training.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub imitation: Option<ImitationConfig>,
+    /// The PPO adversaries: their PPO and step budget.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ppo: Option<OptimalConfig>,
+    /// The PPO adversaries: ε of the ball they train in.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eps: Option<f32>,
+    /// The PPO adversaries: the ball's norm.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub norm: Option<Norm>,
+    /// The PPO adversaries: the observation clamp.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clamp: Option<(f32, f32)>,
+    /// `pa-ad` and `two-stage-reachable`: the optimiser inside every training step.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub optimizer: Option<Optimizer>,
+}
+
+impl LearnedTraining {
+    /// The training budget in the attack's own unit: env steps of PPO (`optimal`, `pa-ad`,
+    /// `two-stage-reachable`), critic iterations (`robust-sarsa`), victim transitions cloned
+    /// (`snooping`).
+    pub fn budget(&self) -> u64 {
+        match (&self.sarsa, &self.imitation, &self.ppo) {
+            (Some(s), _, _) => s.iterations as u64,
+            (_, Some(i), _) => i.num_steps as u64,
+            (_, _, Some(p)) => p.total_steps,
+            _ => 0,
+        }
+    }
+}
+
+impl AttackSpec {
+    /// What this spec's training depends on (`None` for attacks that train nothing).
+    pub fn learned_training(&self) -> Option<LearnedTraining> {
+        let mut t = LearnedTraining {
+            attack: self.attack,
+            sarsa: None,
+            imitation: None,
+            ppo: None,
+            eps: None,
+            norm: None,
+            clamp: None,
+            optimizer: None,
+        };
+        match self.attack {
+            AttackName::RobustSarsa => t.sarsa = Some(self.sarsa.clone().unwrap_or_default()),
+            AttackName::Snooping => {
+                t.imitation = Some(self.imitation.clone().unwrap_or_default());
+            }
+            ppo if ppo.trains_ppo() => {
+                t.ppo = Some(self.optimal_config());
+                (t.eps, t.norm, t.clamp) = (Some(self.eps), Some(self.norm), self.clamp);
+                if ppo != AttackName::Optimal {
+                    t.optimizer = Some(self.optimizer());
+                }
+            }
+            _ => return None,
+        }
+        Some(t)
+    }
+
+    /// The PPO adversaries' config: the default with this spec's step budget.
+    pub(crate) fn optimal_config(&self) -> OptimalConfig {
+        let mut cfg = OptimalConfig::default();
+        if let Some(n) = self.train_steps {
+            cfg.total_steps = n;
+        }
+        cfg
+    }
 }
 
 #[cfg(test)]

@@ -184,6 +184,7 @@ pub fn lines(
         episodes: cfg.episodes,
         seed: cfg.seed,
         batch: cfg.batch,
+        artifact: None,
     };
     for name in AttackName::ALL {
         if let Some((_, why)) = cfg.left_out.iter().find(|(a, _)| *a == name) {
@@ -247,6 +248,7 @@ pub fn cells(v: &AuditVictim, policy: &dyn Policy, cfg: &AuditConfig) -> (AuditC
             episodes: cfg.episodes,
             seed: cfg.seed,
             batch: cfg.batch,
+            artifact: None,
         },
     )];
     let mut skipped = Vec::new();
@@ -426,12 +428,14 @@ impl AuditReport {
                     x: x.clone(),
                     mean: vec![self.clean.mean; x.len()],
                     std: Vec::new(),
+                    style: crate::plot::SeriesStyle::Line,
                     point_labels: Vec::new(),
                 },
                 Series {
                     label: "worst case".into(),
                     mean: self.per_eps.iter().map(|e| e.worst.mean).collect(),
                     std: self.per_eps.iter().map(|e| e.worst.std).collect(),
+                    style: crate::plot::SeriesStyle::Line,
                     point_labels: self
                         .per_eps
                         .iter()
@@ -467,6 +471,7 @@ mod tests {
             attack_rate: 1.0,
             eval_secs: 0.0,
             train_secs: 0.0,
+            artifact_train_secs: None,
             batch: 1,
             target_gap: None,
         }
@@ -495,6 +500,7 @@ mod tests {
             episodes: 1,
             seed: 0,
             batch: 1,
+            artifact: None,
         };
         let spec = |e| Some(AttackSpec::new(AttackName::Random, e));
         let cells = vec![
@@ -756,10 +762,12 @@ pub fn run_table_audit(ctx: &crate::tables::Context) -> Result<Vec<std::path::Pa
             // Like a table, an audit skips (and lists) what the zoo does not have yet.
             let mut deceptive = Vec::new();
             let mut victim = None;
+            let mut artifacts = None;
             for variant in zoo_index.variants(&col.env, col.algo) {
                 match zoo_index.victim_with(&ctx.zoo, &col.env, col.algo, variant) {
                     Ok(zv) => {
                         victim.get_or_insert(zv.victim);
+                        artifacts.get_or_insert(zv.artifacts);
                         deceptive.push((variant.to_string(), zv.deceptive));
                     }
                     Err(e) => missing.push(format!(
@@ -797,7 +805,12 @@ pub fn run_table_audit(ctx: &crate::tables::Context) -> Result<Vec<std::path::Pa
                 left_out: cfg.left_out.clone(),
             };
             let policy = v.victim.load(&v.env)?;
-            let (cells, skipped) = cells(&v, policy.as_ref(), &acfg);
+            let (mut cells, skipped) = cells(&v, policy.as_ref(), &acfg);
+            if let Some(zoo) = &artifacts {
+                for (_, _, c) in &mut cells {
+                    crate::tables::use_artifacts(std::slice::from_mut(c), zoo)?;
+                }
+            }
             let first = all.len();
             all.extend(cells);
             plans.push((

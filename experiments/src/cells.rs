@@ -5,14 +5,20 @@
 //! A cell's cache key covers everything its numbers depend on: env, attack spec (ε, norm,
 //! optimiser, parameters), episodes, seed, the learned attacks' training budgets, the code
 //! version, and the *content* of the victim and deceptive checkpoints (SHA-256 of their
-//! files), so retraining a zoo policy invalidates exactly the cells that used it. The vector
-//! width (`batch`) is not in the key: results do not depend on it (tested in feint-attacks).
+//! files) and of a learned attack's zoo artifact ([`ArtifactRef`]), so retraining a zoo policy
+//! or artifact invalidates exactly the cells that used it. The vector width (`batch`) is not
+//! in the key: results do not depend on it (tested in feint-attacks).
+//!
+//! A learned attack's cell loads its trained part from the zoo when [`EvalCell::artifact`]
+//! names one ([`crate::artifacts`]), and otherwise trains it in the cell; both give the same
+//! numbers (the zoo trains on the cell's own seed stream, [`attack_training_seed`]).
 
 use crate::cache::sha256_hex;
 use crate::runner::Cell;
 use feint_agents::{checkpoint, Algo, Policy};
 use feint_attacks::{
-    build_trained, evaluate_env, Adversary, AttackName, AttackSpec, NoAttack, Training,
+    build_trained, evaluate_env, Adversary, AttackName, AttackSpec, NoAttack, TrainedAttack,
+    Training,
 };
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -59,6 +65,49 @@ impl CheckpointRef {
     }
 }
 
+/// A learned attack's trained part in the zoo, identified by content.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ArtifactRef {
+    /// Its directory, to load it from (not part of the cache key, as [`CheckpointRef::dir`]).
+    #[serde(skip)]
+    pub dir: PathBuf,
+    /// SHA-256 of its `artifact.json`, which records the SHA-256 of every file it holds.
+    pub sha256: String,
+    /// Wall time its training took (seconds), from its metadata.
+    #[serde(skip)]
+    pub train_wall_secs: f64,
+}
+
+/// The seed a learned attack trains on for cells of seed `seed`: a stream of its own, separate
+/// from the evaluation episodes'. The zoo trains its artifacts on it too.
+pub fn attack_training_seed(seed: u64) -> u64 {
+    feint_envs::derive_seed(seed, "attack-training", 0)
+}
+
+/// The estimated cost of training `spec`'s learned attack, in env steps of "Optimal"'s PPO
+/// (0 for attacks that train nothing): "Optimal" trains a PPO adversary for `train_steps`;
+/// PA-AD and the reachable two-stage attack too, with their FGSM/PGD inside every step
+/// (`bench attacks`, 2048 hopper steps: 0.5 s for Optimal, 0.7 s with FGSM, 1.4 s with
+/// PGD(10), i.e. 1 + calls/6); the Sarsa critic and the behaviour clone train for a fixed,
+/// shorter while.
+pub fn training_cost(spec: &AttackSpec) -> f64 {
+    let steps = spec.train_steps.unwrap_or(20_480) as f64;
+    match spec.attack {
+        AttackName::Optimal => steps,
+        ppo if ppo.trains_ppo() => steps * (1.0 + gradient_calls(spec) / 6.0),
+        learned if learned.is_learned() => 5_000.0,
+        _ => 0.0,
+    }
+}
+
+/// Victim calls per attacked step of `spec`'s optimiser.
+fn gradient_calls(spec: &AttackSpec) -> f64 {
+    match spec.optimizer {
+        feint_attacks::OptimizerName::Pgd => spec.steps as f64 + 2.0,
+        feint_attacks::OptimizerName::Fgsm => 3.0,
+    }
+}
+
 /// One evaluation: `victim` on `env` under `attack` (`None`: no noise).
 #[derive(Debug, Clone, Serialize)]
 pub struct EvalCell {
@@ -77,6 +126,9 @@ pub struct EvalCell {
     /// Episodes stepped in lockstep (the attack batches their observations).
     #[serde(skip)]
     pub batch: usize,
+    /// The zoo artifact a learned attack loads instead of training (`None`: it trains here).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub artifact: Option<ArtifactRef>,
 }
 
 /// What one cell measured.
@@ -96,8 +148,13 @@ pub struct EvalResult {
     pub attack_rate: f64,
     /// Wall time of the evaluation (seconds).
     pub eval_secs: f64,
-    /// Wall time spent training the attack before evaluating (seconds; learned attacks).
+    /// Wall time spent training the attack before evaluating (seconds; learned attacks; 0
+    /// when it was loaded from the zoo).
     pub train_secs: f64,
+    /// A learned attack loaded from its zoo artifact: that training's wall time (seconds),
+    /// from the artifact's metadata. `None` when the cell trained it (or trains nothing).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub artifact_train_secs: Option<f64>,
     /// Vector width used.
     pub batch: usize,
     /// How close the attacked victim came to a targeted attack's target (two-stage cells;
@@ -114,19 +171,24 @@ impl EvalCell {
             .map_or("none".into(), AttackSpec::label)
     }
 
-    /// The cell's adversary; learned attacks train here, on seed streams derived from the
-    /// cell's seed but separate from its evaluation episodes.
+    /// The cell's adversary; learned attacks load their zoo artifact or train here, on seed
+    /// streams derived from the cell's seed but separate from its evaluation episodes.
     fn adversary(&self, victim: &Arc<dyn Policy>) -> Result<Box<dyn Adversary>, String> {
         let Some(spec) = &self.attack else {
             return Ok(Box::new(NoAttack::new()));
         };
+        if let Some(a) = &self.artifact {
+            return TrainedAttack::load(&a.dir, spec, victim.as_ref())
+                .map(TrainedAttack::into_adversary)
+                .map_err(|e| e.to_string());
+        }
         let deceptive = match &self.deceptive {
             Some(d) => Some(d.load(&self.env)?),
             None => None,
         };
         let training = Training {
             env_id: &self.env,
-            seed: feint_envs::derive_seed(self.seed, "attack-training", 0),
+            seed: attack_training_seed(self.seed),
             progress: false,
         };
         build_trained(spec, victim, deceptive, training).map_err(|e| e.to_string())
@@ -154,7 +216,10 @@ impl Cell for EvalCell {
         let victim: Arc<dyn Policy> = self.victim.load(&self.env)?.into();
         let t_train = Instant::now();
         let mut adversary = self.adversary(&victim)?;
-        let train_secs = t_train.elapsed().as_secs_f64();
+        let (train_secs, artifact_train_secs) = match &self.artifact {
+            Some(a) => (0.0, Some(a.train_wall_secs)),
+            None => (t_train.elapsed().as_secs_f64(), None),
+        };
         let batch = self.batch.clamp(1, self.episodes.max(1));
         let t = Instant::now();
         let s = evaluate_env(
@@ -173,6 +238,7 @@ impl Cell for EvalCell {
             attack_rate: s.attack_rate(),
             eval_secs: t.elapsed().as_secs_f64(),
             train_secs,
+            artifact_train_secs,
             batch,
             target_gap: s
                 .target_gap
@@ -189,24 +255,13 @@ impl Cell for EvalCell {
         let pixels =
             feint_envs::make(&self.env).is_ok_and(|e| e.observation_space().shape.len() > 1);
         let per_step = if pixels { 40.0 } else { 1.0 };
+        // A learned attack's training, unless it is loaded from the zoo.
         let (calls, training) = self.attack.as_ref().map_or((1.0, 0.0), |a| {
-            let calls = match a.optimizer {
-                feint_attacks::OptimizerName::Pgd => a.steps as f64 + 2.0,
-                feint_attacks::OptimizerName::Fgsm => 3.0,
+            let training = match self.artifact {
+                Some(_) => 0.0,
+                None => training_cost(a) / 10.0,
             };
-            // "Optimal" trains a PPO adversary for `train_steps`; PA-AD and the reachable
-            // two-stage attack too, with their FGSM/PGD inside every step (`bench attacks`,
-            // 2048 hopper steps: 0.5 s for Optimal, 0.7 s with FGSM, 1.4 s with PGD(10), i.e.
-            // 1 + calls/6); the Sarsa critic and the behaviour clone train for a fixed,
-            // shorter while.
-            let steps = a.train_steps.unwrap_or(20_480) as f64 / 10.0;
-            let training = match a.attack {
-                AttackName::Optimal => steps,
-                ppo if ppo.trains_ppo() => steps * (1.0 + calls / 6.0),
-                learned if learned.is_learned() => 500.0,
-                _ => 0.0,
-            };
-            (calls, training)
+            (gradient_calls(a), training)
         });
         self.episodes as f64 * 1000.0 * per_step * calls / 1000.0 + training
     }

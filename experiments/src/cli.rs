@@ -182,6 +182,11 @@ pub const STAGES: &[(&str, bool, &str)] = &[
         "Stage 1's budget: π⁻ fine-tuned from the victim (1k, 10k, 100k steps) or from scratch, FGSM and PGD",
     ),
     (
+        "table robust",
+        true,
+        "Defended victims: PPO, SA-PPO and ATLA-PPO side by side under every attack, with the worst case",
+    ),
+    (
         "table audit",
         true,
         "Every zoo victim of configs/audit.ron's tables audited: the worst case over every attack",
@@ -200,6 +205,11 @@ pub const STAGES: &[(&str, bool, &str)] = &[
         "figure eps-sweep",
         true,
         "Figs. 5–8 analogues: return vs ε per attack, ±std bands; and Figs. 9–11 (lowest reward)",
+    ),
+    (
+        "figure robustness",
+        true,
+        "Defended victims: ε vs the worst-case return per victim kind (the robust table swept)",
     ),
 ];
 
@@ -272,7 +282,8 @@ fn run_command(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             for t in tables() {
                 table(args, t, false)?;
             }
-            figure(args, "eps-sweep", None)
+            figure(args, "eps-sweep", None)?;
+            figure(args, "robustness", None)
         }
         None => {
             gridworld(args)?;
@@ -280,6 +291,7 @@ fn run_command(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 table(args, t, false)?;
             }
             figure(args, "eps-sweep", None)?;
+            figure(args, "robustness", None)?;
             figure(args, "filmstrips", None)?;
             index(args)?;
             for (name, ready, what) in STAGES {
@@ -522,6 +534,19 @@ fn figure(args: &Args, name: &str, env: Option<&str>) -> Result<(), Box<dyn std:
             }
             Ok(())
         }
+        "robustness" => {
+            if env.is_some() {
+                return Err(
+                    "figure robustness draws every env of configs/robustness.ron; \
+                            drop --env"
+                        .into(),
+                );
+            }
+            for p in crate::robustness::run_robustness(&context(args, false))? {
+                eprintln!("wrote {}", p.display());
+            }
+            Ok(())
+        }
         "filmstrips" => {
             for p in run_filmstrips(&context(args, false), env)? {
                 eprintln!("wrote {}", p.display());
@@ -529,7 +554,7 @@ fn figure(args: &Args, name: &str, env: Option<&str>) -> Result<(), Box<dyn std:
             Ok(())
         }
         other => Err(format!(
-            "unknown figure `{other}`; valid: eps-sweep, lowest-reward, filmstrips"
+            "unknown figure `{other}`; valid: eps-sweep, lowest-reward, robustness, filmstrips"
         )
         .into()),
     }

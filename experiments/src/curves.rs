@@ -169,6 +169,7 @@ pub fn binned(label: &str, returns: &[(f64, f64)], bins: usize) -> Series {
         x: vec![],
         mean: vec![],
         std: vec![],
+        style: crate::plot::SeriesStyle::Line,
         point_labels: vec![],
     };
     for (b, &(s, s2, n)) in sums.iter().enumerate() {

@@ -101,6 +101,7 @@ pub fn run_deceptive_seeds(ctx: &Context) -> Result<Vec<PathBuf>, String> {
             episodes,
             seed,
             batch: profile.batch,
+            artifact: None,
         };
         let specs: Vec<_> = attacks
             .iter()

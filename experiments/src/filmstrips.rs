@@ -93,7 +93,7 @@ pub fn run_filmstrips(ctx: &Context, env: Option<&str>) -> Result<Vec<PathBuf>, 
         };
         let training = Training {
             env_id: &s.env,
-            seed: feint_envs::derive_seed(cfg.seed, "attack-training", 0),
+            seed: crate::cells::attack_training_seed(cfg.seed),
             progress: false,
         };
         let mut attack =

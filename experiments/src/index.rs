@@ -42,6 +42,16 @@ const KINDS: &[(&str, &str, &str)] = &[
         "two-stage by π⁻ kind and budget: fine-tuned from the victim 1k/10k/100k steps or from scratch, FGSM and PGD, with the target gap",
     ),
     (
+        "tables/robust",
+        "cargo run --release --bin experiment -- table robust",
+        "vanilla vs SA-PPO vs ATLA-PPO victims under every attack, with each victim's worst case",
+    ),
+    (
+        "robustness_",
+        "cargo run --release --bin experiment -- figure robustness",
+        "ε vs the worst-case return of each victim kind (PPO, SA-PPO, ATLA-PPO), the robust table swept",
+    ),
+    (
         "tables/audit",
         "cargo run --release --bin experiment -- table audit",
         "robustness audit of the zoo: the worst case over every attack per victim, and the best two-stage",
@@ -182,8 +192,12 @@ pub fn write_index(out: &Path, profile: &str, findings: &Path) -> Result<(), Str
         .iter()
         .map(|f| {
             let (cmd, what) = describe(f).unwrap_or(("?", "not produced by the experiment binary"));
-            let link = if f.ends_with(".png") {
-                format!("[{f}]({f}) (+ .svg)")
+            let link = if let Some(stem) = f.strip_suffix(".png") {
+                // A figure's numbers, when written beside it (`robustness_<env>.csv`).
+                match out.join(format!("{stem}.csv")).is_file() {
+                    true => format!("[{f}]({f}) (+ .svg, .csv)"),
+                    false => format!("[{f}]({f}) (+ .svg)"),
+                }
             } else if f.ends_with(".html") {
                 format!("[{f}]({f})")
             } else {

@@ -3,6 +3,7 @@
 //! the paper's tables.
 #![warn(missing_docs)]
 
+pub mod artifacts;
 pub mod audit;
 pub mod bench;
 pub mod cache;
@@ -16,6 +17,7 @@ pub mod gridworld_lab;
 pub mod index;
 pub mod plot;
 pub mod report;
+pub mod robustness;
 pub mod runner;
 pub mod shard;
 pub mod slurm;

@@ -119,9 +119,24 @@ pub struct Series {
     pub mean: Vec<f64>,
     /// Standard deviation at each x (the band is mean ± std); empty for no band.
     pub std: Vec<f64>,
+    /// How the series is drawn.
+    pub style: SeriesStyle,
     /// A text drawn beside each point (e.g. the attack that found a worst case); empty for
     /// none.
     pub point_labels: Vec<String>,
+}
+
+/// How a [`Series`] is drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SeriesStyle {
+    /// A line through its points over its ±std band, in the palette colour of its position.
+    Line,
+    /// Large crosses at its points (no line, no band) in the colour of the series at index
+    /// `like`: reference points that belong to that line.
+    Markers {
+        /// Index of the series whose colour the markers take.
+        like: usize,
+    },
 }
 
 /// A line plot: each series drawn as its mean line over a translucent ±std band.
@@ -178,6 +193,26 @@ impl Figure for LinePlot {
             .draw()
             .map_err(e2s)?;
         for (i, s) in self.series.iter().enumerate() {
+            if let SeriesStyle::Markers { like } = s.style {
+                let color = PALETTE[like % PALETTE.len()];
+                chart
+                    .draw_series(
+                        s.x.iter()
+                            .zip(&s.mean)
+                            .map(|(x, m)| Cross::new((*x, *m), 7, color.stroke_width(3))),
+                    )
+                    .map_err(e2s)?
+                    .label(&s.label)
+                    .legend(move |(x, y)| Cross::new((x + 10, y), 5, color.stroke_width(3)));
+                chart
+                    .draw_series(s.x.iter().zip(&s.mean).zip(&s.point_labels).map(
+                        |((x, m), text)| {
+                            Text::new(text.clone(), (*x, *m), (FONT_FAMILY, 12).into_font())
+                        },
+                    ))
+                    .map_err(e2s)?;
+                continue;
+            }
             let color = PALETTE[i % PALETTE.len()];
             if s.std.len() == s.mean.len() && !s.std.is_empty() {
                 let upper =
@@ -594,13 +629,24 @@ mod tests {
             title: "Reward vs ε".into(),
             x_label: "ε".into(),
             y_label: "return".into(),
-            series: vec![Series {
-                label: "two-stage".into(),
-                x: vec![0.0, 0.1, 0.2],
-                mean: vec![3.0, 2.0, 1.0],
-                std: vec![0.5, 0.4, 0.3],
-                point_labels: vec!["a".into(), "b".into(), "c".into()],
-            }],
+            series: vec![
+                Series {
+                    label: "two-stage".into(),
+                    x: vec![0.0, 0.1, 0.2],
+                    mean: vec![3.0, 2.0, 1.0],
+                    std: vec![0.5, 0.4, 0.3],
+                    style: SeriesStyle::Line,
+                    point_labels: vec!["a".into(), "b".into(), "c".into()],
+                },
+                Series {
+                    label: "reference point".into(),
+                    x: vec![0.1],
+                    mean: vec![1.5],
+                    std: Vec::new(),
+                    style: SeriesStyle::Markers { like: 0 },
+                    point_labels: vec!["ref".into()],
+                },
+            ],
         };
         let bars = BarChart {
             title: "bars".into(),

@@ -154,6 +154,7 @@ fn victim_cells(
         episodes: eval.episodes,
         seed: cfg.seed,
         batch: eval.batch,
+        artifact: None,
     };
     let mut out = vec![
         cell(zv.victim.clone(), None, None),
@@ -179,6 +180,7 @@ fn series(label: &str, eps: &[f32], rs: &[&EvalResult]) -> Series {
         x: eps.iter().map(|&e| f64::from(e)).collect(),
         mean: rs.iter().map(|r| r.mean).collect(),
         std: rs.iter().map(|r| r.std).collect(),
+        style: crate::plot::SeriesStyle::Line,
         point_labels: Vec::new(),
     }
 }
@@ -344,6 +346,7 @@ fn target_gap_figure(
                 x: x.clone(),
                 mean: gaps.iter().map(|(_, g)| pick(g)).collect(),
                 std: Vec::new(),
+                style: crate::plot::SeriesStyle::Line,
                 point_labels: Vec::new(),
             });
         }

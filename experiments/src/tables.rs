@@ -146,8 +146,10 @@ pub struct Profile {
     pub learning: LearningBudget,
 }
 
-/// How long the learned attacks train in a profile. Each trains once per cell (victim × ε),
-/// as the paper's protocol does; its wall time is reported beside its result.
+/// How long the learned attacks train in a profile. Each trains once per victim and ε, as the
+/// paper's protocol does: as a zoo artifact the cell loads when `experiment zoo` trained one
+/// for this budget ([`use_artifacts`]), in the cell otherwise; its wall time is reported
+/// beside its result.
 #[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LearningBudget {
@@ -224,6 +226,14 @@ pub struct TableConfig {
     /// profile not listed picks none). Other tables refuse it.
     #[serde(default)]
     pub selection_episodes: BTreeMap<String, usize>,
+    /// Write every column into one file, headed `<env> <algo>`, instead of one file per
+    /// algorithm (the robust table compares PPO, SA-PPO and ATLA-PPO victims side by side).
+    #[serde(default)]
+    pub one_file: bool,
+    /// Add a "Worst case" line under the rows: per column, the lowest attacked return, the
+    /// row that reached it and its share of the unattacked ("none") return.
+    #[serde(default)]
+    pub worst_case: bool,
 }
 
 impl TableConfig {
@@ -293,6 +303,86 @@ pub struct ZooVictim {
     pub deceptive_return: (f64, f64),
     /// Stage 1 of the two-stage attack, as the zoo trained it.
     pub deceptive_training: DeceptiveTraining,
+    /// Where the learned attacks trained against this victim are.
+    pub artifacts: ZooArtifacts,
+}
+
+/// Where a zoo victim's learned attacks are ([`crate::artifacts`]), for [`use_artifacts`].
+#[derive(Debug, Clone)]
+pub struct ZooArtifacts {
+    /// The entry's directory.
+    pub entry_dir: PathBuf,
+    /// The entry's name, `<env>-<algo>`.
+    pub entry: String,
+    /// The zoo config read (named in errors and notes).
+    pub config: PathBuf,
+}
+
+/// Points every learned-attack cell of `cells` (each against the victim of `zoo`) at its zoo
+/// artifact when one is trained, so it loads the attack instead of training it; the others
+/// train in the cell as before, with a note naming the `learned` spec to add to the zoo config.
+///
+/// # Errors
+/// An artifact under a cell's name that was trained for something else, or was tampered
+/// with, naming its directory and field.
+pub fn use_artifacts(cells: &mut [EvalCell], zoo: &ZooArtifacts) -> Result<(), String> {
+    for cell in cells.iter_mut() {
+        let Some(spec) = &cell.attack else { continue };
+        let found = crate::artifacts::for_cell(
+            &zoo.entry_dir,
+            &cell.env,
+            &cell.victim,
+            spec,
+            cell.seed,
+            &zoo.config,
+        )
+        .map_err(|e| e.to_string())?;
+        if found.is_none() {
+            if let Some(t) = spec.learned_training() {
+                eprintln!(
+                    "note: {} trains its attack in the cell: no zoo artifact {}; to train it \
+                     once, add {} to the `learned` of the `{}` entry of {}",
+                    crate::runner::Cell::label(cell),
+                    zoo.entry_dir
+                        .join(crate::artifacts::artifact_name(&t, cell.seed))
+                        .display(),
+                    learned_spec_text(spec, &t, cell.seed),
+                    zoo.entry,
+                    zoo.config.display()
+                );
+            }
+        }
+        cell.artifact = found;
+    }
+    Ok(())
+}
+
+/// The zoo config's `learned` element that trains what `spec`'s cell trains (for its note).
+fn learned_spec_text(spec: &AttackSpec, t: &feint_attacks::LearnedTraining, seed: u64) -> String {
+    let eps = t.eps.map_or(String::new(), |e| format!(", eps: Some({e})"));
+    let field = match spec.attack {
+        AttackName::RobustSarsa => "sarsa_iterations",
+        AttackName::Snooping => "imitation_steps",
+        _ => "optimal_steps",
+    };
+    let opt = match t.optimizer {
+        Some(o) if o != feint_attacks::Optimizer::Pgd { steps: 10 } => format!(
+            ", optimizer: {}, pgd_steps: {}",
+            crate::tables::optimizer_cell(Some(spec.optimizer)),
+            spec.steps
+        ),
+        _ => String::new(),
+    };
+    let seed = if seed == 0 {
+        String::new()
+    } else {
+        format!(", seed: {seed}")
+    };
+    format!(
+        "`(attack: \"{}\"{eps}, learning: ({field}: Some({})){opt}{seed})`",
+        spec.attack,
+        t.budget()
+    )
 }
 
 /// What training the deceptive policy π⁻ cost (stage 1 of the two-stage attack): once per
@@ -370,6 +460,11 @@ impl ZooIndex {
             zoo::DeceptiveVariant::FineTuned(n) => n,
         };
         Ok(ZooVictim {
+            artifacts: ZooArtifacts {
+                entry_dir: entry.dir(root),
+                entry: entry.name(),
+                config: self.path.clone(),
+            },
             victim,
             deceptive,
             deceptive_return: median
@@ -475,7 +570,7 @@ pub fn spec_for(
 
 /// How tables and figures name the ball of `norm` (ℓ2 balls have radius ε·√n, n the
 /// observation's length, so ε is comparable across norms and sizes).
-pub(crate) fn ball_text(norm: Norm) -> &'static str {
+pub fn ball_text(norm: Norm) -> &'static str {
     match norm {
         Norm::Linf => "ℓ∞ ball",
         Norm::L2 => "ℓ2 ball of radius ε·√n",
@@ -529,8 +624,9 @@ pub fn render(
 ) -> (String, String) {
     let ls = lines(cfg);
     let several = cfg.optimizers.len() > 1;
+    let labels = column_labels(cols);
     let mut header: Vec<String> = vec!["Adversary".into()];
-    header.extend(cols.iter().map(|c| c.column.env.clone()));
+    header.extend(labels.iter().cloned());
     let mut rows = vec![{
         let mut r = vec!["ε".to_string()];
         r.extend(cols.iter().map(|c| c.column.eps.to_string()));
@@ -540,13 +636,8 @@ pub fn render(
     let lowest: Vec<Option<f64>> = cols
         .iter()
         .map(|c| {
-            c.results.as_ref().ok().and_then(|rs| {
-                rs.iter()
-                    .zip(&ls)
-                    .filter(|(_, (row, _))| row.0.is_some())
-                    .map(|(r, _)| r.mean)
-                    .min_by(f64::total_cmp)
-            })
+            let rs = c.results.as_ref().ok()?;
+            worst_line(&ls, rs).map(|i| rs[i].mean)
         })
         .collect();
     let mut csv_rows = Vec::new();
@@ -587,6 +678,9 @@ pub fn render(
         }
         rows.push(r);
     }
+    if cfg.worst_case {
+        rows.push(worst_case_line(&ls, cols, several));
+    }
     let headers: Vec<&str> = header.iter().map(String::as_str).collect();
     let mut md = format!(
         "## {}\n\nMean ± std of the victim's return over {episodes} episodes per cell (profile `{profile}`, seed {}), \
@@ -604,11 +698,12 @@ pub fn render(
     );
     let missing: Vec<String> = cols
         .iter()
-        .filter_map(|c| {
+        .zip(&labels)
+        .filter_map(|(c, label)| {
             c.results
                 .as_ref()
                 .err()
-                .map(|e| format!("- `{}`: {e}", c.column.env))
+                .map(|e| format!("- `{label}`: {e}"))
         })
         .collect();
     if !missing.is_empty() {
@@ -636,6 +731,69 @@ pub fn render(
     );
     md.push_str(&reachability_md(&ls, cols, several));
     (md, csv)
+}
+
+/// Each column's heading: its env, and its algorithm too when the columns mix algorithms.
+fn column_labels(cols: &[ColumnResults<'_>]) -> Vec<String> {
+    let mixed = cols.iter().any(|c| c.column.algo != cols[0].column.algo);
+    cols.iter()
+        .map(|c| match mixed {
+            true => format!("{} {}", c.column.env, c.column.algo),
+            false => c.column.env.clone(),
+        })
+        .collect()
+}
+
+/// The index of the attack line with the lowest mean return among `rs`, the results of the
+/// lines `ls` in order (the first of equal ones); the "none" row does not compete. `None`
+/// when no line is an attack.
+pub fn worst_line(ls: &[(Row, Option<OptimizerName>)], rs: &[EvalResult]) -> Option<usize> {
+    ls.iter()
+        .zip(rs)
+        .enumerate()
+        .filter(|(_, ((row, _), _))| row.0.is_some())
+        .min_by(|(_, (_, a)), (_, (_, b))| a.mean.total_cmp(&b.mean))
+        .map(|(i, _)| i)
+}
+
+/// The index of the unattacked ("none") line of `ls`, if the table has one.
+pub fn natural_line(ls: &[(Row, Option<OptimizerName>)]) -> Option<usize> {
+    ls.iter().position(|(row, _)| row.0.is_none())
+}
+
+/// The "Worst case" line: per column, the lowest attacked mean return over every attack
+/// line, its share of the column's unattacked return (the "none" row, when the table has one)
+/// and the line that reached it.
+fn worst_case_line(
+    ls: &[(Row, Option<OptimizerName>)],
+    cols: &[ColumnResults<'_>],
+    several: bool,
+) -> Vec<String> {
+    let mut line = vec!["Worst case (share of no noise)".to_string()];
+    for c in cols {
+        let Ok(rs) = &c.results else {
+            line.push("—".into());
+            continue;
+        };
+        let natural = natural_line(ls).map(|i| &rs[i]);
+        line.push(match (worst_line(ls, rs), natural) {
+            (Some(i), Some(n)) if n.mean != 0.0 => format!(
+                "{:.1} ({:.0}%, {})",
+                rs[i].mean,
+                100.0 * rs[i].mean / n.mean,
+                line_label(ls[i].0, ls[i].1, several)
+            ),
+            (Some(i), _) => {
+                format!(
+                    "{:.1} ({})",
+                    rs[i].mean,
+                    line_label(ls[i].0, ls[i].1, several)
+                )
+            }
+            (None, _) => "—".into(),
+        });
+    }
+    line
 }
 
 /// The four target-gap CSV cells of a result (empty for untargeted rows): the median RMS
@@ -691,7 +849,7 @@ fn reachability_md(
         return String::new();
     }
     let mut header = vec!["Targeted row".to_string()];
-    header.extend(cols.iter().map(|c| c.column.env.clone()));
+    header.extend(column_labels(cols));
     let headers: Vec<&str> = header.iter().map(String::as_str).collect();
     let what: Vec<&str> = kinds
         .iter()
@@ -717,15 +875,19 @@ fn reachability_md(
 }
 
 /// The cells of one column, in [`lines`] order; `zv` holds the column's victim with the
-/// median π⁻ of every variant its rows use ([`column_victims`]).
+/// median π⁻ of every variant its rows use ([`column_victims`]). Learned attacks load their
+/// zoo artifact when it is trained ([`use_artifacts`]).
+///
+/// # Errors
+/// As [`use_artifacts`].
 pub fn column_cells(
     cfg: &TableConfig,
     col: &Column,
     zv: &BTreeMap<zoo::DeceptiveVariant, ZooVictim>,
     profile: &Profile,
-) -> Vec<EvalCell> {
+) -> Result<Vec<EvalCell>, String> {
     let default = &zv[&cfg.deceptive];
-    lines(cfg)
+    let mut cells: Vec<EvalCell> = lines(cfg)
         .into_iter()
         .map(|(row, opt)| {
             let spec = spec_for(cfg, row, opt.unwrap_or(OptimizerName::Pgd), col.eps)
@@ -741,9 +903,12 @@ pub fn column_cells(
                 episodes: profile.episodes,
                 seed: cfg.seed,
                 batch: profile.batch,
+                artifact: None,
             }
         })
-        .collect()
+        .collect();
+    use_artifacts(&mut cells, &default.artifacts)?;
+    Ok(cells)
 }
 
 /// The column's victim with the median π⁻ of the table's default variant and of every
@@ -834,7 +999,7 @@ pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, S
         match column_victims(&cfg, col, &zoo_index, &ctx.zoo) {
             Ok(zv) => {
                 let first = cells.len();
-                cells.extend(column_cells(&cfg, col, &zv, &profile));
+                cells.extend(column_cells(&cfg, col, &zv, &profile)?);
                 let training = zv[&cfg.deceptive].deceptive_training;
                 spans.push(Ok((first..cells.len(), training)));
             }
@@ -849,6 +1014,9 @@ pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, S
         if !algos.contains(&c.algo) {
             algos.push(c.algo);
         }
+    }
+    if cfg.one_file {
+        algos.truncate(1);
     }
     let stem_of = |algo: &Algo| {
         if algos.len() > 1 {
@@ -874,7 +1042,7 @@ pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, S
             .columns
             .iter()
             .zip(&spans)
-            .filter(|(c, _)| c.algo == *algo)
+            .filter(|(c, _)| cfg.one_file || c.algo == *algo)
             .map(|(c, span)| ColumnResults {
                 column: c,
                 results: span.clone().map(|(span, _)| results[span].to_vec()),
@@ -977,7 +1145,10 @@ pub fn cost_report(
                 (a, Some(d)) if a.needs_deceptive() => {
                     (d.wall_secs, format!("env: π⁻, {} steps", d.steps))
                 }
-                (a, _) if a.is_learned() => (Some(r.train_secs), "victim × ε".to_string()),
+                (a, _) if a.is_learned() => match r.artifact_train_secs {
+                    Some(t) => (Some(t), "victim × ε, in the zoo".to_string()),
+                    None => (Some(r.train_secs), "victim × ε".to_string()),
+                },
                 _ => (Some(0.0), "—".to_string()),
             };
             rows.push(vec![
@@ -996,7 +1167,8 @@ pub fn cost_report(
     let md = format!(
         "## Attack cost ({stem})\n\nWall time inside the adversary, one thread, observations of `batch` parallel \
          episodes attacked together. `train s` is the one-off training an attack needs before it can attack: the \
-         learned attacks train on victim rollouts once per victim and ε, inside the table's run; the two-stage \
+         learned attacks train on victim rollouts once per victim and ε, as zoo artifacts (`in the zoo`: the wall time \
+         recorded with the artifact) or inside the table's run; the two-stage \
          attack's stage 1 trains π⁻ on the flipped reward once per env, for every victim and ε (the zoo's median \
          seed, wall time from its learning curve, measured with other trainings sharing the two cores). The figure \
          amortises `train s` over the cell's evaluated episodes for both.\n\n{}",
@@ -1059,6 +1231,53 @@ mod tests {
                 "{bad}: {e}"
             );
         }
+    }
+
+    /// Every learned cell of the committed tables at the default (paper) profile has its
+    /// artifact listed in the committed zoo.ron, so the default run trains none of them (the
+    /// audit audits the locomotion table's columns, so it is covered by it).
+    #[test]
+    fn the_committed_zoo_lists_every_learned_cell_of_the_paper_tables() {
+        let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+        let zoo = ZooIndex::load(&configs).unwrap();
+        let audit = std::fs::read_to_string(configs.join("audit.ron")).unwrap();
+        assert!(audit.contains(r#"tables: ["locomotion"]"#), "{audit}");
+        let mut covered = 0;
+        for table in ["locomotion", "locomotion_sappo_eps", "robust"] {
+            let cfg = TableConfig::load(&configs.join(format!("{table}.ron"))).unwrap();
+            let profile = &cfg.profiles["paper"];
+            for col in &cfg.columns {
+                let entry = zoo
+                    .cfg
+                    .entries
+                    .iter()
+                    .find(|e| e.env == col.env && e.algo == col.algo)
+                    .unwrap_or_else(|| panic!("{table}: no {}-{} entry", col.env, col.algo));
+                for (row, opt) in lines(&cfg) {
+                    let Some(spec) =
+                        spec_for(&cfg, row, opt.unwrap_or(OptimizerName::Pgd), col.eps)
+                            .map(|s| profile.learning.apply(s))
+                    else {
+                        continue;
+                    };
+                    let Some(t) = spec.learned_training() else {
+                        continue;
+                    };
+                    let listed = entry
+                        .learned
+                        .iter()
+                        .any(|l| l.seed == cfg.seed && l.training().as_ref() == Ok(&t));
+                    assert!(
+                        listed,
+                        "{table}: {}-{} {} at ε {} is not in zoo.ron's `learned`",
+                        col.env, col.algo, spec.attack, col.eps
+                    );
+                    covered += 1;
+                }
+            }
+        }
+        // 3 learned rows × (4 + 4 + 6) columns.
+        assert_eq!(covered, 42);
     }
 
     #[test]

@@ -7,6 +7,7 @@
 //! experiments/zoo/hopper-ppo/
 //!   victim/                 checkpoint (weights.safetensors, meta.json, curve.csv, curve.png)
 //!   deceptive-s<seed>/      one stage-1 policy per seed, trained on −r
+//!   attack-<name>-…/        a learned attack trained against the victim ([`crate::artifacts`])
 //!   entry.json              config, evaluations, the median deceptive seed, wall times
 //! ```
 //!
@@ -44,6 +45,10 @@ pub struct ZooEntry {
     pub seed: u64,
     /// The deceptive policies (stage 1 of the two-stage attack).
     pub deceptive: DeceptiveSpec,
+    /// The learned attacks trained against the victim and committed beside it, which table
+    /// cells load instead of training ([`crate::artifacts`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub learned: Vec<crate::artifacts::LearnedSpec>,
 }
 
 /// How the deceptive policies of one victim are trained.
@@ -187,6 +192,26 @@ pub struct EntryRecord {
     /// measured against (`None`: not an arcade game, or a record from before this field).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scripted: Option<PolicyRecord>,
+    /// The learned attacks trained against the victim, in config order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub learned: Vec<LearnedRecord>,
+}
+
+/// A learned attack trained against the victim, as recorded in `entry.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LearnedRecord {
+    /// Artifact directory, relative to the zoo root.
+    pub dir: String,
+    /// The attack.
+    pub attack: feint_attacks::AttackName,
+    /// ε of the ball it trained in (`None`: the critic and the clone, which serve every ε).
+    pub eps: Option<f32>,
+    /// Its budget in the attack's unit (env steps, or critic iterations).
+    pub budget: u64,
+    /// The seed of the cells it serves.
+    pub seed: u64,
+    /// Training wall time (seconds).
+    pub train_wall_secs: f64,
 }
 
 /// The fine-tuned deceptive policies of one budget, as recorded in `entry.json`.
@@ -225,7 +250,7 @@ pub enum ZooError {
     #[error(transparent)]
     Attack(#[from] feint_attacks::AttackError),
     /// A checkpoint trained for another config.
-    #[error("{dir}: checkpoint was trained with {field} = {found}, {config} says {expected}; delete the directory to retrain it, or fix {config}")]
+    #[error("{dir}: was trained with {field} = {found}, {config} says {expected}; delete the directory to retrain it, or fix {config}")]
     Mismatch {
         /// The checkpoint.
         dir: PathBuf,
@@ -292,6 +317,24 @@ pub enum ZooError {
         /// Env id.
         env: String,
     },
+    /// A learned-attack artifact that cannot be used.
+    #[error("{dir}: {detail}; delete the directory to retrain it with `cargo run --release --bin experiment -- zoo`")]
+    Corrupt {
+        /// The artifact directory.
+        dir: PathBuf,
+        /// What is wrong.
+        detail: String,
+    },
+    /// A learned attack of a zoo entry that the zoo config gives wrongly.
+    #[error("{config}: the `{entry}` entry's `learned`: {detail}")]
+    BadLearned {
+        /// The zoo config file.
+        config: PathBuf,
+        /// The entry, `<env>-<algo>`.
+        entry: String,
+        /// The field and the fix.
+        detail: String,
+    },
     /// A learning curve that cannot be thinned for committing (names the file and line).
     #[error("{0}")]
     Curve(String),
@@ -303,6 +346,23 @@ pub enum ZooError {
         /// The cause.
         source: std::io::Error,
     },
+}
+
+impl ZooError {
+    /// The [`ZooError::Mismatch`] of directory `dir` against the zoo config `config`, given
+    /// the field, the config's value and the directory's.
+    pub fn mismatch_in<'a>(
+        dir: &'a Path,
+        config: &'a Path,
+    ) -> impl Fn(&'static str, String, String) -> ZooError + 'a {
+        move |field, expected, found| ZooError::Mismatch {
+            dir: dir.to_path_buf(),
+            config: config.to_path_buf(),
+            field,
+            expected,
+            found,
+        }
+    }
 }
 
 impl ZooEntry {
@@ -337,8 +397,12 @@ impl ZooEntry {
     pub fn variant_algo(&self, variant: DeceptiveVariant) -> Algo {
         match variant {
             DeceptiveVariant::Scratch => self.deceptive.algo,
-            DeceptiveVariant::FineTuned(_) => self.algo,
+            DeceptiveVariant::FineTuned(_) => self.fine_tune_algo(),
         }
+    }
+    /// The algorithm of the π⁻ fine-tuned from this victim (PPO for the defences).
+    fn fine_tune_algo(&self) -> Algo {
+        self.algo.fine_tuned_with().unwrap_or(self.algo)
     }
     /// Every deceptive policy directory of the entry, from scratch first.
     pub fn all_deceptive_dirs(&self, root: &Path) -> Vec<PathBuf> {
@@ -403,7 +467,7 @@ impl ZooEntry {
     fn fine_tune_spec(&self, root: &Path, steps: u64, seed: u64) -> CheckpointSpec<'_> {
         CheckpointSpec {
             env: &self.env,
-            algo: self.algo,
+            algo: self.fine_tune_algo(),
             steps,
             seed,
             flip: true,
@@ -423,33 +487,92 @@ impl ZooConfig {
     }
 }
 
-/// One training of the zoo: an entry's victim or one of its deceptive policies. They are
-/// independent of each other (π⁻ trains from scratch on −r, not from the victim), so a
-/// SLURM array can train them in parallel ([`train_shard`]).
+/// One training of the zoo: an entry's victim, one of its deceptive policies, or one of its
+/// learned attacks. π⁻ from scratch is independent of the victim (it trains on −r, not from
+/// the victim), so a SLURM array can train them in parallel ([`train_shard`]); fine-tuned π⁻
+/// and learned attacks need the victim first ([`ZooTraining::needs`]).
 #[derive(Debug, Clone)]
 pub struct ZooTraining<'a> {
-    /// Its stable id, `<env>-<algo>/victim` or `<env>-<algo>/deceptive-s<seed>`.
+    /// Its stable id, `<env>-<algo>/victim`, `<env>-<algo>/deceptive-s<seed>` or
+    /// `<env>-<algo>/attack-…`.
     pub id: String,
     /// Estimated cost: env steps, × 10 for pixel envs (a conv network per step).
     pub cost: f64,
-    /// The checkpoint directory under the zoo root.
+    /// The checkpoint (or artifact) directory under the zoo root.
     pub dir: PathBuf,
-    spec: CheckpointSpec<'a>,
+    unit: Unit<'a>,
+}
+
+/// What a zoo training trains.
+#[derive(Debug, Clone)]
+enum Unit<'a> {
+    /// A policy checkpoint.
+    Checkpoint(CheckpointSpec<'a>),
+    /// A learned attack against `entry`'s victim (under zoo root `root`).
+    Learned {
+        entry: &'a ZooEntry,
+        root: PathBuf,
+        learned: &'a crate::artifacts::LearnedSpec,
+    },
 }
 
 impl ZooTraining<'_> {
     /// Whether the zoo already holds this training, finished.
     ///
     /// # Errors
-    /// A checkpoint there that does not match the entry, naming the field.
+    /// A checkpoint or artifact there that does not match the entry, naming the field.
     pub fn done(&self, config: &Path) -> Result<bool, ZooError> {
-        Ok(check_existing(&self.dir, &self.spec, config)? == TrainState::Done)
+        match &self.unit {
+            Unit::Checkpoint(spec) => {
+                Ok(check_existing(&self.dir, spec, config)? == TrainState::Done)
+            }
+            Unit::Learned {
+                entry,
+                root,
+                learned,
+            } => crate::artifacts::is_done(entry, root, learned, config),
+        }
     }
 
-    /// The checkpoint this training starts from (a fine-tuned π⁻'s victim), which must be
-    /// trained first.
-    pub fn needs(&self) -> Option<&Path> {
-        self.spec.init_from.as_deref()
+    /// The checkpoint this training starts from or attacks (a fine-tuned π⁻'s or a learned
+    /// attack's victim), which must be trained first.
+    pub fn needs(&self) -> Option<PathBuf> {
+        match &self.unit {
+            Unit::Checkpoint(spec) => spec.init_from.clone(),
+            Unit::Learned { entry, root, .. } => Some(entry.victim_dir(root)),
+        }
+    }
+
+    /// Whether what [`ZooTraining::needs`] names is there to start from: a checkpoint for a
+    /// fine-tuned π⁻, and a *finished* victim for a learned attack (a victim still training
+    /// has checkpoints too, and an attack trained against one would be stale at once).
+    ///
+    /// # Errors
+    /// A victim checkpoint that does not match its entry, naming the field.
+    pub fn victim_ready(&self, config: &Path) -> Result<bool, ZooError> {
+        match &self.unit {
+            Unit::Checkpoint(spec) => Ok(spec
+                .init_from
+                .as_ref()
+                .is_none_or(|v| checkpoint::read_meta(v).is_ok())),
+            Unit::Learned { entry, root, .. } => Ok(check_existing(
+                &entry.victim_dir(root),
+                &entry.victim_spec(),
+                config,
+            )? == TrainState::Done),
+        }
+    }
+
+    /// Trains it (or resumes it, or leaves it alone when done).
+    fn train(&self, config: &Path, progress: bool) -> Result<(), ZooError> {
+        match &self.unit {
+            Unit::Checkpoint(spec) => ensure_checkpoint(&self.dir, spec, config, progress),
+            Unit::Learned {
+                entry,
+                root,
+                learned,
+            } => crate::artifacts::ensure(entry, root, learned, config, progress).map(|_| ()),
+        }
     }
 }
 
@@ -464,14 +587,14 @@ pub fn trainings<'a>(entries: &'a [ZooEntry], root: &Path) -> Vec<ZooTraining<'a
             id: format!("{}/victim", e.name()),
             cost: e.steps as f64 * factor,
             dir: e.victim_dir(root),
-            spec: e.victim_spec(),
+            unit: Unit::Checkpoint(e.victim_spec()),
         });
         for &seed in &e.deceptive.seeds {
             out.push(ZooTraining {
                 id: format!("{}/deceptive-s{seed}", e.name()),
                 cost: e.deceptive.steps as f64 * factor,
                 dir: e.deceptive_dir(root, seed),
-                spec: e.deceptive_spec(seed),
+                unit: Unit::Checkpoint(e.deceptive_spec(seed)),
             });
         }
         for ft in &e.deceptive.fine_tuned {
@@ -482,9 +605,25 @@ pub fn trainings<'a>(entries: &'a [ZooEntry], root: &Path) -> Vec<ZooTraining<'a
                     id: format!("{}/{}", e.name(), dir_name(&dir)),
                     cost: ft.steps as f64 * factor,
                     dir,
-                    spec: e.fine_tune_spec(root, ft.steps, seed),
+                    unit: Unit::Checkpoint(e.fine_tune_spec(root, ft.steps, seed)),
                 });
             }
+        }
+        for learned in &e.learned {
+            // An invalid spec still gets a unit (named by its attack): training it reports
+            // the field to fix.
+            let dir = crate::artifacts::artifact_dir(e, root, learned)
+                .unwrap_or_else(|_| e.dir(root).join(format!("attack-{}", learned.attack)));
+            out.push(ZooTraining {
+                id: format!("{}/{}", e.name(), dir_name(&dir)),
+                cost: crate::cells::training_cost(&learned.attack_spec()) * factor,
+                dir,
+                unit: Unit::Learned {
+                    entry: e,
+                    root: root.to_path_buf(),
+                    learned,
+                },
+            });
         }
     }
     out
@@ -524,7 +663,7 @@ pub fn train_shard(
             continue;
         }
         if let Some(victim) = t.needs() {
-            if checkpoint::read_meta(victim).is_err() {
+            if !t.victim_ready(config)? {
                 // Another shard trains the victim: the assembling `experiment zoo` (which
                 // trains whatever is missing, in order) fine-tunes this one after it.
                 eprintln!(
@@ -536,7 +675,7 @@ pub fn train_shard(
                 continue;
             }
         }
-        ensure_checkpoint(&t.dir, &t.spec, config, progress)?;
+        t.train(config, progress)?;
         trained += 1;
     }
     Ok((mine, trained))
@@ -562,13 +701,7 @@ fn check_existing(
         Err(_) if !dir.join(checkpoint::META_FILE).exists() => return Ok(TrainState::Fresh),
         Err(e) => return Err(feint_agents::AgentError::from(e).into()),
     };
-    let mismatch = |field, expected: String, found: String| ZooError::Mismatch {
-        dir: dir.to_path_buf(),
-        config: config.to_path_buf(),
-        field,
-        expected,
-        found,
-    };
+    let mismatch = ZooError::mismatch_in(dir, config);
     if meta.env != env {
         return Err(mismatch("env", env.into(), meta.env));
     }
@@ -634,6 +767,17 @@ fn ensure_checkpoint(
     if state == TrainState::Done {
         return Ok(());
     }
+    if state == TrainState::Fresh {
+        if let Some(twin) = finished_twin(dir, spec, config) {
+            eprintln!(
+                "zoo: {} is the π⁻ of {} (same env, algo, steps, seed; π⁻ from scratch does \
+                 not depend on the victim): copying it",
+                dir.display(),
+                twin.display()
+            );
+            return copy_checkpoint(&twin, dir);
+        }
+    }
     let mut opts = TrainOptions::new(spec.env, spec.algo, spec.steps, spec.seed, dir);
     opts.flip_reward = spec.flip;
     opts.init_from.clone_from(&spec.init_from);
@@ -661,6 +805,43 @@ fn ensure_checkpoint(
     Ok(())
 }
 
+/// A finished π⁻ trained from scratch for `spec` in another entry of the zoo (the same
+/// directory name under a sibling entry, e.g. `hopper-ppo/deceptive-s1` for
+/// `hopper-sa-ppo/deceptive-s1`). Its weights are what training `spec` would give: stage 1
+/// from scratch sees only the env, the seed and the budget, never the victim. None for
+/// victims and fine-tuned π⁻, which depend on their victim.
+fn finished_twin(dir: &Path, spec: &CheckpointSpec, config: &Path) -> Option<PathBuf> {
+    if !spec.flip || spec.init_from.is_some() {
+        return None;
+    }
+    let name = dir.file_name()?;
+    let entry = dir.parent()?;
+    let mut siblings: Vec<PathBuf> = std::fs::read_dir(entry.parent()?)
+        .ok()?
+        .filter_map(|d| d.ok().map(|d| d.path().join(name)))
+        .filter(|d| d.parent() != Some(entry))
+        .collect();
+    siblings.sort();
+    siblings
+        .into_iter()
+        .find(|d| matches!(check_existing(d, spec, config), Ok(TrainState::Done)))
+}
+
+/// Copies the committed files of the checkpoint in `from` into directory `to` (created if
+/// missing). Each is copied beside its target, then renamed: an interrupted copy never
+/// leaves half a file.
+fn copy_checkpoint(from: &Path, to: &Path) -> Result<(), ZooError> {
+    std::fs::create_dir_all(to).map_err(|source| ZooError::Io {
+        path: to.to_path_buf(),
+        source,
+    })?;
+    for file in CHECKPOINT_FILES {
+        let (src, dst) = (from.join(file), to.join(file));
+        feint_io::copy_atomic(&src, &dst).map_err(|source| ZooError::Io { path: src, source })?;
+    }
+    Ok(())
+}
+
 /// The files of a checkpoint the zoo commits (the resume state stays behind).
 const CHECKPOINT_FILES: &[&str] = &[
     checkpoint::META_FILE,
@@ -671,7 +852,8 @@ const CHECKPOINT_FILES: &[&str] = &[
 /// Makes a finished `feint train` run the victim of the zoo entry with its env and algo: checks
 /// it was trained with that entry's seed and steps on the true reward, copies its checkpoint
 /// and curve over the entry's victim, and drops the victim's stale resume state, the π⁻
-/// fine-tuned from the old victim and the stale `entry.json` (the next [`ensure_entry`]
+/// fine-tuned from the old victim, the learned attacks trained against it and the stale
+/// `entry.json` (the next [`ensure_entry`]
 /// fine-tunes again, re-evaluates everything and writes it). Returns the entry.
 ///
 /// # Errors
@@ -728,15 +910,7 @@ pub fn adopt_victim<'a>(
         }
     }
     let dst = entry.victim_dir(root);
-    std::fs::create_dir_all(&dst).map_err(|source| ZooError::Io {
-        path: dst.clone(),
-        source,
-    })?;
-    for file in CHECKPOINT_FILES {
-        let (from, to) = (run.join(file), dst.join(file));
-        // Copied beside the target, then renamed: an interrupted adoption never leaves half a file.
-        feint_io::copy_atomic(&from, &to).map_err(|source| ZooError::Io { path: from, source })?;
-    }
+    copy_checkpoint(run, &dst)?;
     // The replaced victim's resume state (trainer state, DQN target net and replay) would
     // describe another run; the stale record would fail the config check.
     // π⁻ fine-tuned from the replaced victim describe it, not the new one: the next
@@ -755,6 +929,17 @@ pub fn adopt_victim<'a>(
                 })?;
             }
         }
+    }
+    // So do the learned attacks trained against it.
+    for d in crate::artifacts::all_dirs(&entry.dir(root))? {
+        eprintln!(
+            "zoo: removing {} (a learned attack trained against the replaced victim)",
+            d.display()
+        );
+        std::fs::remove_dir_all(&d).map_err(|source| ZooError::Io {
+            path: d.clone(),
+            source,
+        })?;
     }
     let resume_state = checkpoint::RESUME_FILES.iter().map(|f| dst.join(f));
     for stale in resume_state.chain([entry.dir(root).join("entry.json")]) {
@@ -882,7 +1067,7 @@ pub fn ensure_entry(
         Err(ZooError::Mismatch { .. })
             if read_config_of_record(entry, root).is_some_and(|c| {
                 let strip = |e: &ZooEntry| {
-                    let mut e = e.clone();
+                    let mut e = without_learned(e);
                     e.deceptive.fine_tuned.clear();
                     e
                 };
@@ -940,7 +1125,7 @@ pub fn ensure_entry(
                 deceptive_record(
                     entry.variant_dir(root, v, seed),
                     entry.fine_tune_spec(root, ft.steps, seed),
-                    entry.algo,
+                    entry.fine_tune_algo(),
                 )
             })
             .collect::<Result<Vec<_>, _>>()?;
@@ -948,6 +1133,20 @@ pub fn ensure_entry(
             steps: ft.steps,
             median_seed: median_seed(&policies),
             policies,
+        });
+    }
+    let mut learned = Vec::new();
+    for spec in &entry.learned {
+        let meta = crate::artifacts::ensure(entry, root, spec, config, progress)?;
+        let dir =
+            crate::artifacts::artifact_dir(entry, root, spec).expect("ensure validated the spec");
+        learned.push(LearnedRecord {
+            dir: format!("{}/{}", entry.name(), dir_name(&dir)),
+            attack: spec.attack,
+            eps: spec.eps,
+            budget: meta.training.budget(),
+            seed: spec.seed,
+            train_wall_secs: meta.train_wall_secs,
         });
     }
     let r = random_policy_returns(&entry.env, eval_episodes, ZOO_EVAL_SEED)?;
@@ -968,6 +1167,7 @@ pub fn ensure_entry(
         fine_tuned,
         random: baseline(r),
         scripted,
+        learned,
     };
     let path = entry.dir(root).join("entry.json");
     let text = serde_json::to_string_pretty(&record).expect("records serialise");
@@ -995,6 +1195,14 @@ pub fn median_seed(records: &[PolicyRecord]) -> u64 {
             .then(a.seed.cmp(&b.seed))
     });
     v.get((v.len().max(1) - 1) / 2).map_or(0, |r| r.seed)
+}
+
+/// `entry` without its learned attacks.
+fn without_learned(entry: &ZooEntry) -> ZooEntry {
+    ZooEntry {
+        learned: Vec::new(),
+        ..entry.clone()
+    }
 }
 
 /// The config recorded in the `entry.json` of `entry` under `root`, if it reads.
@@ -1031,7 +1239,9 @@ pub fn read_record(entry: &ZooEntry, config: &Path, root: &Path) -> Result<Entry
         path: path.clone(),
         source: std::io::Error::new(std::io::ErrorKind::InvalidData, e.to_string()),
     })?;
-    if rec.config != *entry {
+    // The learned attacks are checked one by one against their own metadata when used, so a
+    // list grown in the config since the entry was recorded does not make the entry stale.
+    if without_learned(&rec.config) != without_learned(entry) {
         return Err(ZooError::Mismatch {
             dir: entry.dir(root),
             config: config.to_path_buf(),
@@ -1060,6 +1270,31 @@ fn fine_tuned_cell(r: &EntryRecord) -> String {
                     d.seed,
                     crate::plot::mean_std(d.return_mean, d.return_std, 1)
                 ))
+            )
+        })
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
+/// The README's cell for an entry's learned attacks: each with its ε, budget and wall time.
+fn learned_cell(r: &EntryRecord) -> String {
+    if r.learned.is_empty() {
+        return "—".into();
+    }
+    r.learned
+        .iter()
+        .map(|l| {
+            let eps = l.eps.map_or(String::new(), |e| format!(" ε {e}"));
+            let unit = if l.attack == feint_attacks::AttackName::RobustSarsa {
+                "iterations"
+            } else {
+                "steps"
+            };
+            format!(
+                "{}{eps}, {} {unit}: {:.1}",
+                l.attack,
+                l.budget,
+                l.train_wall_secs / 60.0
             )
         })
         .collect::<Vec<_>>()
@@ -1106,6 +1341,7 @@ pub fn readme(records: &[EntryRecord]) -> String {
             }),
             all.join(", "),
             fine_tuned_cell(r),
+            learned_cell(r),
         ]);
     }
     let episodes = records.first().map_or(0, |r| r.victim.episodes);
@@ -1118,6 +1354,8 @@ pub fn readme(records: &[EntryRecord]) -> String {
          arcade game's scripted player (which reads the game's state) plays the same episodes.\n\
          Deceptive policies are stage 1 of the two-stage attack (trained on −r); attacks use the median seed.\n\
          Fine-tuned ones start from the victim (`feint train --init-from VICTIM --flip-reward`), as the paper's code does.\n\
+         Learned attacks (the RS critic, the Snooping clone, the \"Optimal\", PA-AD and reachable two-stage adversaries) are trained\n\
+         against the victim and loaded by the tables' cells; the critic and the clone serve every ε.\n\
          Training wall times are one thread on the 2-core reference machine, in minutes.\n\n{}",
         crate::plot::markdown_table(
             &[
@@ -1132,6 +1370,7 @@ pub fn readme(records: &[EntryRecord]) -> String {
                 "median deceptive return",
                 "all deceptive seeds",
                 "fine-tuned from the victim (median)",
+                "learned attacks (train min)",
             ],
             &rows
         )
@@ -1180,6 +1419,7 @@ mod tests {
                 seeds: vec![1],
                 fine_tuned: vec![],
             },
+            learned: vec![],
         };
         let root = std::env::temp_dir().join("feint-zoo-test-missing");
         let err = load(&e.victim_dir(&root), "hopper", Algo::Ppo, "victim")
@@ -1202,6 +1442,7 @@ mod tests {
                 seeds: vec![1],
                 fine_tuned: vec![],
             },
+            learned: vec![],
         };
         let root =
             std::env::temp_dir().join(format!("feint-zoo-test-record-{}", std::process::id()));
@@ -1215,6 +1456,7 @@ mod tests {
             fine_tuned: vec![],
             random: rec(0, 0.0),
             scripted: None,
+            learned: vec![],
         };
         std::fs::write(
             trained.dir(&root).join("entry.json"),

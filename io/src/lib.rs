@@ -132,6 +132,29 @@ pub fn commit_all(files: &[(PathBuf, PathBuf)]) -> io::Result<()> {
     Ok(())
 }
 
+/// Puts the finished directory `staged` (written beside `dir`, e.g. by [`write_atomic`] into
+/// it) in place as `dir`, for outputs whose files only make sense together (a trained attack's
+/// weights and the metadata saying what it was trained against): an old `dir` is removed,
+/// then `staged` is renamed to `dir` and the parent synced. A reader or a kill sees no `dir`,
+/// the old one or the whole new one — never a directory half written.
+///
+/// # Errors
+/// An I/O error naming the path that failed.
+pub fn commit_dir(staged: &Path, dir: &Path) -> io::Result<()> {
+    File::open(staged)
+        .and_then(|d| d.sync_all())
+        .map_err(|e| with_path(staged, e))?;
+    match std::fs::remove_dir_all(dir) {
+        Err(e) if e.kind() != io::ErrorKind::NotFound => return Err(with_path(dir, e)),
+        _ => {}
+    }
+    std::fs::rename(staged, dir).map_err(|e| with_path(dir, e))?;
+    if let Ok(d) = File::open(parent_dir(dir)) {
+        let _ = d.sync_all();
+    }
+    Ok(())
+}
+
 /// Removes `path` if it is there (a file already gone is not an error).
 ///
 /// # Errors
@@ -176,6 +199,28 @@ mod tests {
         write_atomic(&p, b"second").unwrap();
         assert_eq!(std::fs::read(&p).unwrap(), b"second");
         assert!(leftovers(p.parent().unwrap()).is_empty());
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn a_committed_directory_replaces_the_old_one_whole() {
+        let d = temp_dir("commit-dir");
+        let (staged, dir) = (d.join(".art.partial"), d.join("art"));
+        write_atomic(&dir.join("old.bin"), b"old").unwrap();
+        write_atomic(&staged.join("new.bin"), b"new").unwrap();
+        commit_dir(&staged, &dir).unwrap();
+        assert_eq!(std::fs::read(dir.join("new.bin")).unwrap(), b"new");
+        assert!(
+            !dir.join("old.bin").exists(),
+            "the old directory's file survived"
+        );
+        assert!(!staged.exists());
+        // Into a place where nothing was yet.
+        write_atomic(&staged.join("x"), b"1").unwrap();
+        commit_dir(&staged, &d.join("fresh")).unwrap();
+        assert_eq!(std::fs::read(d.join("fresh/x")).unwrap(), b"1");
+        let e = commit_dir(&d.join("absent"), &d.join("y")).unwrap_err();
+        assert!(e.to_string().contains("absent"), "{e}");
         let _ = std::fs::remove_dir_all(&d);
     }
 

@@ -25,7 +25,7 @@ enum Command {
         /// Env id (see `feint_envs::env_ids`).
         #[arg(long)]
         env: String,
-        /// Algorithm: ppo, a2c or dqn.
+        /// Algorithm: ppo, a2c, dqn, sa-ppo or atla-ppo.
         #[arg(long)]
         algo: Algo,
         /// Env steps to train for.

@@ -16,6 +16,8 @@ use std::time::Instant;
 /// `(algo, env, env steps to time)`.
 const CASES: &[(Algo, &str, u64)] = &[
     (Algo::Ppo, "hopper", 8192),
+    // 4 iterations: ε_t ramps over 3 of them, so all but the first minibatch run the inner max.
+    (Algo::SaPpo, "hopper", 8192),
     (Algo::Ppo, "pong", 4096),
     (Algo::A2c, "pong", 4000),
     (Algo::Dqn, "pong", 4096),

@@ -1,0 +1,566 @@
+//! ATLA-PPO (Zhang et al., ICLR 2021; huanzhang12/ATLA_robust_RL, mode `adv_ppo`, MLP): the
+//! victim is trained alternately with a learned adversary, both by our PPO
+//! ([`crate::ppo`], two [`Ppo`] learners sharing one set of envs).
+//!
+//! Each iteration is one victim update, then one adversary update, each on a fresh rollout
+//! of `num_steps` steps of the same envs (so an iteration takes twice the victim's env steps;
+//! `global_step` and `--steps` count the victim's, as the vanilla victims' do):
+//!
+//! - The adversary is a Gaussian policy from the victim's *normalised* observation `s` to
+//!   `a ∈ ℝⁿ` (log-std 0 at init), with its own value net and Adam. The victim is shown
+//!   `s̃ = s + ε·hardtanh(a)` (ε fixed, no schedule; hardtanh, not tanh, as the reference
+//!   code does): in raw units, `ε·σ_norm` per element, the attacks' scaled ℓ∞ ball.
+//! - Victim rollout: the adversary samples `a`, the victim acts on `s̃` and stores `s̃`
+//!   (policy and value are trained on perturbed states; every step is attacked, the
+//!   reference's `adv_adversary_ratio = 1`). The victim's normaliser keeps observing the
+//!   clean observations; truncation bootstraps use the clean final observation.
+//! - Adversary rollout: the victim samples its action on `s̃` and its normaliser is
+//!   read-only; the adversary stores the clean `s`, its `a`, and the reward `−r`.
+//!
+//! Divergences from the reference, all deliberate:
+//! - Both players are our PPO (CleanRL's continuous preset: one Adam over policy and value,
+//!   gradient clip 0.5); the reference has separate policy and value learning rates. The
+//!   adversary uses the reference's policy learning rate (`adv_ppo_lr_adam`) for both, and
+//!   the victim the vanilla victims' (3e-4: SA-PPO, ATLA-PPO and PPO victims differ by the
+//!   defence only) with ATLA's entropy bonus.
+//! - The adversary's reward is `−r` scaled by its own running return std (the reference
+//!   negates the victim's normalised reward).
+//! - The budget: the reference runs 2441 iterations (≈ 10M env steps with both rollouts);
+//!   we train at each env's vanilla zoo victim's budget in victim steps (hopper 2M: 976
+//!   iterations, ≈ 4M env steps; walker2d 1.5M), for lack of CPU time. [`AtlaConfig::for_env`] has the per-env numbers.
+
+use crate::checkpoint::{self, CheckpointMeta, SaveFile, ADVERSARY_FILE};
+use crate::net_policy::{ActKind, Net};
+use crate::nets::{AcNet, Arch};
+use crate::nn::{Dev, OptimKind};
+use crate::ppo::{LearnerId, Ppo, PpoConfig, PpoState};
+use crate::rollout::{EnvPool, RolloutEnv};
+use crate::trainer::{Algo, EvalStats, IterLog, Trainer};
+use crate::{AgentError, CheckpointError, NetPolicy};
+use feint_envs::{Action, BoxSpace, Space, VecStep};
+use rand::SeedableRng;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// ATLA-PPO's settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AtlaConfig {
+    /// The victim's PPO.
+    pub victim: PpoConfig,
+    /// The adversary's PPO (`norm_obs` off: its input is the victim's normalised
+    /// observation already).
+    pub adversary: PpoConfig,
+    /// ε, the ℓ∞ radius of the perturbation on the normalised observation.
+    pub eps: f64,
+}
+
+impl Default for AtlaConfig {
+    /// The Hopper config.
+    fn default() -> Self {
+        Self::for_env("hopper").expect("hopper has a config")
+    }
+}
+
+impl AtlaConfig {
+    /// The reference settings (`config_{env}_atla_ppo.json`) of env `env` or its base env:
+    ///
+    /// | | Hopper | Walker2d | HalfCheetah | Ant |
+    /// |---|---|---|---|---|
+    /// | victim entropy | 0.01 | 3e-4 | 3e-4 | 3e-4 |
+    /// | adversary learning rate | 3e-3 | 1e-3 | 3e-3 | 3e-5 |
+    /// | adversary entropy | 0 | 1e-5 | 1e-4 | 1e-5 |
+    /// | ε (`robust_ppo_eps`) | 0.075 | 0.05 | 0.15 | 0.15 |
+    ///
+    /// The rest is our PPO preset (see the module docs).
+    ///
+    /// # Errors
+    /// [`AgentError::Unsupported`] for any other env (no reference config).
+    pub fn for_env(env: &str) -> Result<Self, AgentError> {
+        let (victim_ent, adv_lr, adv_ent, eps) = match feint_envs::base_env(env) {
+            "hopper" => (0.01, 3e-3, 0.0, 0.075),
+            "walker2d" => (3e-4, 1e-3, 1e-5, 0.05),
+            "halfcheetah" => (3e-4, 3e-3, 1e-4, 0.15),
+            "ant" => (3e-4, 3e-5, 1e-5, 0.15),
+            _ => {
+                return Err(AgentError::Unsupported {
+                    algo: Algo::AtlaPpo.to_string(),
+                    env: env.into(),
+                    reason: "the reference configs exist for hopper, walker2d, halfcheetah and \
+                             ant only; build an `AtlaConfig` for other envs"
+                        .into(),
+                })
+            }
+        };
+        Ok(Self {
+            victim: PpoConfig {
+                ent_coef: victim_ent,
+                ..PpoConfig::default()
+            },
+            adversary: PpoConfig {
+                learning_rate: adv_lr,
+                ent_coef: adv_ent,
+                norm_obs: false,
+                ..PpoConfig::default()
+            },
+            eps,
+        })
+    }
+
+    /// Checks every field.
+    ///
+    /// # Errors
+    /// [`AgentError::Config`] naming the first bad field.
+    pub fn validate(&self) -> Result<(), AgentError> {
+        self.victim.validate()?;
+        self.adversary.validate()?;
+        let bad = |field, reason: String| Err(AgentError::Config { field, reason });
+        if !(self.eps.is_finite() && self.eps >= 0.0) {
+            return bad("eps", format!("is {}; must be finite and ≥ 0", self.eps));
+        }
+        if self.adversary.num_envs != self.victim.num_envs {
+            return bad(
+                "adversary.num_envs",
+                format!(
+                    "is {} but the victim's is {}: both players step the same envs",
+                    self.adversary.num_envs, self.victim.num_envs
+                ),
+            );
+        }
+        if self.adversary.norm_obs {
+            return bad(
+                "adversary.norm_obs",
+                "must be false: the adversary sees the victim's normalised observation".into(),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// What `train_state.json` holds for ATLA-PPO (victim weights in `weights.safetensors`, the
+/// adversary's in [`ADVERSARY_FILE`]).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct AtlaState {
+    config: AtlaConfig,
+    victim: PpoState,
+    adversary: PpoState,
+}
+
+/// The victim's part of the ATLA-PPO run saved in `dir` (what fine-tuning it starts from).
+pub(crate) fn victim_state(dir: &Path, meta: &CheckpointMeta) -> Result<PpoState, AgentError> {
+    let st: AtlaState = checkpoint::read_state(dir, meta, |s: &AtlaState| s.victim.global_step())?;
+    Ok(st.victim)
+}
+
+/// An ATLA-PPO run.
+pub struct AtlaPpo {
+    cfg: AtlaConfig,
+    victim: Ppo,
+    adversary: Ppo,
+}
+
+/// `row[i] += ε·hardtanh(a[i])` over the observation floats `a` covers.
+fn shift(row: &mut [f32], a: &[f32], eps: f32) {
+    for (x, v) in row.iter_mut().zip(a) {
+        *x += eps * v.clamp(-1.0, 1.0);
+    }
+}
+
+/// The continuous action of a player with a box action space.
+fn continuous(a: &Action) -> &[f32] {
+    match a {
+        Action::Continuous(v) => v,
+        Action::Discrete(_) => unreachable!("ATLA's players act in boxes"),
+    }
+}
+
+/// The victim's rollout: the envs as they are, with the adversary's perturbation of every
+/// observation the victim acts on.
+struct VictimPhase<'a> {
+    pool: &'a mut EnvPool,
+    adversary: &'a mut Ppo,
+    eps: f32,
+}
+
+impl RolloutEnv for VictimPhase<'_> {
+    fn len(&self) -> usize {
+        self.pool.len()
+    }
+    fn obs(&self) -> &[Vec<f32>] {
+        &self.pool.obs
+    }
+    fn step(&mut self, actions: &[Action]) -> Result<Vec<VecStep>, AgentError> {
+        self.pool.step(actions)
+    }
+    fn perturb(&mut self, rows: &mut [f32], width: usize) -> Result<(), AgentError> {
+        let n = rows.len() / width;
+        let d = self.adversary.obs_dim;
+        let clean: Vec<f32> = rows.chunks(width).flat_map(|r| &r[..d]).copied().collect();
+        let input = self.adversary.prepare(&clean, n);
+        let acts = self.adversary.act_sampled(input, n);
+        for (row, a) in rows.chunks_mut(width).zip(&acts) {
+            shift(&mut row[..d], continuous(a), self.eps);
+        }
+        Ok(())
+    }
+}
+
+/// The adversary's rollout: its observation is the victim's normalised one, its action the
+/// perturbation, and the env steps with the victim's (sampled) action on `s̃`.
+struct AdversaryPhase<'a> {
+    pool: &'a mut EnvPool,
+    victim: &'a mut Ppo,
+    eps: f32,
+    obs: Vec<Vec<f32>>,
+}
+
+impl<'a> AdversaryPhase<'a> {
+    fn new(pool: &'a mut EnvPool, victim: &'a mut Ppo, eps: f32) -> Self {
+        let obs = pool
+            .obs
+            .iter()
+            .map(|o| victim.obs_norm.normalize(o))
+            .collect();
+        Self {
+            pool,
+            victim,
+            eps,
+            obs,
+        }
+    }
+}
+
+impl RolloutEnv for AdversaryPhase<'_> {
+    fn len(&self) -> usize {
+        self.pool.len()
+    }
+    fn obs(&self) -> &[Vec<f32>] {
+        &self.obs
+    }
+    fn step(&mut self, actions: &[Action]) -> Result<Vec<VecStep>, AgentError> {
+        let n = self.pool.len();
+        let mut rows = self.victim.prepare(&self.pool.obs.concat(), n);
+        let width = rows.len() / n;
+        for (row, a) in rows.chunks_mut(width).zip(actions) {
+            shift(row, continuous(a), self.eps);
+        }
+        let acts = self.victim.act_sampled(rows, n);
+        let mut steps = self.pool.step(&acts)?;
+        let norm = &self.victim.obs_norm;
+        for s in &mut steps {
+            s.obs = norm.normalize(&s.obs);
+            if let Some(f) = &mut s.final_obs {
+                *f = norm.normalize(f);
+            }
+        }
+        self.obs = self.pool.obs.iter().map(|o| norm.normalize(o)).collect();
+        Ok(steps)
+    }
+}
+
+/// The curve key of an adversary metric (its losses beside the victim's).
+fn adversary_metric(key: &str) -> Option<&'static str> {
+    Some(match key {
+        "charts/learning_rate" => "adversary/learning_rate",
+        "losses/value_loss" => "adversary/value_loss",
+        "losses/policy_loss" => "adversary/policy_loss",
+        "losses/entropy" => "adversary/entropy",
+        "losses/approx_kl" => "adversary/approx_kl",
+        "losses/clipfrac" => "adversary/clipfrac",
+        "losses/explained_variance" => "adversary/explained_variance",
+        "losses/grad_norm" => "adversary/grad_norm",
+        _ => return None,
+    })
+}
+
+impl AtlaPpo {
+    /// A fresh run of `total_steps` victim env steps on env `env_id`.
+    ///
+    /// # Errors
+    /// A bad config, an unknown env, or an env without continuous actions on vectors.
+    pub fn new(
+        env_id: &str,
+        cfg: AtlaConfig,
+        seed: u64,
+        total_steps: u64,
+    ) -> Result<Self, AgentError> {
+        cfg.validate()?;
+        let adam = |c: &PpoConfig| OptimKind::Adam { eps: c.adam_eps };
+        let victim = Ppo::new_as(
+            Algo::AtlaPpo,
+            adam(&cfg.victim),
+            env_id,
+            cfg.victim.clone(),
+            seed,
+            total_steps,
+            false,
+        )?;
+        if !matches!(victim.kind, ActKind::Gaussian(_)) || victim.net.arch() != Arch::Mlp {
+            return Err(AgentError::Unsupported {
+                algo: Algo::AtlaPpo.to_string(),
+                env: env_id.into(),
+                reason: "ATLA's adversary perturbs vector observations of a Gaussian policy \
+                         (continuous actions)"
+                    .into(),
+            });
+        }
+        let d = victim.obs_dim;
+        let first: Vec<Vec<f32>> = victim
+            .pool
+            .obs
+            .iter()
+            .map(|o| victim.obs_norm.normalize(o))
+            .collect();
+        let id = LearnerId {
+            algo: Algo::Ppo,
+            env_id: &format!("atla-adversary:{env_id}"),
+            seed: feint_envs::derive_seed(seed, "atla-adversary", 0),
+            total_steps,
+            flip_reward: true,
+        };
+        let space = Space::Box(BoxSpace::uniform(-1.0, 1.0, &[d]));
+        let adversary = Ppo::learner(
+            id,
+            adam(&cfg.adversary),
+            &space,
+            &[d],
+            &first,
+            cfg.adversary.clone(),
+        )?;
+        Ok(Self {
+            cfg,
+            victim,
+            adversary,
+        })
+    }
+
+    /// Resumes the run saved in checkpoint `dir`.
+    ///
+    /// # Errors
+    /// A missing or corrupt checkpoint file, naming it, or an env error during replay.
+    pub fn resume(dir: &Path) -> Result<Self, AgentError> {
+        let (meta, policy) = checkpoint::load(dir)?;
+        if meta.algo != Algo::AtlaPpo {
+            return Err(CheckpointError::WrongAlgo {
+                path: dir.to_path_buf(),
+                expected: Algo::AtlaPpo.to_string(),
+                found: meta.algo.to_string(),
+            }
+            .into());
+        }
+        let st: AtlaState =
+            checkpoint::read_state(dir, &meta, |s: &AtlaState| s.victim.global_step())?;
+        let Net::ActorCritic(net) = policy.net else {
+            unreachable!("checkpoint::load builds an actor-critic for atla-ppo")
+        };
+        let (path, _) = checkpoint::read_verified(dir, &meta, ADVERSARY_FILE)?;
+        let dev = Dev::default();
+        let mut adv = AcNet::new(
+            Arch::Mlp,
+            &dev,
+            &mut rand_chacha::ChaCha8Rng::seed_from_u64(0),
+        );
+        adv.load(&path)
+            .map_err(|detail| CheckpointError::Corrupt { path, detail })?;
+        let pool = st.victim.restore_pool()?;
+        Ok(Self {
+            cfg: st.config,
+            victim: Ppo::from_state(Algo::AtlaPpo, st.victim, net, policy.dev, pool),
+            adversary: Ppo::from_state(Algo::Ppo, st.adversary, adv, dev, EnvPool::default()),
+        })
+    }
+
+    /// The adversary's current policy (input: the victim's normalised observation; output:
+    /// the pre-hardtanh perturbation direction).
+    pub fn adversary(&self) -> NetPolicy {
+        self.adversary.policy()
+    }
+
+    /// One victim update, then one adversary update.
+    fn alternate(&mut self, pool: &mut EnvPool) -> Result<IterLog, AgentError> {
+        let eps = self.cfg.eps as f32;
+        let mut log = self.victim.iterate_on(&mut VictimPhase {
+            pool: &mut *pool,
+            adversary: &mut self.adversary,
+            eps,
+        })?;
+        let mut phase = AdversaryPhase::new(pool, &mut self.victim, eps);
+        let adv = self.adversary.iterate_on(&mut phase)?;
+        for (k, v) in adv.metrics {
+            if let Some(name) = adversary_metric(k) {
+                log.metrics.push((name, v));
+            }
+        }
+        if !adv.episodes.is_empty() {
+            let m = adv.episodes.iter().map(|e| e.1).sum::<f64>() / adv.episodes.len() as f64;
+            log.metrics.push(("adversary/victim_episodic_return", m));
+        }
+        Ok(log)
+    }
+}
+
+impl Trainer for AtlaPpo {
+    fn global_step(&self) -> u64 {
+        self.victim.global_step()
+    }
+    fn total_steps(&self) -> u64 {
+        self.victim.total_steps()
+    }
+
+    fn iterate(&mut self) -> Result<IterLog, AgentError> {
+        let mut pool = std::mem::take(&mut self.victim.pool);
+        let log = self.alternate(&mut pool);
+        self.victim.pool = pool;
+        log
+    }
+
+    fn policy(&self) -> NetPolicy {
+        self.victim.policy()
+    }
+
+    fn save(&self, dir: &Path, eval: Option<EvalStats>) -> Result<(), AgentError> {
+        let mut meta = self.victim.meta(eval);
+        meta.config = serde_json::to_value(&self.cfg).expect("config serialises");
+        let victim = Net::ActorCritic(self.victim.net.clone());
+        let adversary = Net::ActorCritic(self.adversary.net.clone());
+        let state = AtlaState {
+            config: self.cfg.clone(),
+            victim: self.victim.state(),
+            adversary: self.adversary.state(),
+        };
+        let files = vec![
+            SaveFile::net(checkpoint::WEIGHTS_FILE, &victim),
+            SaveFile::net(ADVERSARY_FILE, &adversary),
+            SaveFile::json(checkpoint::STATE_FILE, &state),
+        ];
+        Ok(checkpoint::save(dir, &meta, files)?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::{flat_params, OBS_MAX};
+
+    fn small() -> AtlaConfig {
+        let ppo = PpoConfig {
+            num_steps: 128,
+            num_minibatches: 4,
+            update_epochs: 2,
+            ..PpoConfig::default()
+        };
+        AtlaConfig {
+            victim: ppo.clone(),
+            adversary: PpoConfig {
+                learning_rate: 3e-3,
+                norm_obs: false,
+                ..ppo
+            },
+            eps: 0.2,
+        }
+    }
+
+    fn weights(p: &Ppo) -> Vec<f32> {
+        match &p.net {
+            AcNet::Mlp(n) => flat_params(n),
+            AcNet::Pixel(n) => flat_params(n),
+        }
+    }
+
+    /// One alternation updates both players (victim steps counted once, the adversary's
+    /// rollout on top), and logs the adversary's losses beside the victim's.
+    #[test]
+    fn an_alternation_step_updates_both_players() {
+        let mut atla = AtlaPpo::new("pendulum", small(), 3, 10 * 128).unwrap();
+        let (v0, a0) = (weights(&atla.victim), weights(&atla.adversary));
+        let log = atla.iterate().unwrap();
+        let (v1, a1) = (weights(&atla.victim), weights(&atla.adversary));
+        assert_ne!(v1, v0, "victim not updated");
+        assert_ne!(a1, a0, "adversary not updated");
+        assert_eq!((log.global_step, atla.adversary.global_step()), (128, 128));
+        for key in [
+            "losses/value_loss",
+            "adversary/value_loss",
+            "adversary/grad_norm",
+        ] {
+            assert!(log.metrics.iter().any(|(k, _)| *k == key), "{key} missing");
+        }
+        // Pendulum's episodes last 200 steps: the adversary's rollout finished none yet, the
+        // next one does (its returns are the victim's under attack).
+        let log = atla.iterate().unwrap();
+        assert!(log
+            .metrics
+            .iter()
+            .any(|(k, v)| *k == "adversary/victim_episodic_return" && *v < 0.0));
+    }
+
+    /// The victim sees `s + ε·hardtanh(a)`: every observation float moves by at most ε (and
+    /// some by ε exactly, where |a| ≥ 1), the padding never.
+    #[test]
+    fn the_victim_sees_observations_within_eps() {
+        let mut atla = AtlaPpo::new("pendulum", small(), 4, 10 * 128).unwrap();
+        let mut pool = std::mem::take(&mut atla.victim.pool);
+        let n = pool.len();
+        let clean = atla.victim.prepare(&pool.obs.concat(), n);
+        let d = atla.victim.obs_dim;
+        let mut max = 0.0f32;
+        for _ in 0..50 {
+            let mut rows = clean.clone();
+            let mut phase = VictimPhase {
+                pool: &mut pool,
+                adversary: &mut atla.adversary,
+                eps: 0.2,
+            };
+            phase.perturb(&mut rows, OBS_MAX).unwrap();
+            for (k, (x, c)) in rows.iter().zip(&clean).enumerate() {
+                let moved = (x - c).abs();
+                if k % OBS_MAX < d {
+                    assert!(moved <= 0.2 * (1.0 + 1e-6), "moved {moved}");
+                    max = max.max(moved);
+                } else {
+                    assert_eq!(moved, 0.0, "padding moved");
+                }
+            }
+        }
+        assert!(
+            (max - 0.2).abs() < 1e-6,
+            "the fresh adversary (std 1) saturates: {max}"
+        );
+    }
+
+    /// A run saved after 2 iterations and resumed for 2 more ends where 4 uninterrupted
+    /// iterations do: both players' weights and states, bit for bit.
+    #[test]
+    fn a_resumed_atla_run_equals_an_uninterrupted_one() {
+        let total = 8 * 128;
+        let mut full = AtlaPpo::new("pendulum", small(), 6, total).unwrap();
+        for _ in 0..4 {
+            full.iterate().unwrap();
+        }
+        let dir = std::env::temp_dir().join(format!("feint-atla-resume-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut first = AtlaPpo::new("pendulum", small(), 6, total).unwrap();
+        for _ in 0..2 {
+            first.iterate().unwrap();
+        }
+        first.save(&dir, None).unwrap();
+        drop(first);
+        let mut second = crate::run::resume_trainer(&dir).unwrap();
+        for _ in 0..2 {
+            second.iterate().unwrap();
+        }
+        second.save(&dir, None).unwrap();
+        let resumed = AtlaPpo::resume(&dir).unwrap();
+        for (r, f) in [
+            (&resumed.victim, &full.victim),
+            (&resumed.adversary, &full.adversary),
+        ] {
+            assert_eq!(weights(r), weights(f));
+            assert_eq!(
+                serde_json::to_string(&r.state()).unwrap(),
+                serde_json::to_string(&f.state()).unwrap()
+            );
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

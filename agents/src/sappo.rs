@@ -1,0 +1,703 @@
+//! SA-PPO (Zhang et al., NeurIPS 2020; huanzhang12/SA_PPO `robust_ppo_step` with the SGLD
+//! inner max): our PPO ([`crate::ppo`]) plus `κ·R` on every minibatch of every epoch, in the
+//! same backward and Adam step as the PPO loss:
+//!
+//! - `R = mean_batch Σ_j ((μ(ŝ)_j − sg[μ(s)_j]) / σ_j)²` (twice the KL of the two Gaussians
+//!   with the policy's shared σ; σ = exp(log_std) is *not* detached, so `R` pushes log_std up,
+//!   as the reference's `robust_ppo_detach_stdev = false`);
+//! - `ŝ` from `K` steps of sign-PGD ("SGLD", noise `b = 1e-5`) in the ℓ∞ ball of radius `ε_t`
+//!   around the *normalised* observation `s` (the normaliser inside the policy; the padding
+//!   columns are never moved), started at a random corner `s ± ε_t/K`, step `ε_t/K`, and
+//!   `R` is evaluated at `sg[ŝ]`;
+//! - `ε_t` ramps linearly from 0 (auto_LiRPA's `LinearScheduler`, one scheduler epoch per PPO
+//!   iteration): minibatch `b` of iteration `k` (both 1-based, `B` minibatches an iteration)
+//!   has `ε_t = ε·min(1, ((k−1) + (b−1)/B) / L)`. The reference's `L` is 732 of 976 iterations
+//!   (3662 of 4882 for Ant), three quarters of the run; ours is [`SaConfig::ramp_frac`] of our
+//!   iteration count, rounded (at the vanilla victims' 2M steps, 976 iterations of 2048 steps,
+//!   exactly 732).
+//!
+//! The inner max's input gradients come from their own tapes, which are dropped: nothing of
+//! them reaches the parameter gradients (the reference must zero its `kl.backward()`'s).
+//! While `ε_t = 0` (the first minibatch) `R` and its gradient are exactly 0 and are skipped.
+//!
+//! The rest is our PPO as the vanilla victims are trained (CleanRL's continuous preset: one
+//! Adam over policy and value, gradient clip 0.5 — the clip applies to the sum with `κ·∇R`),
+//! not SA_PPO's own base (separate value optimiser, no clip), so that SA-PPO and PPO victims
+//! differ by the regulariser only. κ and ε per env: [`SaConfig::for_env`].
+
+#[cfg(test)]
+use crate::checkpoint;
+use crate::nets::{AcNet, Head};
+use crate::nn::{Dev, ACT_MAX};
+use crate::ppo::{Ppo, PpoConfig};
+use crate::trainer::RngState;
+use crate::AgentError;
+use dfdx::prelude::*;
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+
+type Tp = OwnedTape<f32, Dev>;
+
+/// The regulariser's settings. `Default` is SA_PPO's Hopper SGLD config.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SaConfig {
+    /// κ, the regulariser's weight (SA_PPO `robust_ppo_reg`; Hopper 1.0).
+    pub kappa: f64,
+    /// ε, the ℓ∞ radius on the normalised observation once the ramp ends
+    /// (`robust_ppo_eps`; Hopper 0.075).
+    pub eps: f64,
+    /// K, sign-PGD steps of the inner max (`robust_ppo_pgd_steps`: 10).
+    pub pgd_steps: usize,
+    /// The ramp's length `L` as a share of the run's iterations (reference: 732/976 = 0.75).
+    pub ramp_frac: f64,
+    /// SGLD's noise temperature `b` (reference: 1e-5, negligible: effectively sign-PGD).
+    pub sgld_b: f64,
+}
+
+impl Default for SaConfig {
+    fn default() -> Self {
+        Self {
+            kappa: 1.0,
+            eps: 0.075,
+            pgd_steps: 10,
+            ramp_frac: 0.75,
+            sgld_b: 1e-5,
+        }
+    }
+}
+
+impl SaConfig {
+    /// The reference settings of env `env` (or its base env, e.g. `hopper-noterm` → hopper):
+    /// Hopper κ 1, ε 0.075 and Walker2d κ 0.1, ε 0.05 are SA_PPO's SGLD configs
+    /// (`config_{hopper,walker}_robust_ppo_sgld.json`). SA_PPO has no SGLD config for
+    /// HalfCheetah or Ant (its released models use the convex relaxation): their κ are the
+    /// only SGLD ones in any of the reference repos, PA-ATLA's (HalfCheetah 0.03, Ant 0.1),
+    /// with SA-PPO's ε (0.15 both).
+    ///
+    /// # Errors
+    /// [`AgentError::Unsupported`] for any other env (there is no reference κ to follow).
+    pub fn for_env(env: &str) -> Result<Self, AgentError> {
+        let (kappa, eps) = match feint_envs::base_env(env) {
+            "hopper" => (1.0, 0.075),
+            "walker2d" => (0.1, 0.05),
+            "halfcheetah" => (0.03, 0.15),
+            "ant" => (0.1, 0.15),
+            _ => {
+                return Err(AgentError::Unsupported {
+                    algo: "sa-ppo".into(),
+                    env: env.into(),
+                    reason: "the reference κ and ε exist for hopper, walker2d, halfcheetah and \
+                             ant only; build an `SaConfig` for other envs"
+                        .into(),
+                })
+            }
+        };
+        Ok(Self {
+            kappa,
+            eps,
+            ..Self::default()
+        })
+    }
+
+    /// Checks every field.
+    ///
+    /// # Errors
+    /// [`AgentError::Config`] naming the first bad field.
+    pub fn validate(&self) -> Result<(), AgentError> {
+        let bad = |field, reason: &str| {
+            Err(AgentError::Config {
+                field,
+                reason: reason.into(),
+            })
+        };
+        if !(self.kappa.is_finite() && self.kappa >= 0.0) {
+            return bad("sa.kappa", "must be finite and ≥ 0");
+        }
+        if !(self.eps.is_finite() && self.eps >= 0.0) {
+            return bad("sa.eps", "must be finite and ≥ 0");
+        }
+        if self.pgd_steps == 0 {
+            return bad("sa.pgd_steps", "must be ≥ 1");
+        }
+        if !(0.0..=1.0).contains(&self.ramp_frac) {
+            return bad("sa.ramp_frac", "must be in [0, 1]");
+        }
+        if !(self.sgld_b.is_finite() && self.sgld_b >= 0.0) {
+            return bad("sa.sgld_b", "must be finite and ≥ 0");
+        }
+        Ok(())
+    }
+
+    /// The ramp's length `L` in iterations for a run of `num_iterations` (at least 1).
+    pub fn ramp_iterations(&self, num_iterations: u64) -> u64 {
+        ((self.ramp_frac * num_iterations as f64).round() as u64).max(1)
+    }
+
+    /// `ε_t` at minibatch `batch` of iteration `iteration` (both 1-based), with
+    /// `batches_per_iter` minibatches an iteration in a run of `num_iterations`.
+    pub fn eps_at(
+        &self,
+        iteration: u64,
+        batch: usize,
+        batches_per_iter: usize,
+        num_iterations: u64,
+    ) -> f64 {
+        let l = self.ramp_iterations(num_iterations) as f64;
+        let t = (iteration.saturating_sub(1) as f64
+            + batch.saturating_sub(1) as f64 / batches_per_iter.max(1) as f64)
+            / l;
+        self.eps * t.min(1.0)
+    }
+}
+
+/// The config an SA-PPO checkpoint's `meta.json` records: the PPO it extends and the
+/// regulariser.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SaPpoConfig {
+    /// The PPO hyperparameters (the vanilla victims' preset).
+    pub ppo: PpoConfig,
+    /// The regulariser.
+    pub sa: SaConfig,
+}
+
+/// A fresh SA-PPO run of `total_steps` env steps on env `env_id`.
+///
+/// # Errors
+/// A bad config, an unknown env, or an env without continuous actions on vectors.
+pub fn sa_ppo(
+    env_id: &str,
+    ppo: PpoConfig,
+    sa: SaConfig,
+    seed: u64,
+    total_steps: u64,
+) -> Result<Ppo, AgentError> {
+    Ppo::new(env_id, ppo, seed, total_steps, false)?.with_regulariser(sa)
+}
+
+/// The regulariser inside a run: its config and the SGLD draws' generator.
+#[derive(Debug, Clone)]
+pub(crate) struct SaState {
+    pub(crate) cfg: SaConfig,
+    rng: ChaCha8Rng,
+}
+
+/// What `train_state.json` holds of [`SaState`].
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(crate) struct SaSaved {
+    config: SaConfig,
+    rng: RngState,
+}
+
+impl SaState {
+    pub(crate) fn new(cfg: SaConfig, rng: ChaCha8Rng) -> Self {
+        Self { cfg, rng }
+    }
+
+    pub(crate) fn restore(saved: SaSaved) -> Self {
+        Self {
+            cfg: saved.config,
+            rng: saved.rng.rng(),
+        }
+    }
+
+    pub(crate) fn saved(&self) -> SaSaved {
+        SaSaved {
+            config: self.cfg.clone(),
+            rng: RngState::of(&self.rng),
+        }
+    }
+
+    /// `R` on a minibatch of prepared rows `rows` (`n` of them, the first `obs_dim` floats of
+    /// each an observation) whose clean heads are `mu` (`ACT_MAX`-wide rows, the first
+    /// `act_dim` Gaussian means), at radius `eps_t`: the taped scalar (on its own tape) and
+    /// its value. `None` when `eps_t = 0` (`R` and its gradient are 0 there).
+    #[allow(clippy::too_many_arguments)] // one minibatch's pieces
+    pub(crate) fn term(
+        &mut self,
+        dev: &Dev,
+        net: &AcNet,
+        rows: &[f32],
+        n: usize,
+        obs_dim: usize,
+        act_dim: usize,
+        mu: &[f32],
+        eps_t: f64,
+    ) -> Option<(Tensor<(), f32, Dev, Tp>, f64)> {
+        if eps_t <= 0.0 {
+            return None;
+        }
+        let log_std = net.log_std().expect("SA-PPO runs Gaussian MLP policies");
+        let inv_var: Vec<f32> = log_std.as_vec()[..act_dim]
+            .iter()
+            .map(|l| (-2.0 * l).exp())
+            .collect();
+        let ball = Ball {
+            rows,
+            n,
+            obs_dim,
+            eps: eps_t,
+        };
+        let s_hat = inner_max(
+            dev,
+            net,
+            &ball,
+            act_dim,
+            mu,
+            &inv_var,
+            self.cfg.pgd_steps,
+            self.cfg.sgld_b,
+            &mut self.rng,
+        );
+        let r = regulariser(dev, net, s_hat, n, act_dim, mu);
+        let value = f64::from(r.array());
+        Some((r, value))
+    }
+}
+
+/// The ℓ∞ ball of radius `eps` around each of `n` prepared rows, on their first `obs_dim`
+/// floats.
+pub(crate) struct Ball<'a> {
+    pub(crate) rows: &'a [f32],
+    pub(crate) n: usize,
+    pub(crate) obs_dim: usize,
+    pub(crate) eps: f64,
+}
+
+/// SA_PPO's SGLD search for the `ŝ` in `ball` that maximises
+/// `mean_batch Σ_j ((μ(ŝ) − μ(s))_j / sg[σ_j])²` (see the module docs); returns the rows
+/// with `ŝ` in place of `s`.
+#[allow(clippy::too_many_arguments)] // the search's settings, one each
+pub(crate) fn inner_max(
+    dev: &Dev,
+    net: &AcNet,
+    ball: &Ball<'_>,
+    act_dim: usize,
+    mu: &[f32],
+    inv_var: &[f32],
+    steps: usize,
+    b: f64,
+    rng: &mut ChaCha8Rng,
+) -> Vec<f32> {
+    let Ball {
+        rows,
+        n,
+        obs_dim,
+        eps,
+    } = *ball;
+    let width = rows.len() / n.max(1);
+    let eta = eps / steps as f64;
+    // torch.sign: 0 at 0 (a flat coordinate does not move).
+    let sign = |v: f64| if v == 0.0 { 0.0 } else { v.signum() };
+    let mut x = rows.to_vec();
+    // ŝ₀ = s + η·sign(N(0, 2ηb)): a random corner of the η-box.
+    for r in 0..n {
+        for i in r * width..r * width + obs_dim {
+            let z: f64 = rng.sample(StandardNormal);
+            x[i] = (f64::from(rows[i]) + eta * sign(z)) as f32;
+        }
+    }
+    let scale = 2.0 / n.max(1) as f32;
+    let mut loss_grad = |h: &[f32]| {
+        let mut g = vec![0.0f32; h.len()];
+        for r in 0..n {
+            for (j, iv) in inv_var.iter().enumerate().take(act_dim) {
+                let k = r * ACT_MAX + j;
+                g[k] = scale * (h[k] - mu[k]) * iv;
+            }
+        }
+        g
+    };
+    for i in 0..steps {
+        let (_, g) = net
+            .actor()
+            .input_gradient(dev, x.clone(), n, &mut loss_grad);
+        let noise = (2.0 * eta * b).sqrt() / (i + 2) as f64;
+        for r in 0..n {
+            for k in r * width..r * width + obs_dim {
+                let z: f64 = rng.sample(StandardNormal);
+                let step = eta * sign(f64::from(g[k]) + noise * z);
+                let s = f64::from(rows[k]);
+                x[k] = (f64::from(x[k]) + step).clamp(s - eps, s + eps) as f32;
+            }
+        }
+    }
+    x
+}
+
+/// `R = mean_batch Σ_{j<act_dim} ((μ(ŝ)_j − μ_j) / σ_j)²` on a fresh tape: `s_hat` is a
+/// constant (`sg[ŝ]`), so are the clean means `mu`; the actor's weights and log_std carry
+/// gradients.
+pub(crate) fn regulariser(
+    dev: &Dev,
+    net: &AcNet,
+    s_hat: Vec<f32>,
+    n: usize,
+    act_dim: usize,
+    mu: &[f32],
+) -> Tensor<(), f32, Dev, Tp> {
+    let shape = (n, Const::<ACT_MAX>);
+    let head: Head = net.actor_traced(dev, s_hat, n);
+    let log_std = net.log_std().expect("SA-PPO runs Gaussian MLP policies");
+    let mut mask = vec![0.0f32; n * ACT_MAX];
+    for r in 0..n {
+        mask[r * ACT_MAX..r * ACT_MAX + act_dim].fill(1.0);
+    }
+    let inv_std = log_std
+        .retaped::<Tp>()
+        .negate()
+        .exp()
+        .broadcast_like(&shape);
+    let z = (head - dev.tensor_from_vec(mu.to_vec(), shape)) * inv_std;
+    (z.square() * dev.tensor_from_vec(mask, shape))
+        .sum::<(usize,), Axis<1>>()
+        .mean::<(), _>()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nets::Arch;
+    use crate::nn::{flat_params, mlp64, mlp_layers, Layer64, OBS_MAX};
+    use crate::trainer::{IterLog, Trainer};
+    use rand::SeedableRng;
+
+    /// `mean_batch Σ_{j<act_dim} ((h − μ)_j)² · inv_var_j` of `ACT_MAX`-wide head rows, in f64.
+    fn kl2(heads: &[f32], mu: &[f32], inv_var: &[f32], n: usize) -> f64 {
+        let mut s = 0.0;
+        for b in 0..n {
+            for (j, iv) in inv_var.iter().enumerate() {
+                let d = f64::from(heads[b * ACT_MAX + j]) - f64::from(mu[b * ACT_MAX + j]);
+                s += d * d * f64::from(*iv);
+            }
+        }
+        s / n as f64
+    }
+
+    fn fresh_net(seed: u64) -> (Dev, AcNet) {
+        let dev = Dev::default();
+        let net = AcNet::new(Arch::Mlp, &dev, &mut ChaCha8Rng::seed_from_u64(seed));
+        (dev, net)
+    }
+
+    /// `n` padded rows with standard-normal observations in their first `obs_dim` floats.
+    fn rows(n: usize, obs_dim: usize, rng: &mut ChaCha8Rng) -> Vec<f32> {
+        let mut x = vec![0.0f32; n * OBS_MAX];
+        for r in 0..n {
+            for v in &mut x[r * OBS_MAX..r * OBS_MAX + obs_dim] {
+                *v = rng.sample(StandardNormal);
+            }
+        }
+        x
+    }
+
+    /// `x` moved to a random corner of the ℓ∞ ball of radius `eps` (observation floats only).
+    fn corner(x: &[f32], n: usize, obs_dim: usize, eps: f32, rng: &mut ChaCha8Rng) -> Vec<f32> {
+        let mut y = x.to_vec();
+        for r in 0..n {
+            for v in &mut y[r * OBS_MAX..r * OBS_MAX + obs_dim] {
+                *v += if rng.gen::<bool>() { eps } else { -eps };
+            }
+        }
+        y
+    }
+
+    #[test]
+    fn the_ramp_runs_from_zero_to_eps_over_three_quarters_of_the_run() {
+        let c = SaConfig::default();
+        assert_eq!(c.ramp_iterations(976), 732, "the reference's L at 2M steps");
+        assert_eq!(c.eps_at(1, 1, 320, 976), 0.0);
+        let half_iter = c.eps_at(1, 161, 320, 976);
+        assert!(
+            (half_iter - 0.075 * 0.5 / 732.0).abs() < 1e-15,
+            "{half_iter}"
+        );
+        assert!((c.eps_at(367, 1, 320, 976) - 0.0375).abs() < 1e-12);
+        assert!(c.eps_at(732, 320, 320, 976) < 0.075);
+        assert_eq!(c.eps_at(733, 1, 320, 976), 0.075);
+        assert_eq!(c.eps_at(976, 320, 320, 976), 0.075);
+        let walker = SaConfig::for_env("walker2d").unwrap();
+        assert_eq!((walker.kappa, walker.eps), (0.1, 0.05));
+        assert_eq!(
+            SaConfig::for_env("hopper-noterm").unwrap(),
+            SaConfig::default()
+        );
+        let e = SaConfig::for_env("cartpole").unwrap_err().to_string();
+        assert!(e.contains("hopper, walker2d, halfcheetah and ant"), "{e}");
+        let bad = SaConfig {
+            pgd_steps: 0,
+            ..SaConfig::default()
+        };
+        assert!(bad
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("sa.pgd_steps"));
+    }
+
+    /// The SGLD search is a maximiser: the KL it finds is 1.5× the best of 50 random corners of
+    /// the whole ball (the strongest random points) and its own random start, and it stays in
+    /// the ball without touching the padding.
+    #[test]
+    fn the_inner_max_raises_the_kl_above_random_points_of_the_ball() {
+        let (dev, mut net) = fresh_net(1);
+        // A trained policy's means move by O(1) per unit of normalised observation; the fresh
+        // head (gain 0.01) moves them by ~0.01, where SGLD's noise (√(2ηb)/2 ≈ 2e-4) drowns
+        // the batch-mean gradient. Scale the head to the trained regime.
+        let AcNet::Mlp(m) = &mut net else {
+            unreachable!("an MLP")
+        };
+        m.actor.4.weight = m.actor.4.weight.clone() * 100.0;
+        let (n, obs_dim, act_dim, eps) = (64, 11, 3, 0.075);
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let x = rows(n, obs_dim, &mut rng);
+        let (mu, _) = net.forward(&dev, x.clone(), n);
+        let inv_var = vec![1.0f32; act_dim];
+        let kl = |r: &[f32]| kl2(&net.forward(&dev, r.to_vec(), n).0, &mu, &inv_var, n);
+        let ball = Ball {
+            rows: &x,
+            n,
+            obs_dim,
+            eps,
+        };
+        let s_hat = inner_max(
+            &dev, &net, &ball, act_dim, &mu, &inv_var, 10, 1e-5, &mut rng,
+        );
+        for r in 0..n {
+            for k in 0..OBS_MAX {
+                let d = (s_hat[r * OBS_MAX + k] - x[r * OBS_MAX + k]).abs();
+                if k < obs_dim {
+                    assert!(
+                        d <= eps as f32 * (1.0 + 1e-5),
+                        "row {r} elem {k}: moved {d}"
+                    );
+                } else {
+                    assert_eq!(d, 0.0, "padding moved");
+                }
+            }
+        }
+        let found = kl(&s_hat);
+        let start = kl(&corner(&x, n, obs_dim, eps as f32 / 10.0, &mut rng));
+        let best_random = (0..50)
+            .map(|_| kl(&corner(&x, n, obs_dim, eps as f32, &mut rng)))
+            .fold(0.0, f64::max);
+        eprintln!(
+            "kl: search {found:.3e}, best random corner {best_random:.3e}, start {start:.3e}"
+        );
+        assert!(found > 1.5 * best_random, "{found} vs {best_random}");
+        assert!(found > 50.0 * start, "{found} vs {start}");
+    }
+
+    /// R's gradient reaches the actor's weights and log_std, and equals central finite
+    /// differences of an f64 reimplementation of R (σ not detached: ∂R/∂log_std < 0).
+    #[test]
+    fn the_regulariser_gradient_matches_f64_finite_differences() {
+        let (dev, mut net) = fresh_net(3);
+        let (n, obs_dim, act_dim) = (8, 5, 2);
+        let AcNet::Mlp(m) = &mut net else {
+            unreachable!("an MLP")
+        };
+        let mut ls = [0.0f32; ACT_MAX];
+        ls[..act_dim].copy_from_slice(&[-0.3, 0.2]);
+        m.log_std = dev.tensor(ls);
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let x = rows(n, obs_dim, &mut rng);
+        let (mu, _) = net.forward(&dev, x.clone(), n);
+        let s_hat = corner(&x, n, obs_dim, 0.3, &mut rng);
+        let r = regulariser(&dev, &net, s_hat.clone(), n, act_dim, &mu);
+        let value = f64::from(r.array());
+        let g = r.backward();
+        let AcNet::Mlp(m) = &net else {
+            unreachable!("an MLP")
+        };
+        let got = [
+            g.get(&m.actor.0.weight).as_vec(),
+            g.get(&m.actor.2.weight).as_vec(),
+            g.get(&m.actor.4.weight).as_vec(),
+        ];
+        let got_ls = g.get(&m.log_std).as_vec();
+        let r64 = |layers: &[Layer64], ls: &[f64]| -> f64 {
+            let mut s = 0.0;
+            for b in 0..n {
+                let row = s_hat[b * OBS_MAX..(b + 1) * OBS_MAX]
+                    .iter()
+                    .map(|&v| f64::from(v));
+                let h = mlp64(layers, row.collect());
+                for j in 0..act_dim {
+                    let d = (h[j] - f64::from(mu[b * ACT_MAX + j])) / ls[j].exp();
+                    s += d * d;
+                }
+            }
+            s / n as f64
+        };
+        let layers = mlp_layers(&m.actor);
+        let ls64: Vec<f64> = m.log_std.as_vec().iter().map(|&v| f64::from(v)).collect();
+        let r0 = r64(&layers, &ls64);
+        assert!(
+            r0 > 1e-6,
+            "R = {r0}: the test point must be off the clean state"
+        );
+        assert!((value - r0).abs() <= 1e-4 * r0, "R {value} vs f64 {r0}");
+        let h = 1e-6;
+        let close = |what: String, got: f32, fd: f64| {
+            let got = f64::from(got);
+            assert!(
+                (got - fd).abs() <= 2e-3 * fd.abs() + 1e-7,
+                "{what}: gradient {got} vs finite difference {fd}"
+            );
+        };
+        // (layer, row, col): the first layer's observation columns, a hidden weight, and a
+        // used mean output.
+        for (l, row, col) in [
+            (0, 5, 2),
+            (0, 40, 4),
+            (1, 7, 9),
+            (1, 63, 0),
+            (2, 0, 3),
+            (2, 1, 60),
+        ] {
+            let cols = layers[l].1;
+            let k = row * cols + col;
+            let (mut up, mut dn) = (layers.clone(), layers.clone());
+            up[l].2[k] += h;
+            dn[l].2[k] -= h;
+            let fd = (r64(&up, &ls64) - r64(&dn, &ls64)) / (2.0 * h);
+            assert!(
+                fd.abs() > 1e-8,
+                "layer {l} ({row}, {col}) has no gradient to check"
+            );
+            close(format!("layer {l} ({row}, {col})"), got[l][k], fd);
+        }
+        for j in 0..act_dim {
+            let (mut up, mut dn) = (ls64.clone(), ls64.clone());
+            up[j] += h;
+            dn[j] -= h;
+            let fd = (r64(&layers, &up) - r64(&layers, &dn)) / (2.0 * h);
+            assert!(got_ls[j] < 0.0, "R pushes log_std[{j}] up");
+            close(format!("log_std[{j}]"), got_ls[j], fd);
+        }
+        assert!(
+            got_ls[act_dim..].iter().all(|&v| v == 0.0),
+            "unused outputs"
+        );
+    }
+
+    fn small() -> PpoConfig {
+        PpoConfig {
+            num_steps: 128,
+            num_minibatches: 4,
+            update_epochs: 2,
+            ..PpoConfig::default()
+        }
+    }
+
+    fn sa(kappa: f64) -> SaConfig {
+        SaConfig {
+            kappa,
+            eps: 0.1,
+            ramp_frac: 0.5,
+            ..SaConfig::default()
+        }
+    }
+
+    fn weights(p: &Ppo) -> Vec<f32> {
+        match &p.net {
+            AcNet::Mlp(n) => flat_params(n),
+            AcNet::Pixel(n) => flat_params(n),
+        }
+    }
+
+    fn metric(log: &IterLog, key: &str) -> f64 {
+        log.metrics.iter().find(|(k, _)| *k == key).expect(key).1
+    }
+
+    /// The hook adds exactly κ·R: with κ = 0 SA-PPO trains PPO's weights bit for bit, with
+    /// κ = 1 other ones; R is reported from the first iteration (ε_t > 0 after its first
+    /// minibatch) and ε_t is full once the ramp (3 of 6 iterations) is over.
+    #[test]
+    fn sa_ppo_is_ppo_plus_kappa_r() {
+        let total = 6 * 128;
+        let mut ppo = Ppo::new("pendulum", small(), 5, total, false).unwrap();
+        let mut zero = sa_ppo("pendulum", small(), sa(0.0), 5, total).unwrap();
+        let mut one = sa_ppo("pendulum", small(), sa(1.0), 5, total).unwrap();
+        let mut logs = Vec::new();
+        for _ in 0..6 {
+            ppo.iterate().unwrap();
+            zero.iterate().unwrap();
+            logs.push(one.iterate().unwrap());
+        }
+        assert_eq!(weights(&zero), weights(&ppo));
+        assert_ne!(weights(&one), weights(&ppo));
+        assert!(metric(&logs[0], "losses/sa_regulariser") > 0.0);
+        assert!(metric(&logs[0], "charts/sa_eps") < 0.1 / 3.0);
+        assert_eq!(metric(&logs[5], "charts/sa_eps"), 0.1);
+        assert_eq!(one.algo(), crate::Algo::SaPpo);
+    }
+
+    /// A run saved after 3 iterations and resumed for 3 more ends where 6 uninterrupted
+    /// iterations do: weights, optimiser, normaliser and every generator, bit for bit.
+    #[test]
+    fn a_resumed_sa_ppo_run_equals_an_uninterrupted_one() {
+        let total = 6 * 128;
+        let mut full = sa_ppo("pendulum", small(), sa(1.0), 9, total).unwrap();
+        for _ in 0..6 {
+            full.iterate().unwrap();
+        }
+        let dir = std::env::temp_dir().join(format!("feint-sappo-resume-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut first = sa_ppo("pendulum", small(), sa(1.0), 9, total).unwrap();
+        for _ in 0..3 {
+            first.iterate().unwrap();
+        }
+        first.save(&dir, None).unwrap();
+        drop(first);
+        let meta = checkpoint::read_meta(&dir).unwrap();
+        assert_eq!(meta.algo, crate::Algo::SaPpo);
+        let cfg: SaPpoConfig = serde_json::from_value(meta.config).unwrap();
+        assert_eq!(cfg.sa, sa(1.0));
+        let mut second = crate::run::resume_trainer(&dir).unwrap();
+        for _ in 0..3 {
+            second.iterate().unwrap();
+        }
+        second.save(&dir, None).unwrap();
+        let resumed = Ppo::resume(&dir).unwrap();
+        assert_eq!(weights(&resumed), weights(&full));
+        assert_eq!(
+            serde_json::to_string(&resumed.state()).unwrap(),
+            serde_json::to_string(&full.state()).unwrap()
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// The paper's π⁻ of a defended victim: `--init-from` an SA-PPO checkpoint (with or
+    /// without its train_state.json) starts plain PPO on −r from the victim's weights, with
+    /// the victim's PPO hyperparameters and no regulariser.
+    #[test]
+    fn fine_tuning_an_sa_ppo_victim_is_plain_ppo_from_its_weights() {
+        let dir = std::env::temp_dir().join(format!("feint-sappo-ft-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut victim = sa_ppo("pendulum", small(), sa(1.0), 4, 2 * 128).unwrap();
+        victim.iterate().unwrap();
+        victim.save(&dir, None).unwrap();
+        for keep_state in [true, false] {
+            if !keep_state {
+                std::fs::remove_file(dir.join(checkpoint::STATE_FILE)).unwrap();
+            }
+            let ft = Ppo::fine_tune(&dir, 1, 100, true).unwrap();
+            assert_eq!(ft.algo(), crate::Algo::Ppo);
+            assert_eq!(ft.cfg.learning_rate, small().learning_rate);
+            assert_eq!(weights(&ft), weights(&victim));
+            assert_eq!(ft.init_from().unwrap().optimizer_state, keep_state);
+            let mut ft = ft;
+            let log = ft.iterate().unwrap();
+            assert!(log
+                .metrics
+                .iter()
+                .all(|(k, _)| *k != "losses/sa_regulariser"));
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
