@@ -98,20 +98,75 @@ fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
 /// The hopper column of the locomotion table, by row label.
 fn hopper_column(md: &str) -> BTreeMap<String, String> {
     // The first table only (the reachability table below it has a hopper column too).
-    let mut lines = md
+    columns(md, "hopper").swap_remove(0)
+}
+
+/// Column `name` of every markdown table in `md` that has one, by row label.
+fn columns(md: &str, name: &str) -> Vec<BTreeMap<String, String>> {
+    let mut out = Vec::new();
+    let mut lines = md.lines().peekable();
+    while lines.peek().is_some() {
+        let mut table = lines
+            .by_ref()
+            .skip_while(|l| !l.starts_with('|'))
+            .take_while(|l| l.starts_with('|'));
+        let Some(header) = table.next() else { break };
+        let header: Vec<&str> = header.split('|').map(str::trim).collect();
+        let Some(col) = header.iter().position(|h| *h == name) else {
+            continue;
+        };
+        out.push(
+            table
+                .map(|l| l.split('|').map(str::trim).collect::<Vec<_>>())
+                .filter(|cells| cells.len() > col)
+                .map(|cells| (cells[1].to_string(), cells[col].to_string()))
+                .collect(),
+        );
+    }
+    out
+}
+
+/// CI's guard on the committed numbers: the paper profile's locomotion table, recomputed for
+/// its hopper column from the committed zoo (victim, π⁻ and the learned attacks' artifacts),
+/// gives the committed `figures/tables/locomotion.md`'s hopper cells byte for byte, in both of
+/// its tables (returns and target gaps). A code change that moves a committed number fails
+/// here until the figures are regenerated. (One column of four keeps it to seconds.)
+#[test]
+fn the_committed_locomotion_table_regenerates_its_hopper_column() {
+    let root = scratch("committed");
+    let zoo = std::fs::read_to_string("experiments/configs/zoo.ron").unwrap();
+    let configs = configs_with_zoo(&root, &zoo);
+    let ron = std::fs::read_to_string(configs.join("locomotion.ron")).unwrap();
+    let hopper_only: String = ron
         .lines()
-        .skip_while(|l| !l.starts_with('|'))
-        .take_while(|l| l.starts_with('|'));
-    let header: Vec<&str> = lines.next().unwrap().split('|').map(str::trim).collect();
-    let col = header
-        .iter()
-        .position(|h| *h == "hopper")
-        .expect("hopper column");
-    lines
-        .map(|l| l.split('|').map(str::trim).collect::<Vec<_>>())
-        .filter(|cells| cells.len() > col)
-        .map(|cells| (cells[1].to_string(), cells[col].to_string()))
-        .collect()
+        .filter(|l| !l.trim_start().starts_with("(env: \"") || l.contains("\"hopper\""))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    assert_eq!(
+        ron.lines().count() - hopper_only.lines().count(),
+        3,
+        "locomotion.ron's columns changed shape"
+    );
+    std::fs::write(configs.join("locomotion.ron"), hopper_only).unwrap();
+    let table = Command::Table {
+        name: "locomotion".into(),
+    };
+    cli::run(&Args {
+        zoo: PathBuf::from("experiments/zoo"),
+        profile: "paper".into(),
+        ..args(&root, &configs, Some(table))
+    })
+    .unwrap();
+    let ours = std::fs::read_to_string(root.join("figures/tables/locomotion.md")).unwrap();
+    let committed = std::fs::read_to_string("figures/tables/locomotion.md").unwrap();
+    let (ours, committed) = (columns(&ours, "hopper"), columns(&committed, "hopper"));
+    assert_eq!(committed.len(), 2, "returns and target-gap tables");
+    assert_eq!(
+        ours, committed,
+        "the committed hopper column moved: regenerate figures/ (cargo run --release --bin \
+         experiment) and commit it"
+    );
+    let _ = std::fs::remove_dir_all(&root);
 }
 
 #[test]

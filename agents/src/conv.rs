@@ -124,7 +124,7 @@ impl Geom {
     /// at offset `src` of the image go to offset `dst` of its `positions × patch` block.
     /// Patch element order: CHW `(c, ky, kx)` (as PyTorch), HWC `(ky, kx, c)`.
     #[inline]
-    fn for_each_run(&self, mut f: impl FnMut(usize, usize, usize)) {
+    pub(crate) fn for_each_run(&self, mut f: impl FnMut(usize, usize, usize)) {
         let (k, s, ow) = (self.k, self.s, self.ow());
         for p in 0..self.positions() {
             let (oy, ox) = (p / ow, p % ow);

@@ -20,6 +20,7 @@ mod net_policy;
 pub mod nets;
 pub mod nn;
 mod normalize;
+mod pixel_grad;
 mod policy;
 pub mod ppo;
 mod rollout;

@@ -124,11 +124,9 @@ impl HeadOf<'_> {
                 let (h, g) = head_backward(dev, m.forward(x.leaky_trace()), batch, loss_grad);
                 (h, g.get(&x).as_vec())
             }
+            // Off the tape: an attack needs no weight gradients (bit-identical, see the module).
             HeadOf::Pixel(torso, lin) => {
-                let x = with_input!(dev, x, batch, PIXEL_IN);
-                let head = lin.forward(torso.forward(x.leaky_trace()));
-                let (h, g) = head_backward(dev, head, batch, loss_grad);
-                (h, g.get(&x).as_vec())
+                crate::pixel_grad::head_input_gradient(torso, lin, &x, batch, loss_grad)
             }
         }
     }
@@ -252,13 +250,9 @@ impl AcNet {
                 let (h, vv, g) = finish(head, v, loss_grad);
                 (h, vv, g.get(&x).as_vec())
             }
+            // Off the tape: an attack needs no weight gradients (bit-identical, see the module).
             AcNet::Pixel(n) => {
-                let x = with_input!(dev, x, batch, PIXEL_IN);
-                let f = n.torso.forward(x.leaky_trace());
-                let head = n.actor.forward(f.retaped::<Tp>());
-                let v = n.critic.forward(f);
-                let (h, vv, g) = finish(head, v, loss_grad);
-                (h, vv, g.get(&x).as_vec())
+                crate::pixel_grad::actor_critic_input_gradient(n, &x, batch, loss_grad)
             }
         }
     }
