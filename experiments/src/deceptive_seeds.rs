@@ -138,7 +138,7 @@ pub fn run_deceptive_seeds(ctx: &Context) -> Result<Vec<PathBuf>, String> {
         threads: ctx.threads,
         progress: true,
         title: "deceptive seeds".into(),
-        start_order: None,
+        start_order: Some(crate::tables::longest_first(&cells)),
         work: ctx.work.clone(),
     };
     // A shard or a plan computes (or lists) cells and writes nothing.

@@ -933,18 +933,16 @@ pub fn column_victims(
     Ok(out)
 }
 
-/// The order to start `cells` in: the learned attacks first (their training dominates a
-/// cell's time; the PPO adversaries — "Optimal", PA-AD, the reachable two-stage — the
-/// longest, before the others), then the rest in input order. A
-/// long cell started last would leave the other core idle until it finished.
+/// The order to start `cells` in: the most expensive first by [`Cell::cost`](crate::runner::Cell)
+/// (env steps × gradient calls a step, a pixel step ≈ 40 locomotion steps, plus a learned
+/// attack's training when no zoo artifact replaces it), ties in input order. Started last, a
+/// long cell (an arcade PGD cell, an "Optimal" trained in the cell) would leave the other
+/// cores idle until it finished; longest-first keeps them busy to the end of a stage.
 pub fn longest_first(cells: &[EvalCell]) -> Vec<usize> {
-    let rank = |c: &EvalCell| match c.attack.as_ref().map(|a| a.attack) {
-        Some(a) if a.trains_ppo() => 0,
-        Some(a) if a.is_learned() => 1,
-        _ => 2,
-    };
+    use crate::runner::Cell;
+    let costs: Vec<f64> = cells.iter().map(Cell::cost).collect();
     let mut order: Vec<usize> = (0..cells.len()).collect();
-    order.sort_by_key(|&i| rank(&cells[i]));
+    order.sort_by(|&a, &b| costs[b].total_cmp(&costs[a]));
     order
 }
 
