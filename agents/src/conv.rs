@@ -168,17 +168,13 @@ where
 {
     assert_eq!((N, K), (g.input_len(), g.patch()), "im2col geometry");
     let batch = x.shape().0;
-    let (pp, n) = (g.positions() * g.patch(), g.input_len());
+    let n = g.input_len();
     let (x, mut tape) = x.split_tape();
     // The inputs (env frames, or a conv's reshaped output) are contiguous: copy the physical
     // buffer (a memcpy; `as_vec` walks strides element by element).
     let mut src = vec![E::default(); batch * n];
     x.copy_into(&mut src);
-    let mut out = vec![E::default(); batch * pp];
-    for b in 0..batch {
-        let (xi, oi) = (&src[b * n..(b + 1) * n], &mut out[b * pp..(b + 1) * pp]);
-        g.for_each_run(|s, d, len| oi[d..d + len].copy_from_slice(&xi[s..s + len]));
-    }
+    let out = patches(&src, batch, g);
     let dev = x.device().clone();
     let out = dev.tensor_from_vec(out, (batch * g.positions(), Const::<K>));
     let (inp_ghost, out_ghost) = (x.ghost(), out.ghost());
@@ -186,19 +182,49 @@ where
         // Borrow the output gradient by moving it out, and put it back after (the public
         // `Gradients` API lends one buffer at a time).
         let go = std::mem::take(&mut **grads.get_or_alloc_mut(&out_ghost)?);
-        let gi = grads.get_or_alloc_mut(&inp_ghost)?;
-        for b in 0..batch {
-            let (gi, go) = (&mut gi[b * n..(b + 1) * n], &go[b * pp..(b + 1) * pp]);
-            g.for_each_run(|s, d, len| {
-                for (a, &v) in gi[s..s + len].iter_mut().zip(&go[d..d + len]) {
-                    *a += v;
-                }
-            });
-        }
+        add_patches_back(&go, batch, g, grads.get_or_alloc_mut(&inp_ghost)?);
         **grads.get_or_alloc_mut(&out_ghost)? = go;
         Ok(())
     });
     out.put_tape(tape)
+}
+
+/// Every receptive field of `batch` images (`g.input_len()` floats each) as a row, image-major:
+/// im2col's forward, on plain buffers (the tape op above and [`crate::pixel_grad`] share it).
+pub(crate) fn patches<E: Copy>(x: &[E], batch: usize, g: Geom) -> Vec<E> {
+    let pp = g.positions() * g.patch();
+    // The runs come in output order and tile each row, so the rows are appended, not zeroed
+    // first (the buffer is large: 31k floats a frame).
+    let mut out = Vec::with_capacity(batch * pp);
+    for xi in x.chunks_exact(g.input_len()) {
+        g.for_each_run(|s, d, len| {
+            debug_assert_eq!(out.len() % pp, d, "im2col runs out of order");
+            out.extend_from_slice(&xi[s..s + len]);
+        });
+    }
+    assert_eq!(out.len(), batch * pp, "im2col runs tile the rows");
+    out
+}
+
+/// im2col's backward on plain buffers: adds each row's gradient onto the pixels of `gi` it was
+/// copied from (overlapping patches add up).
+pub(crate) fn add_patches_back<E: Copy + std::ops::AddAssign>(
+    rows: &[E],
+    batch: usize,
+    g: Geom,
+    gi: &mut [E],
+) {
+    let (pp, n) = (g.positions() * g.patch(), g.input_len());
+    for (gi, go) in gi[..batch * n]
+        .chunks_exact_mut(n)
+        .zip(rows.chunks_exact(pp))
+    {
+        g.for_each_run(|s, d, len| {
+            for (a, &v) in gi[s..s + len].iter_mut().zip(&go[d..d + len]) {
+                *a += v;
+            }
+        });
+    }
 }
 
 /// A batch of pixel observations.

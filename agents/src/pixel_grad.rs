@@ -12,7 +12,10 @@
 //! its operations newest first). The module tests compare both paths bit for bit, so the
 //! committed arcade figures did not move when the attacks switched to this path.
 
-use crate::conv::{Geom, PixelActorCritic, PixelTorso, GEOM1, GEOM2, PIXEL_FEAT, PIXEL_IN};
+use crate::conv::{
+    add_patches_back, patches, Geom, PixelActorCritic, PixelTorso, GEOM1, GEOM2, PIXEL_FEAT,
+    PIXEL_IN,
+};
 use crate::nets::AcLossGrad;
 use crate::nn::{Dev, ACT_MAX};
 use dfdx::nn::modules::Linear;
@@ -151,33 +154,10 @@ fn relu_backward(y: &[f32], g: &mut [f32]) {
     }
 }
 
-/// Every patch of `x` (`batch` images of `g.input_len()`) as a row, as [`crate::conv::im2col`].
-fn im2col(x: &[f32], batch: usize, g: Geom) -> Vec<f32> {
-    let (pp, n) = (g.positions() * g.patch(), g.input_len());
-    // The runs come in output order and tile each row, so the rows are appended, not zeroed
-    // first (the buffer is large: 31k floats a frame).
-    let mut out = Vec::with_capacity(batch * pp);
-    for xi in x.chunks_exact(n) {
-        g.for_each_run(|s, d, len| {
-            debug_assert_eq!(out.len() % pp, d, "im2col runs out of order");
-            out.extend_from_slice(&xi[s..s + len]);
-        });
-    }
-    assert_eq!(out.len(), batch * pp, "im2col runs tile the rows");
-    out
-}
-
-/// im2col's backward: each row's gradient scatter-added onto a zeroed image gradient.
+/// im2col's backward onto a zeroed image gradient.
 fn col2im(rows: &[f32], batch: usize, g: Geom) -> Vec<f32> {
-    let (pp, n) = (g.positions() * g.patch(), g.input_len());
-    let mut out = vec![0.0; batch * n];
-    for (gi, go) in out.chunks_exact_mut(n).zip(rows.chunks_exact(pp)) {
-        g.for_each_run(|s, d, len| {
-            for (a, &v) in gi[s..s + len].iter_mut().zip(&go[d..d + len]) {
-                *a += v;
-            }
-        });
-    }
+    let mut out = vec![0.0; batch * g.input_len()];
+    add_patches_back(rows, batch, g, &mut out);
     out
 }
 
@@ -210,11 +190,11 @@ impl TorsoGrad {
         assert_eq!(x.len(), batch * PIXEL_IN, "pixel batch");
         let mut h1 = self
             .conv1
-            .forward(&im2col(x, batch, GEOM1), batch * GEOM1.positions());
+            .forward(&patches(x, batch, GEOM1), batch * GEOM1.positions());
         relu(&mut h1);
         let mut h2 = self
             .conv2
-            .forward(&im2col(&h1, batch, GEOM2), batch * GEOM2.positions());
+            .forward(&patches(&h1, batch, GEOM2), batch * GEOM2.positions());
         relu(&mut h2);
         let mut features = self.fc.forward(&h2, batch);
         relu(&mut features);
