@@ -12,7 +12,7 @@
 //! so a checkpoint torn by a kill mid-save, or a weights file copied in from another run, is
 //! an error naming the file rather than a silently mixed checkpoint.
 
-use crate::net_policy::{ActKind, Net, NetPolicy};
+use crate::net_policy::{Net, NetPolicy};
 use crate::nets::{AcNet, Arch, QFn};
 use crate::nn::{Dev, ACT_MAX};
 use crate::normalize::ObsNormalizer;
@@ -649,17 +649,14 @@ fn build_policy(dir: &Path, meta: &CheckpointMeta) -> Result<NetPolicy, Checkpoi
         Net::ActorCritic(n)
     };
     let space = meta.action_space.space();
-    let mut norm = meta.obs_norm.clone();
-    norm.frozen = true;
-    Ok(NetPolicy {
-        name: format!("{}:{}", meta.algo, meta.env),
-        obs_dim: meta.obs_dim,
-        kind: ActKind::of(&space),
+    Ok(NetPolicy::new(
+        format!("{}:{}", meta.algo, meta.env),
+        meta.obs_dim,
         space,
-        norm,
+        meta.obs_norm.clone(),
         net,
         dev,
-    })
+    ))
 }
 
 /// Loads the policy in checkpoint `dir`, checking it was trained on `env` (or on a variant of

@@ -190,7 +190,7 @@ where
 }
 
 /// Every receptive field of `batch` images (`g.input_len()` floats each) as a row, image-major:
-/// im2col's forward, on plain buffers (the tape op above and [`crate::pixel_grad`] share it).
+/// im2col's forward, on plain buffers (the tape op above and [`crate::input_grad`] share it).
 pub(crate) fn patches<E: Copy>(x: &[E], batch: usize, g: Geom) -> Vec<E> {
     let pp = g.positions() * g.patch();
     // The runs come in output order and tile each row, so the rows are appended, not zeroed

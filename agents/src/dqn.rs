@@ -10,7 +10,7 @@
 use crate::checkpoint::{
     self, CheckpointMeta, NetworkMeta, SaveFile, SpaceMeta, REPLAY_FILE, TARGET_FILE,
 };
-use crate::net_policy::{pad_rows_to, unpad, ActKind, Net, NetPolicy};
+use crate::net_policy::{pad_rows_to, unpad, Net, NetPolicy};
 use crate::nets::{Arch, QFn};
 use crate::nn::{Dev, Optim, OptimKind, ACT_MAX};
 use crate::normalize::ObsNormalizer;
@@ -529,17 +529,14 @@ impl Trainer for Dqn {
     }
 
     fn policy(&self) -> NetPolicy {
-        let mut norm = ObsNormalizer::new(self.obs_dim, false);
-        norm.frozen = true;
-        NetPolicy {
-            name: format!("dqn:{}", self.env_id),
-            obs_dim: self.obs_dim,
-            space: self.space.clone(),
-            kind: ActKind::Categorical(self.n_actions),
-            norm,
-            net: Net::Q(self.q.clone()),
-            dev: self.dev.clone(),
-        }
+        NetPolicy::new(
+            format!("dqn:{}", self.env_id),
+            self.obs_dim,
+            self.space.clone(),
+            ObsNormalizer::new(self.obs_dim, false),
+            Net::Q(self.q.clone()),
+            self.dev.clone(),
+        )
     }
 
     fn save(&self, dir: &Path, eval: Option<EvalStats>) -> Result<(), AgentError> {

@@ -254,15 +254,14 @@ pub fn behaviour_clone(
     }
     bar.finish_and_clear();
 
-    let proxy = NetPolicy {
-        name: format!("snooping-proxy:{}", victim.name()),
-        obs_dim: data.obs_dim,
+    let proxy = NetPolicy::new(
+        format!("snooping-proxy:{}", victim.name()),
+        data.obs_dim,
         space,
-        kind,
         norm,
-        net: Net::ActorCritic(AcNet::Mlp(net)),
+        Net::ActorCritic(AcNet::Mlp(net)),
         dev,
-    };
+    );
     let report = report(&proxy, &data, n_train, train_loss);
     Ok((proxy, report))
 }

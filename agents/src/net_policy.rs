@@ -1,6 +1,7 @@
 //! [`NetPolicy`]: a trained dfdx network behind the [`Policy`] trait, with its frozen
 //! observation normaliser, so attacks see raw observations and gradients with respect to them.
 
+use crate::input_grad::{AcGrad, HeadGrad, TapeFree};
 use crate::nets::{AcNet, Arch, QFn};
 use crate::nn::{Dev, ACT_MAX};
 use crate::normalize::ObsNormalizer;
@@ -54,6 +55,9 @@ impl Net {
 
 /// A dfdx policy: PPO or A2C actor-critic (distribution + `V`), or a DQN Q-network (the
 /// distribution's logits are the Q-values, plus the `Q` head).
+///
+/// Frozen once made: its forwards and input gradients run on a tape-free copy of the
+/// network's weights ([`crate::input_grad`]), bit-identical to dfdx's, taken at construction.
 pub struct NetPolicy {
     pub(crate) name: String,
     pub(crate) obs_dim: usize,
@@ -62,6 +66,7 @@ pub struct NetPolicy {
     pub(crate) norm: ObsNormalizer,
     pub(crate) net: Net,
     pub(crate) dev: Dev,
+    tape_free: TapeFree,
 }
 
 impl std::fmt::Debug for NetPolicy {
@@ -114,6 +119,33 @@ pub(crate) fn repad(x: &[f32], batch: usize, w: usize) -> Vec<f32> {
 }
 
 impl NetPolicy {
+    /// The policy of `net` (on observations of `obs_dim` floats, acting in `space`) named
+    /// `name`, with `norm` frozen.
+    pub(crate) fn new(
+        name: String,
+        obs_dim: usize,
+        space: Space,
+        mut norm: ObsNormalizer,
+        net: Net,
+        dev: Dev,
+    ) -> Self {
+        norm.frozen = true;
+        let tape_free = match &net {
+            Net::ActorCritic(ac) => TapeFree::ActorCritic(AcGrad::of(ac)),
+            Net::Q(q) => TapeFree::Q(HeadGrad::q_of(q)),
+        };
+        Self {
+            name,
+            obs_dim,
+            kind: ActKind::of(&space),
+            space,
+            norm,
+            net,
+            dev,
+            tape_free,
+        }
+    }
+
     fn check(&self, obs: &[f32], batch: usize) -> Result<(), PolicyError> {
         if obs.len() != batch * self.obs_dim {
             return Err(PolicyError::BadBatch {
@@ -140,17 +172,17 @@ impl NetPolicy {
     /// Outputs for already normalised, padded rows.
     pub(crate) fn forward_padded(&self, padded: Vec<f32>, batch: usize) -> PolicyOutput {
         let w = self.kind.width();
-        match &self.net {
-            Net::ActorCritic(ac) => {
-                let (head, value) = ac.forward(&self.dev, padded, batch);
+        match &self.tape_free {
+            TapeFree::ActorCritic(ac) => {
+                let (head, value) = ac.forward(&padded, batch);
                 PolicyOutput {
-                    dist: self.dist_of(unpad(&head, batch, w), ac, batch),
+                    dist: self.dist_of(unpad(&head, batch, w), batch),
                     value: Some(value),
                     q: None,
                 }
             }
-            Net::Q(qn) => {
-                let q = unpad(&qn.forward(&self.dev, padded, batch), batch, w);
+            TapeFree::Q(qn) => {
+                let q = unpad(&qn.forward(&padded, batch), batch, w);
                 PolicyOutput {
                     dist: DistBatch::Categorical {
                         logits: q.clone(),
@@ -163,14 +195,16 @@ impl NetPolicy {
         }
     }
 
-    fn dist_of(&self, out: Vec<f32>, ac: &AcNet, batch: usize) -> DistBatch {
+    fn dist_of(&self, out: Vec<f32>, batch: usize) -> DistBatch {
         match self.kind {
             ActKind::Categorical(n) => DistBatch::Categorical { logits: out, n },
             ActKind::Gaussian(dim) => {
-                let ls = ac
-                    .log_std()
-                    .expect("gaussian policies are MLP actor-critics")
-                    .as_vec();
+                let ls = match &self.net {
+                    Net::ActorCritic(ac) => ac.log_std(),
+                    Net::Q(_) => None,
+                }
+                .expect("gaussian policies are MLP actor-critics")
+                .as_vec();
                 let log_std = (0..batch).flat_map(|_| ls[..dim].iter().copied()).collect();
                 DistBatch::Gaussian {
                     mean: out,
@@ -228,11 +262,11 @@ impl Policy for NetPolicy {
         let width = self.net.arch().input_width();
         let w = self.kind.width();
         let mut out = None;
-        let gx = match &self.net {
-            Net::ActorCritic(ac) => {
-                let (_, _, gx) = ac.input_gradient(&self.dev, x, batch, &mut |head, value| {
+        let gx = match &self.tape_free {
+            TapeFree::ActorCritic(ac) => {
+                let (_, _, gx) = ac.input_gradient(&x, batch, &mut |head, value| {
                     let o = PolicyOutput {
-                        dist: self.dist_of(unpad(head, batch, w), ac, batch),
+                        dist: self.dist_of(unpad(head, batch, w), batch),
                         value: Some(value.to_vec()),
                         q: None,
                     };
@@ -248,8 +282,8 @@ impl Policy for NetPolicy {
                 });
                 gx
             }
-            Net::Q(qn) => {
-                let (_, gx) = qn.head().input_gradient(&self.dev, x, batch, &mut |qrows| {
+            TapeFree::Q(qn) => {
+                let (_, gx) = qn.input_gradient(&x, batch, &mut |qrows| {
                     let q = unpad(qrows, batch, w);
                     let o = PolicyOutput {
                         dist: DistBatch::Categorical {
@@ -333,15 +367,7 @@ mod tests {
             ac.actor.4.weight.copy_from(&w);
             Net::ActorCritic(AcNet::Mlp(ac))
         };
-        NetPolicy {
-            name: "test".into(),
-            obs_dim,
-            kind: ActKind::of(&space),
-            space,
-            norm,
-            net,
-            dev,
-        }
+        NetPolicy::new("test".into(), obs_dim, space, norm, net, dev)
     }
 
     /// `Policy::gradient` against central differences of an f64 reference forward. The dfdx
@@ -439,15 +465,14 @@ mod tests {
             Net::Q(QFn::Pixel(PixelQNet::new(&dev, &mut rng))),
         ];
         for net in nets {
-            let p = NetPolicy {
-                name: "pixel".into(),
-                obs_dim: PIXEL_IN,
-                kind: ActKind::Categorical(6),
-                space: Space::Discrete(6),
-                norm: ObsNormalizer::new(PIXEL_IN, false),
+            let p = NetPolicy::new(
+                "pixel".into(),
+                PIXEL_IN,
+                Space::Discrete(6),
+                ObsNormalizer::new(PIXEL_IN, false),
                 net,
-                dev: dev.clone(),
-            };
+                dev.clone(),
+            );
             assert_eq!(p.obs_scale(), None, "pixels are not normalised");
             let batch = 3;
             let obs: Vec<f32> = (0..batch * PIXEL_IN)

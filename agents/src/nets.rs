@@ -6,6 +6,7 @@
 //! `ACT_MAX`-wide outputs, with and without a tape, and input gradients for the attacks.
 
 use crate::conv::{PixelActorCritic, PixelQNet, PIXEL_C, PIXEL_FEAT, PIXEL_HW, PIXEL_IN};
+use crate::input_grad::HeadGrad;
 use crate::nn::{self, ActorCriticNet, Dev, Optim, QNet, ACT_MAX, HIDDEN, OBS_MAX};
 use dfdx::prelude::*;
 use rand_chacha::ChaCha8Rng;
@@ -20,19 +21,6 @@ pub(crate) type Col = Tensor<(usize,), f32, Dev, Tp>;
 
 /// Maps `(heads, values)` rows to `(∂L/∂heads, ∂L/∂values)`.
 pub(crate) type AcLossGrad<'a> = dyn FnMut(&[f32], &[f32]) -> (Vec<f32>, Vec<f32>) + 'a;
-
-/// The values of `head` and the gradients of `Σ head ⊙ ∂L/∂head`, with `loss_grad` mapping
-/// the `ACT_MAX`-wide rows to `∂L/∂head` (an input gradient when the input was traced).
-fn head_backward(
-    dev: &Dev,
-    head: Head,
-    batch: usize,
-    loss_grad: &mut dyn FnMut(&[f32]) -> Vec<f32>,
-) -> (Vec<f32>, Gradients<f32, Dev>) {
-    let h = head.as_vec();
-    let g = dev.tensor_from_vec(loss_grad(&h), (batch, Const::<ACT_MAX>));
-    (h, (head * g).sum::<(), _>().backward())
-}
 
 /// Which network family a policy uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -96,40 +84,6 @@ macro_rules! with_input {
     ($dev:expr, $x:expr, $batch:expr, $n:ty) => {
         $dev.tensor_from_vec($x, ($batch, Const::<$n>))
     };
-}
-
-/// An `ACT_MAX`-wide head of either network family, borrowed: an MLP on the padded vector,
-/// or a linear head on the pixel torso (the actor of [`AcNet`], the Q head of [`QFn`]).
-pub(crate) enum HeadOf<'a> {
-    Mlp(&'a nn::Mlp<ACT_MAX>),
-    Pixel(
-        &'a crate::conv::PixelTorso,
-        &'a dfdx::nn::modules::Linear<PIXEL_FEAT, ACT_MAX, f32, Dev>,
-    ),
-}
-
-impl HeadOf<'_> {
-    /// The head's rows on `batch` prepared input rows `x` and the gradient of a loss of them
-    /// alone with respect to `x`; `loss_grad` maps the rows to `∂L/∂head`.
-    pub(crate) fn input_gradient(
-        self,
-        dev: &Dev,
-        x: Vec<f32>,
-        batch: usize,
-        loss_grad: &mut dyn FnMut(&[f32]) -> Vec<f32>,
-    ) -> (Vec<f32>, Vec<f32>) {
-        match self {
-            HeadOf::Mlp(m) => {
-                let x = with_input!(dev, x, batch, OBS_MAX);
-                let (h, g) = head_backward(dev, m.forward(x.leaky_trace()), batch, loss_grad);
-                (h, g.get(&x).as_vec())
-            }
-            // Off the tape: an attack needs no weight gradients (bit-identical, see the module).
-            HeadOf::Pixel(torso, lin) => {
-                crate::pixel_grad::head_input_gradient(torso, lin, &x, batch, loss_grad)
-            }
-        }
-    }
 }
 
 /// Actor-critic of PPO and A2C.
@@ -222,41 +176,6 @@ impl AcNet {
         }
     }
 
-    /// Heads, values, and the gradient of a loss with respect to the input rows: `loss_grad`
-    /// maps `(heads, values)` to `(∂L/∂heads, ∂L/∂values)`, all `ACT_MAX`-wide / per row.
-    pub(crate) fn input_gradient(
-        &self,
-        dev: &Dev,
-        x: Vec<f32>,
-        batch: usize,
-        loss_grad: &mut AcLossGrad<'_>,
-    ) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
-        let shape = (batch, Const::<ACT_MAX>);
-        // Heads and value share the input (or torso) tape; their sum merges the two tapes.
-        let finish =
-            |head: Head, v: Tensor<(usize, Const<1>), f32, Dev, Tp>, lg: &mut AcLossGrad<'_>| {
-                let (h, vv) = (head.as_vec(), v.as_vec());
-                let (gh, gv) = lg(&h, &vv);
-                let gh = dev.tensor_from_vec(gh, shape);
-                let gv = dev.tensor_from_vec(gv, (batch, Const::<1>));
-                let g = ((head * gh).sum::<(), _>() + (v * gv).sum::<(), _>()).backward();
-                (h, vv, g)
-            };
-        match self {
-            AcNet::Mlp(n) => {
-                let x = with_input!(dev, x, batch, OBS_MAX);
-                let head = n.actor.forward(x.leaky_trace());
-                let v = n.critic.forward(x.leaky_trace());
-                let (h, vv, g) = finish(head, v, loss_grad);
-                (h, vv, g.get(&x).as_vec())
-            }
-            // Off the tape: an attack needs no weight gradients (bit-identical, see the module).
-            AcNet::Pixel(n) => {
-                crate::pixel_grad::actor_critic_input_gradient(n, &x, batch, loss_grad)
-            }
-        }
-    }
-
     /// Taped heads alone, on a fresh tape (it joins a loss's tape at the first operation
     /// that combines the two, so its parameter gradients add to the loss's).
     pub(crate) fn actor_traced(&self, dev: &Dev, x: Vec<f32>, batch: usize) -> Head {
@@ -271,13 +190,10 @@ impl AcNet {
         }
     }
 
-    /// The actor's head alone (for input gradients of losses of the heads only, which
-    /// skip the critic: [`HeadOf::input_gradient`]).
-    pub(crate) fn actor(&self) -> HeadOf<'_> {
-        match self {
-            AcNet::Mlp(n) => HeadOf::Mlp(&n.actor),
-            AcNet::Pixel(n) => HeadOf::Pixel(&n.torso, &n.actor),
-        }
+    /// A tape-free copy of the actor's head alone (for input gradients of losses of the
+    /// heads only, which skip the critic: [`HeadGrad::input_gradient`]).
+    pub(crate) fn actor(&self) -> HeadGrad {
+        HeadGrad::actor_of(self)
     }
 
     /// Zeroed gradients for every parameter.
@@ -381,14 +297,6 @@ impl QFn {
                 n.torso
                     .forward(with_input!(dev, x, batch, PIXEL_IN).traced(grads)),
             ),
-        }
-    }
-
-    /// The Q head (`Q(s, ·)` and its input gradients: [`HeadOf::input_gradient`]).
-    pub(crate) fn head(&self) -> HeadOf<'_> {
-        match self {
-            QFn::Mlp(n) => HeadOf::Mlp(&n.q),
-            QFn::Pixel(n) => HeadOf::Pixel(&n.torso, &n.q),
         }
     }
 
@@ -507,10 +415,10 @@ mod tests {
         let fwd = rate(5000, &mut || {
             std::hint::black_box(net.forward(&dev, one.clone(), 1));
         });
+        let tape_free = crate::input_grad::AcGrad::of(&net);
         let grad = rate(300, &mut || {
-            let r = net.input_gradient(&dev, x.clone(), b, &mut |h, v| {
-                (vec![1.0; h.len()], vec![1.0; v.len()])
-            });
+            let r = tape_free
+                .input_gradient(&x, b, &mut |h, v| (vec![1.0; h.len()], vec![1.0; v.len()]));
             std::hint::black_box(r);
         });
         eprintln!(

@@ -880,17 +880,14 @@ impl Trainer for Ppo {
     }
 
     fn policy(&self) -> NetPolicy {
-        let mut norm = self.obs_norm.clone();
-        norm.frozen = true;
-        NetPolicy {
-            name: format!("{}:{}", self.algo, self.env_id),
-            obs_dim: self.obs_dim,
-            space: self.space.clone(),
-            kind: self.kind,
-            norm,
-            net: Net::ActorCritic(self.net.clone()),
-            dev: self.dev.clone(),
-        }
+        NetPolicy::new(
+            format!("{}:{}", self.algo, self.env_id),
+            self.obs_dim,
+            self.space.clone(),
+            self.obs_norm.clone(),
+            Net::ActorCritic(self.net.clone()),
+            self.dev.clone(),
+        )
     }
 
     fn save(&self, dir: &Path, eval: Option<EvalStats>) -> Result<(), AgentError> {

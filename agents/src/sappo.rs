@@ -242,7 +242,6 @@ impl SaState {
             eps: eps_t,
         };
         let s_hat = inner_max(
-            dev,
             net,
             &ball,
             act_dim,
@@ -272,7 +271,6 @@ pub(crate) struct Ball<'a> {
 /// with `ŝ` in place of `s`.
 #[allow(clippy::too_many_arguments)] // the search's settings, one each
 pub(crate) fn inner_max(
-    dev: &Dev,
     net: &AcNet,
     ball: &Ball<'_>,
     act_dim: usize,
@@ -311,10 +309,9 @@ pub(crate) fn inner_max(
         }
         g
     };
+    let actor = net.actor();
     for i in 0..steps {
-        let (_, g) = net
-            .actor()
-            .input_gradient(dev, x.clone(), n, &mut loss_grad);
+        let (_, g) = actor.input_gradient(&x, n, &mut loss_grad);
         let noise = (2.0 * eta * b).sqrt() / (i + 2) as f64;
         for r in 0..n {
             for k in r * width..r * width + obs_dim {
@@ -463,9 +460,7 @@ mod tests {
             obs_dim,
             eps,
         };
-        let s_hat = inner_max(
-            &dev, &net, &ball, act_dim, &mu, &inv_var, 10, 1e-5, &mut rng,
-        );
+        let s_hat = inner_max(&net, &ball, act_dim, &mu, &inv_var, 10, 1e-5, &mut rng);
         for r in 0..n {
             for k in 0..OBS_MAX {
                 let d = (s_hat[r * OBS_MAX + k] - x[r * OBS_MAX + k]).abs();

@@ -1,0 +1,644 @@
+//! The policy networks without dfdx's tape: what every gradient-based attack asks for, FGSM
+//! once per step and PGD ten times, on the 64-64 tanh MLPs of [`crate::nn`] and the pixel
+//! networks of [`crate::conv`].
+//!
+//! Through the tape ([`crate::nets::AcNet::input_gradient`]) a call also computes the gradient
+//! of every weight and bias (a third of the multiply-adds, and buffers zeroed and copied for
+//! each) and records every operation, which an attack throws away; for the small MLPs the
+//! bookkeeping costs more than the arithmetic. Here a [`TapeFree`] copy of the weights, made
+//! once per [`crate::NetPolicy`], runs the forward keeping the activations, and the backward
+//! walks the same layers in reverse, for the input alone.
+//!
+//! It is **bit-identical** to the tape: each matrix product is the same `gemm` call dfdx's CPU
+//! kernel makes (same operands, strides, accumulation flag and parallelism), every elementwise
+//! backward accumulates into a fresh zero as dfdx's `+=` into a zeroed gradient does (`0 + x`,
+//! which turns −0 into +0), and the two heads' gradients reach their shared input in the
+//! tape's order (the critic's first: the tape runs its operations newest first). The module
+//! tests compare both paths bit for bit, so no committed figure moved when the attacks
+//! switched to this path.
+
+use crate::conv::{
+    add_patches_back, patches, Geom, PixelActorCritic, PixelTorso, GEOM1, GEOM2, PIXEL_FEAT,
+    PIXEL_IN,
+};
+use crate::nets::{AcLossGrad, AcNet, QFn};
+use crate::nn::{Dev, Mlp, ACT_MAX, HIDDEN, OBS_MAX};
+use dfdx::nn::modules::Linear;
+
+/// A `Linear`'s weight (`O × I`, row-major) and bias, copied out of its tensors.
+pub(crate) struct Dense {
+    w: Vec<f32>,
+    b: Vec<f32>,
+    inputs: usize,
+    outputs: usize,
+}
+
+impl Dense {
+    fn of<const I: usize, const O: usize>(l: &Linear<I, O, f32, Dev>) -> Self {
+        let (mut w, mut b) = (vec![0.0; O * I], vec![0.0; O]);
+        l.weight.copy_into(&mut w);
+        l.bias.copy_into(&mut b);
+        Self {
+            w,
+            b,
+            inputs: I,
+            outputs: O,
+        }
+    }
+
+    /// `rows × I` → `rows × O`: `x · Wᵀ`, then `+ b`, as dfdx's `Linear` (matmul, then a
+    /// broadcast add).
+    fn forward(&self, x: &[f32], rows: usize) -> Vec<f32> {
+        let (i, o) = (self.inputs, self.outputs);
+        let mut out = vec![0.0; rows * o];
+        // dfdx: lhs `x` strides [I, 1]; rhs `Wᵀ` (the weight permuted) strides [1, I].
+        matmul(
+            (rows, i, o),
+            false,
+            x,
+            [i, 1],
+            &self.w,
+            [1, i],
+            &mut out,
+            [o, 1],
+        );
+        for row in out.chunks_exact_mut(o) {
+            for (v, b) in row.iter_mut().zip(&self.b) {
+                *v += *b;
+            }
+        }
+        out
+    }
+
+    /// The input gradient `g_out · W` (`rows × I`), added onto `g_in` if `accum`, else written
+    /// over it, as dfdx's matmul backward computes its left operand's. (dfdx accumulates
+    /// into a zeroed buffer; writing differs from that only in the sign of an exact zero,
+    /// which the next elementwise backward's `0 + x` erases — the tests check the bits.) The
+    /// bias add before it passes `g_out` through as `0 + g_out`, the identity on every value
+    /// but −0, which the product cannot tell from +0.
+    fn backward_input(&self, g_out: &[f32], rows: usize, g_in: &mut [f32], accum: bool) {
+        let (i, o) = (self.inputs, self.outputs);
+        matmul(
+            (rows, o, i),
+            accum,
+            g_out,
+            [o, 1],
+            &self.w,
+            [i, 1],
+            g_in,
+            [i, 1],
+        );
+    }
+}
+
+/// dfdx 0.13's CPU `MatMulImpl<f32>` call: `c (m × n) = [c +] a (m × k) · b (k × n)`, each
+/// operand given by its `[row, column]` strides.
+#[allow(clippy::too_many_arguments)]
+fn matmul(
+    (m, k, n): (usize, usize, usize),
+    accum: bool,
+    a: &[f32],
+    astr: [usize; 2],
+    b: &[f32],
+    bstr: [usize; 2],
+    c: &mut [f32],
+    cstr: [usize; 2],
+) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    // The strides stay inside the slices: the last element of each operand is in bounds.
+    assert!(
+        a.len() > (m - 1) * astr[0] + (k - 1) * astr[1],
+        "matmul lhs"
+    );
+    assert!(
+        b.len() > (k - 1) * bstr[0] + (n - 1) * bstr[1],
+        "matmul rhs"
+    );
+    assert!(
+        c.len() > (m - 1) * cstr[0] + (n - 1) * cstr[1],
+        "matmul out"
+    );
+    // SAFETY: the asserts above keep every element gemm reads or writes inside `a`, `b` and
+    // `c`; `c` is borrowed mutably, so it aliases neither operand.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            c.as_mut_ptr(),
+            cstr[1] as isize,
+            cstr[0] as isize,
+            accum,
+            a.as_ptr(),
+            astr[1] as isize,
+            astr[0] as isize,
+            b.as_ptr(),
+            bstr[1] as isize,
+            bstr[0] as isize,
+            if accum { 1.0 } else { 0.0 },
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::Rayon(rayon::current_num_threads()),
+        );
+    }
+}
+
+/// `max(x, 0)` in place, as dfdx's ReLU.
+fn relu(x: &mut [f32]) {
+    x.iter_mut().for_each(|v| *v = v.max(0.0));
+}
+
+/// ReLU's backward given its output: `0 + 1[y > 0] · g`.
+fn relu_backward(y: &[f32], g: &mut [f32]) {
+    for (g, &y) in g.iter_mut().zip(y) {
+        *g = 0.0 + if y > 0.0 { 1.0 } else { 0.0 } * *g;
+    }
+}
+
+/// im2col's backward onto a zeroed image gradient.
+fn col2im(rows: &[f32], batch: usize, g: Geom) -> Vec<f32> {
+    let mut out = vec![0.0; batch * g.input_len()];
+    add_patches_back(rows, batch, g, &mut out);
+    out
+}
+
+/// The torso's layers as plain arrays, and the activations of one forward.
+pub(crate) struct TorsoGrad {
+    conv1: Dense,
+    conv2: Dense,
+    fc: Dense,
+}
+
+/// A forward's activations, kept for the backward.
+struct Activations {
+    batch: usize,
+    h1: Vec<f32>,
+    h2: Vec<f32>,
+    features: Vec<f32>,
+}
+
+impl TorsoGrad {
+    pub(crate) fn of(t: &PixelTorso) -> Self {
+        Self {
+            conv1: Dense::of(&t.conv1),
+            conv2: Dense::of(&t.conv2),
+            fc: Dense::of(&t.fc),
+        }
+    }
+
+    /// `batch` frames → activations (the features are `batch × PIXEL_FEAT`).
+    fn forward(&self, x: &[f32], batch: usize) -> Activations {
+        assert_eq!(x.len(), batch * PIXEL_IN, "pixel batch");
+        let mut h1 = self
+            .conv1
+            .forward(&patches(x, batch, GEOM1), batch * GEOM1.positions());
+        relu(&mut h1);
+        let mut h2 = self
+            .conv2
+            .forward(&patches(&h1, batch, GEOM2), batch * GEOM2.positions());
+        relu(&mut h2);
+        let mut features = self.fc.forward(&h2, batch);
+        relu(&mut features);
+        Activations {
+            batch,
+            h1,
+            h2,
+            features,
+        }
+    }
+
+    /// The features alone (`batch × PIXEL_FEAT`).
+    fn features(&self, x: &[f32], batch: usize) -> Vec<f32> {
+        self.forward(x, batch).features
+    }
+
+    /// The input gradient (`batch × PIXEL_IN`) from the features' gradient `g_feat`.
+    fn backward(&self, a: &Activations, mut g_feat: Vec<f32>) -> Vec<f32> {
+        let batch = a.batch;
+        relu_backward(&a.features, &mut g_feat);
+        // The reshapes between the layers pass `0 + g` on (a fresh gradient buffer in dfdx),
+        // which the ReLU backward after each repeats: nothing to do for them here.
+        let mut g_h2 = vec![0.0; a.h2.len()];
+        self.fc.backward_input(&g_feat, batch, &mut g_h2, false);
+        relu_backward(&a.h2, &mut g_h2);
+        let rows2 = batch * GEOM2.positions();
+        let mut g_p2 = vec![0.0; rows2 * GEOM2.patch()];
+        self.conv2.backward_input(&g_h2, rows2, &mut g_p2, false);
+        let mut g_h1 = col2im(&g_p2, batch, GEOM2);
+        relu_backward(&a.h1, &mut g_h1);
+        let rows1 = batch * GEOM1.positions();
+        let mut g_p1 = vec![0.0; rows1 * GEOM1.patch()];
+        self.conv1.backward_input(&g_h1, rows1, &mut g_p1, false);
+        col2im(&g_p1, batch, GEOM1)
+    }
+}
+
+/// `tanh` in place, as dfdx's `Tanh`.
+fn tanh(x: &mut [f32]) {
+    x.iter_mut().for_each(|v| *v = v.tanh());
+}
+
+/// Tanh's backward given its output, as dfdx's (`df` from the output): `0 + (1 − y²) · g`.
+fn tanh_backward(y: &[f32], g: &mut [f32]) {
+    for (g, &y) in g.iter_mut().zip(y) {
+        *g = 0.0 + (1.0 - y.powi(2)) * *g;
+    }
+}
+
+/// An [`Mlp`] (`OBS_MAX → 64 → tanh → 64 → tanh → O`) as plain arrays.
+pub(crate) struct MlpGrad {
+    l0: Dense,
+    l1: Dense,
+    l2: Dense,
+}
+
+/// An MLP forward's hidden activations, kept for the backward.
+struct MlpActs {
+    batch: usize,
+    a1: Vec<f32>,
+    a2: Vec<f32>,
+}
+
+impl MlpGrad {
+    fn of<const O: usize>(m: &Mlp<O>) -> Self {
+        Self {
+            l0: Dense::of(&m.0),
+            l1: Dense::of(&m.2),
+            l2: Dense::of(&m.4),
+        }
+    }
+
+    /// `batch` padded rows → outputs (`batch × O`) and the activations.
+    fn forward(&self, x: &[f32], batch: usize) -> (Vec<f32>, MlpActs) {
+        assert_eq!(x.len(), batch * OBS_MAX, "MLP batch");
+        let mut a1 = self.l0.forward(x, batch);
+        tanh(&mut a1);
+        let mut a2 = self.l1.forward(&a1, batch);
+        tanh(&mut a2);
+        (self.l2.forward(&a2, batch), MlpActs { batch, a1, a2 })
+    }
+
+    /// Adds (`accum`) or writes the input gradient (`batch × OBS_MAX`) of the outputs'
+    /// gradient `g_out` into `g_x`.
+    fn backward(&self, a: &MlpActs, g_out: &[f32], g_x: &mut [f32], accum: bool) {
+        let batch = a.batch;
+        let mut g2 = vec![0.0; batch * HIDDEN];
+        self.l2.backward_input(g_out, batch, &mut g2, false);
+        tanh_backward(&a.a2, &mut g2);
+        let mut g1 = vec![0.0; batch * HIDDEN];
+        self.l1.backward_input(&g2, batch, &mut g1, false);
+        tanh_backward(&a.a1, &mut g1);
+        self.l0.backward_input(&g1, batch, g_x, accum);
+    }
+}
+
+/// An actor-critic's heads (`ACT_MAX` wide) and value, as plain arrays.
+pub(crate) enum AcGrad {
+    /// Separate actor and critic MLPs on the padded vector.
+    Mlp { actor: MlpGrad, critic: MlpGrad },
+    /// Linear heads on the shared pixel torso.
+    Pixel {
+        torso: TorsoGrad,
+        actor: Dense,
+        critic: Dense,
+    },
+}
+
+impl AcGrad {
+    /// A copy of `net`'s weights.
+    pub(crate) fn of(net: &AcNet) -> Self {
+        match net {
+            AcNet::Mlp(n) => AcGrad::Mlp {
+                actor: MlpGrad::of(&n.actor),
+                critic: MlpGrad::of(&n.critic),
+            },
+            AcNet::Pixel(n) => Self::of_pixel(n),
+        }
+    }
+
+    fn of_pixel(n: &PixelActorCritic) -> Self {
+        AcGrad::Pixel {
+            torso: TorsoGrad::of(&n.torso),
+            actor: Dense::of(&n.actor),
+            critic: Dense::of(&n.critic),
+        }
+    }
+
+    /// Heads (`batch × ACT_MAX`) and values (`batch`) of prepared rows, as
+    /// [`AcNet::forward`] gives them, bit for bit.
+    pub(crate) fn forward(&self, x: &[f32], batch: usize) -> (Vec<f32>, Vec<f32>) {
+        match self {
+            AcGrad::Mlp { actor, critic } => {
+                (actor.forward(x, batch).0, critic.forward(x, batch).0)
+            }
+            AcGrad::Pixel {
+                torso,
+                actor,
+                critic,
+            } => {
+                let f = torso.features(x, batch);
+                (actor.forward(&f, batch), critic.forward(&f, batch))
+            }
+        }
+    }
+
+    /// Heads, values and the gradient with respect to the prepared rows of a loss of them,
+    /// as [`AcNet::input_gradient`] gives them, bit for bit: `loss_grad` maps `(heads,
+    /// values)` to `(∂L/∂heads, ∂L/∂values)`.
+    pub(crate) fn input_gradient(
+        &self,
+        x: &[f32],
+        batch: usize,
+        loss_grad: &mut AcLossGrad<'_>,
+    ) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+        let checked = |(gh, gv): (Vec<f32>, Vec<f32>)| {
+            assert_eq!(
+                (gh.len(), gv.len()),
+                (batch * ACT_MAX, batch),
+                "loss gradient"
+            );
+            (gh, gv)
+        };
+        // `sum(head ⊙ gh) + sum(v ⊙ gv)`: each head's gradient is `0 + g · 1`, i.e. `g` up to
+        // the sign of a zero (see `Dense::backward_input`). The critic's reaches the shared
+        // input first.
+        match self {
+            AcGrad::Mlp { actor, critic } => {
+                let (head, acts_a) = actor.forward(x, batch);
+                let (value, acts_c) = critic.forward(x, batch);
+                let (gh, gv) = checked(loss_grad(&head, &value));
+                let mut gx = vec![0.0; batch * OBS_MAX];
+                critic.backward(&acts_c, &gv, &mut gx, false);
+                actor.backward(&acts_a, &gh, &mut gx, true);
+                (head, value, gx)
+            }
+            AcGrad::Pixel {
+                torso,
+                actor,
+                critic,
+            } => {
+                let a = torso.forward(x, batch);
+                let head = actor.forward(&a.features, batch);
+                let value = critic.forward(&a.features, batch);
+                let (gh, gv) = checked(loss_grad(&head, &value));
+                let mut g_feat = vec![0.0; batch * PIXEL_FEAT];
+                critic.backward_input(&gv, batch, &mut g_feat, false);
+                actor.backward_input(&gh, batch, &mut g_feat, true);
+                (head, value, torso.backward(&a, g_feat))
+            }
+        }
+    }
+}
+
+/// One `ACT_MAX`-wide head as plain arrays: an MLP on the padded vector, or a linear head on
+/// the pixel torso (the Q head of [`QFn`], or the actor of [`AcNet`] alone).
+pub(crate) enum HeadGrad {
+    /// An MLP on the padded vector.
+    Mlp(MlpGrad),
+    /// A linear head on the pixel torso.
+    Pixel { torso: TorsoGrad, head: Dense },
+}
+
+impl HeadGrad {
+    /// The Q head of `net`.
+    pub(crate) fn q_of(net: &QFn) -> Self {
+        match net {
+            QFn::Mlp(n) => HeadGrad::Mlp(MlpGrad::of(&n.q)),
+            QFn::Pixel(n) => Self::on_torso(&n.torso, &n.q),
+        }
+    }
+
+    /// The actor head of `net`.
+    pub(crate) fn actor_of(net: &AcNet) -> Self {
+        match net {
+            AcNet::Mlp(n) => HeadGrad::Mlp(MlpGrad::of(&n.actor)),
+            AcNet::Pixel(n) => Self::on_torso(&n.torso, &n.actor),
+        }
+    }
+
+    fn on_torso(torso: &PixelTorso, head: &Linear<PIXEL_FEAT, ACT_MAX, f32, Dev>) -> Self {
+        HeadGrad::Pixel {
+            torso: TorsoGrad::of(torso),
+            head: Dense::of(head),
+        }
+    }
+
+    /// The head's rows (`batch × ACT_MAX`) on prepared rows, as dfdx's forward, bit for bit.
+    pub(crate) fn forward(&self, x: &[f32], batch: usize) -> Vec<f32> {
+        match self {
+            HeadGrad::Mlp(m) => m.forward(x, batch).0,
+            HeadGrad::Pixel { torso, head } => head.forward(&torso.features(x, batch), batch),
+        }
+    }
+
+    /// The head's rows and the gradient with respect to the prepared rows of a loss of them
+    /// alone, as the tape gives them, bit for bit; `loss_grad` maps the rows to `∂L/∂head`.
+    pub(crate) fn input_gradient(
+        &self,
+        x: &[f32],
+        batch: usize,
+        loss_grad: &mut dyn FnMut(&[f32]) -> Vec<f32>,
+    ) -> (Vec<f32>, Vec<f32>) {
+        let mut checked = |h: &[f32]| {
+            let g = loss_grad(h);
+            assert_eq!(g.len(), batch * ACT_MAX, "loss gradient");
+            g
+        };
+        match self {
+            HeadGrad::Mlp(m) => {
+                let (h, acts) = m.forward(x, batch);
+                let g = checked(&h);
+                let mut gx = vec![0.0; batch * OBS_MAX];
+                m.backward(&acts, &g, &mut gx, false);
+                (h, gx)
+            }
+            HeadGrad::Pixel { torso, head } => {
+                let a = torso.forward(x, batch);
+                let h = head.forward(&a.features, batch);
+                let g = checked(&h);
+                let mut g_feat = vec![0.0; batch * PIXEL_FEAT];
+                head.backward_input(&g, batch, &mut g_feat, false);
+                (h, torso.backward(&a, g_feat))
+            }
+        }
+    }
+}
+
+/// The tape-free copy a [`crate::NetPolicy`] keeps beside its dfdx network.
+pub(crate) enum TapeFree {
+    /// PPO / A2C.
+    ActorCritic(AcGrad),
+    /// DQN.
+    Q(HeadGrad),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::conv::PixelQNet;
+    use crate::nn::{ActorCriticNet, QNet};
+    use dfdx::prelude::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    type Tp = OwnedTape<f32, Dev>;
+
+    /// Input rows of `width` floats (in [0, 1] for frames; in [−3, 3], the normaliser's range,
+    /// for vectors) and a loss gradient with zeros of both signs among its entries.
+    fn inputs(batch: usize, width: usize, seed: u64) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let hi = if width == PIXEL_IN { 1.0 } else { 3.0 };
+        let lo = if width == PIXEL_IN { 0.0 } else { -3.0 };
+        let x = (0..batch * width).map(|_| rng.gen_range(lo..hi)).collect();
+        let mut gh: Vec<f32> = (0..batch * ACT_MAX)
+            .map(|_| rng.gen_range(-1.0..1.0))
+            .collect();
+        gh[0] = -0.0;
+        gh[1] = 0.0;
+        let gv = (0..batch).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        (x, gh, gv)
+    }
+
+    fn bits(v: &[f32]) -> Vec<u32> {
+        v.iter().map(|x| x.to_bits()).collect()
+    }
+
+    /// dfdx's taped heads, values and input gradient of `Σ head ⊙ gh + Σ v ⊙ gv`: the path the
+    /// attacks took before this module.
+    fn taped_actor_critic(
+        dev: &Dev,
+        net: &AcNet,
+        x: &[f32],
+        batch: usize,
+        gh: &[f32],
+        gv: &[f32],
+    ) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+        let ght = dev.tensor_from_vec(gh.to_vec(), (batch, Const::<ACT_MAX>));
+        let gvt = dev.tensor_from_vec(gv.to_vec(), (batch, Const::<1>));
+        match net {
+            AcNet::Mlp(n) => {
+                let xt = dev.tensor_from_vec(x.to_vec(), (batch, Const::<OBS_MAX>));
+                let head = n.actor.forward(xt.leaky_trace());
+                let v = n.critic.forward(xt.leaky_trace());
+                let (h, vv) = (head.as_vec(), v.as_vec());
+                let g = ((head * ght).sum::<(), _>() + (v * gvt).sum::<(), _>()).backward();
+                (h, vv, g.get(&xt).as_vec())
+            }
+            AcNet::Pixel(n) => {
+                let xt = dev.tensor_from_vec(x.to_vec(), (batch, Const::<PIXEL_IN>));
+                let f = n.torso.forward(xt.leaky_trace());
+                let head = n.actor.forward(f.retaped::<Tp>());
+                let v = n.critic.forward(f);
+                let (h, vv) = (head.as_vec(), v.as_vec());
+                let g = ((head * ght).sum::<(), _>() + (v * gvt).sum::<(), _>()).backward();
+                (h, vv, g.get(&xt).as_vec())
+            }
+        }
+    }
+
+    /// dfdx's taped rows and input gradient of `Σ head ⊙ g` of a Q network.
+    fn taped_q(dev: &Dev, net: &QFn, x: &[f32], batch: usize, g: &[f32]) -> (Vec<f32>, Vec<f32>) {
+        let gt = dev.tensor_from_vec(g.to_vec(), (batch, Const::<ACT_MAX>));
+        match net {
+            QFn::Mlp(n) => {
+                let xt = dev.tensor_from_vec(x.to_vec(), (batch, Const::<OBS_MAX>));
+                let head = n.q.forward(xt.leaky_trace());
+                let h = head.as_vec();
+                (h, (head * gt).sum::<(), _>().backward().get(&xt).as_vec())
+            }
+            QFn::Pixel(n) => {
+                let xt = dev.tensor_from_vec(x.to_vec(), (batch, Const::<PIXEL_IN>));
+                let head = n.q.forward(n.torso.forward(xt.leaky_trace()));
+                let h = head.as_vec();
+                (h, (head * gt).sum::<(), _>().backward().get(&xt).as_vec())
+            }
+        }
+    }
+
+    /// Both actor-critic families off the tape equal dfdx's taped path bit for bit (heads,
+    /// values, input gradient; also with a zero value gradient, the attacks' usual case), and
+    /// so does the untaped forward; at several batch sizes.
+    #[test]
+    fn actor_critic_gradient_is_the_tapes_bit_for_bit() {
+        let dev = Dev::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let nets = [
+            AcNet::Mlp(ActorCriticNet::new(&dev, &mut rng)),
+            AcNet::Pixel(PixelActorCritic::new(&dev, &mut rng)),
+        ];
+        for net in &nets {
+            let width = net.arch().input_width();
+            let ours_net = AcGrad::of(net);
+            for (batch, seed) in [(1, 1), (3, 2), (10, 3)] {
+                let (x, gh, gv) = inputs(batch, width, seed);
+                for gv in [gv.clone(), vec![0.0; batch]] {
+                    let taped = taped_actor_critic(&dev, net, &x, batch, &gh, &gv);
+                    let mut seen = None;
+                    let ours = ours_net.input_gradient(&x, batch, &mut |h, v| {
+                        seen = Some((h.to_vec(), v.to_vec()));
+                        (gh.clone(), gv.clone())
+                    });
+                    let what = format!("{:?} batch {batch}", net.arch());
+                    assert_eq!(bits(&ours.0), bits(&taped.0), "heads, {what}");
+                    assert_eq!(bits(&ours.1), bits(&taped.1), "values, {what}");
+                    assert_eq!(bits(&ours.2), bits(&taped.2), "input gradient, {what}");
+                    assert_eq!(seen, Some((taped.0.clone(), taped.1.clone())));
+                    // The gradient is not trivially zero: most inputs feel the loss.
+                    let moved = ours.2.iter().filter(|g| **g != 0.0).count();
+                    assert!(
+                        moved > batch * width / 2,
+                        "{moved} nonzero of {}",
+                        batch * width
+                    );
+                }
+                let (h, v) = net.forward(&dev, x.clone(), batch);
+                let (oh, ov) = ours_net.forward(&x, batch);
+                assert_eq!((bits(&oh), bits(&ov)), (bits(&h), bits(&v)), "forward");
+            }
+        }
+    }
+
+    /// Q heads (MLP and pixel) and an actor head alone, off the tape, equal dfdx's taped path
+    /// and untaped forward bit for bit.
+    #[test]
+    fn head_gradient_is_the_tapes_bit_for_bit() {
+        let dev = Dev::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        let nets = [
+            QFn::Mlp(QNet::new(&dev, &mut rng)),
+            QFn::Pixel(PixelQNet::new(&dev, &mut rng)),
+        ];
+        for net in &nets {
+            let width = net.arch().input_width();
+            let ours_net = HeadGrad::q_of(net);
+            for (batch, seed) in [(1, 4), (5, 5)] {
+                let (x, gq, _) = inputs(batch, width, seed);
+                let (h, g) = taped_q(&dev, net, &x, batch, &gq);
+                let ours = ours_net.input_gradient(&x, batch, &mut |_| gq.clone());
+                let what = format!("{:?} batch {batch}", net.arch());
+                assert_eq!(bits(&ours.0), bits(&h), "Q values, {what}");
+                assert_eq!(bits(&ours.1), bits(&g), "gradient, {what}");
+                let fwd = net.forward(&dev, x.clone(), batch);
+                assert_eq!(
+                    bits(&ours_net.forward(&x, batch)),
+                    bits(&fwd),
+                    "forward, {what}"
+                );
+            }
+        }
+        // The actor head alone (SA-PPO's inner max) against its own taped gradient.
+        let ac = AcNet::Mlp(ActorCriticNet::new(&dev, &mut rng));
+        let (x, gh, _) = inputs(4, OBS_MAX, 6);
+        let (_, g) = ac.actor().input_gradient(&x, 4, &mut |_| gh.clone());
+        let AcNet::Mlp(n) = &ac else { unreachable!() };
+        let xt = dev.tensor_from_vec(x.clone(), (4, Const::<OBS_MAX>));
+        let head = n.actor.forward(xt.leaky_trace());
+        let ght = dev.tensor_from_vec(gh.clone(), (4, Const::<ACT_MAX>));
+        let taped = (head * ght).sum::<(), _>().backward().get(&xt).as_vec();
+        assert_eq!(bits(&g), bits(&taped), "actor head");
+    }
+}
