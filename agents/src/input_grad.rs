@@ -394,6 +394,42 @@ impl AcGrad {
     }
 }
 
+impl AcGrad {
+    /// Heads and the gradient with respect to the prepared rows of a loss of the heads alone,
+    /// skipping the critic: `loss_grad` maps the heads to `∂L/∂heads`. Equal to
+    /// [`AcGrad::input_gradient`] with a zero value gradient up to the sign of zero entries
+    /// (the critic's zero contribution is what turns a −0 into +0 there).
+    pub(crate) fn actor_input_gradient(
+        &self,
+        x: &[f32],
+        batch: usize,
+        loss_grad: &mut dyn FnMut(&[f32]) -> Vec<f32>,
+    ) -> (Vec<f32>, Vec<f32>) {
+        let mut checked = |h: &[f32]| {
+            let g = loss_grad(h);
+            assert_eq!(g.len(), batch * ACT_MAX, "loss gradient");
+            g
+        };
+        match self {
+            AcGrad::Mlp { actor, .. } => {
+                let (head, acts) = actor.forward(x, batch);
+                let g = checked(&head);
+                let mut gx = vec![0.0; batch * OBS_MAX];
+                actor.backward(&acts, &g, &mut gx, false);
+                (head, gx)
+            }
+            AcGrad::Pixel { torso, actor, .. } => {
+                let a = torso.forward(x, batch);
+                let head = actor.forward(&a.features, batch);
+                let g = checked(&head);
+                let mut g_feat = vec![0.0; batch * PIXEL_FEAT];
+                actor.backward_input(&g, batch, &mut g_feat, false);
+                (head, torso.backward(&a, g_feat))
+            }
+        }
+    }
+}
+
 /// One `ACT_MAX`-wide head as plain arrays: an MLP on the padded vector, or a linear head on
 /// the pixel torso (the Q head of [`QFn`], or the actor of [`AcNet`] alone).
 pub(crate) enum HeadGrad {

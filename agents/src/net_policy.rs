@@ -257,6 +257,29 @@ impl Policy for NetPolicy {
         batch: usize,
         loss_grad: &mut dyn FnMut(&PolicyOutput) -> OutputGrad,
     ) -> Result<(PolicyOutput, Vec<f32>), PolicyError> {
+        self.gradient_of(obs, batch, true, loss_grad)
+    }
+
+    /// An actor-critic skips its critic (half an MLP policy's work).
+    fn dist_gradient(
+        &self,
+        obs: &[f32],
+        batch: usize,
+        loss_grad: &mut dyn FnMut(&PolicyOutput) -> OutputGrad,
+    ) -> Result<(PolicyOutput, Vec<f32>), PolicyError> {
+        self.gradient_of(obs, batch, false, loss_grad)
+    }
+}
+
+impl NetPolicy {
+    /// [`Policy::gradient`], or [`Policy::dist_gradient`] without `with_value`.
+    fn gradient_of(
+        &self,
+        obs: &[f32],
+        batch: usize,
+        with_value: bool,
+        loss_grad: &mut dyn FnMut(&PolicyOutput) -> OutputGrad,
+    ) -> Result<(PolicyOutput, Vec<f32>), PolicyError> {
         self.check(obs, batch)?;
         let x = self.prepare(obs, batch);
         let width = self.net.arch().input_width();
@@ -264,10 +287,10 @@ impl Policy for NetPolicy {
         let mut out = None;
         let gx = match &self.tape_free {
             TapeFree::ActorCritic(ac) => {
-                let (_, _, gx) = ac.input_gradient(&x, batch, &mut |head, value| {
+                let mut call = |head: &[f32], value: Option<&[f32]>| {
                     let o = PolicyOutput {
                         dist: self.dist_of(unpad(head, batch, w), batch),
-                        value: Some(value.to_vec()),
+                        value: value.map(<[f32]>::to_vec),
                         q: None,
                     };
                     let g = loss_grad(&o);
@@ -278,9 +301,19 @@ impl Policy for NetPolicy {
                         Some(DistBatch::Gaussian { mean, .. }) => repad(mean, batch, w),
                         None => vec![0.0; batch * ACT_MAX],
                     };
-                    (gd, g.value.unwrap_or_else(|| vec![0.0; batch]))
-                });
-                gx
+                    (gd, g.value)
+                };
+                if with_value {
+                    let (_, _, gx) = ac.input_gradient(&x, batch, &mut |head, value| {
+                        let (gd, gv) = call(head, Some(value));
+                        (gd, gv.unwrap_or_else(|| vec![0.0; batch]))
+                    });
+                    gx
+                } else {
+                    let (_, gx) =
+                        ac.actor_input_gradient(&x, batch, &mut |head| call(head, None).0);
+                    gx
+                }
             }
             TapeFree::Q(qn) => {
                 let (_, gx) = qn.input_gradient(&x, batch, &mut |qrows| {
@@ -538,6 +571,76 @@ mod tests {
                     "row {b}: directional fd {fd} vs |g|² {}",
                     norm * norm
                 );
+            }
+        }
+    }
+
+    /// `dist_gradient` (critic skipped) gives the same distribution and the same input
+    /// gradient as `gradient` with no value gradient, up to the sign of exact zeros, for
+    /// Gaussian and categorical MLP actor-critics, a Q-network and the pixel actor-critic; it
+    /// hands the loss no value.
+    #[test]
+    fn dist_gradient_is_gradient_without_the_critic() {
+        use crate::conv::{PixelActorCritic, PIXEL_IN};
+        let dev = Dev::default();
+        let pixel = NetPolicy::new(
+            "pixel".into(),
+            PIXEL_IN,
+            Space::Discrete(6),
+            ObsNormalizer::new(PIXEL_IN, false),
+            Net::ActorCritic(AcNet::Pixel(PixelActorCritic::new(
+                &dev,
+                &mut ChaCha8Rng::seed_from_u64(3),
+            ))),
+            dev,
+        );
+        let policies = [
+            policy(Space::Box(BoxSpace::uniform(-1.0, 1.0, &[3])), 5, false),
+            policy(Space::Discrete(4), 4, false),
+            policy(Space::Discrete(3), 6, true),
+            pixel,
+        ];
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for p in &policies {
+            let batch = 3;
+            let obs: Vec<f32> = (0..batch * p.obs_dim)
+                .map(|_| rng.gen_range(0.0..1.0))
+                .collect();
+            let loss = |o: &PolicyOutput| {
+                let dist = match &o.dist {
+                    DistBatch::Categorical { logits, n } => DistBatch::Categorical {
+                        logits: logits.iter().map(|l| l.sin()).collect(),
+                        n: *n,
+                    },
+                    DistBatch::Gaussian { mean, log_std, dim } => DistBatch::Gaussian {
+                        mean: mean.iter().map(|m| 1.0 + m).collect(),
+                        log_std: log_std.clone(),
+                        dim: *dim,
+                    },
+                };
+                OutputGrad {
+                    dist: Some(dist),
+                    value: None,
+                    q: None,
+                }
+            };
+            let (full_out, full) = p.gradient(&obs, batch, &mut |o| loss(o)).unwrap();
+            let mut seen_value = None;
+            let (out, g) = p
+                .dist_gradient(&obs, batch, &mut |o| {
+                    seen_value = Some(o.value.clone());
+                    loss(o)
+                })
+                .unwrap();
+            assert_eq!(out.dist, full_out.dist, "{}", p.name);
+            assert_eq!(
+                g, full,
+                "{}: input gradients (== ignores zero signs)",
+                p.name
+            );
+            assert!(g.iter().any(|v| *v != 0.0), "{}: a zero gradient", p.name);
+            if p.heads().value {
+                assert_eq!(seen_value, Some(None), "{}: the critic ran", p.name);
             }
         }
     }

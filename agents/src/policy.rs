@@ -181,6 +181,20 @@ pub trait Policy: Send + Sync {
         batch: usize,
         loss_grad: &mut dyn FnMut(&PolicyOutput) -> OutputGrad,
     ) -> Result<(PolicyOutput, Vec<f32>), PolicyError>;
+    /// [`Policy::gradient`] for a loss of the action distribution alone: the outputs
+    /// `loss_grad` receives may leave `value` empty (and its gradient is ignored), so a policy
+    /// can skip its value head; the gradient is the same. Defaults to [`Policy::gradient`].
+    ///
+    /// # Errors
+    /// As [`Policy::gradient`].
+    fn dist_gradient(
+        &self,
+        obs: &[f32],
+        batch: usize,
+        loss_grad: &mut dyn FnMut(&PolicyOutput) -> OutputGrad,
+    ) -> Result<(PolicyOutput, Vec<f32>), PolicyError> {
+        self.gradient(obs, batch, loss_grad)
+    }
     /// The deterministic action for one observation (argmax or mean), as evaluation uses.
     fn act(&self, obs: &[f32]) -> Action {
         self.forward(obs, 1).dist.mode(0)

@@ -85,6 +85,14 @@ fn log_softmax(z: &[f32]) -> Vec<f64> {
 }
 
 impl Objective {
+    /// Whether the loss reads the value head; the others are losses of the action
+    /// distribution alone, which [`Policy::dist_gradient`] computes without the critic.
+    ///
+    /// [`Policy::dist_gradient`]: feint_agents::Policy::dist_gradient
+    pub fn reads_value(&self) -> bool {
+        matches!(self, Objective::MinValue)
+    }
+
     /// The loss (summed over rows) at `out` and its gradient with respect to `out`.
     ///
     /// # Panics

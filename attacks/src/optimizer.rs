@@ -248,11 +248,16 @@ pub fn optimize_batch(
     };
     for step in 0..k {
         let mut losses = Vec::new();
-        let (_, g) = victim.gradient(&x, batch, &mut |out| {
+        let mut loss_grad = |out: &PolicyOutput| {
             let (l, g) = objective.eval_rows(out);
             losses = l;
             g
-        })?;
+        };
+        let (_, g) = if objective.reads_value() {
+            victim.gradient(&x, batch, &mut loss_grad)
+        } else {
+            victim.dist_gradient(&x, batch, &mut loss_grad)
+        }?;
         finite("loss", step, &losses)?;
         finite("gradient", step, &g).map_err(|e| match e {
             // A gradient row is `n` floats long: name the batch row.

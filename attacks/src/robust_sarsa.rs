@@ -174,7 +174,8 @@ impl Policy for CriticOfVictim<'_> {
     ) -> Result<(PolicyOutput, Vec<f32>), PolicyError> {
         let clean = self.clean_rows(batch);
         let mut wrapped = None;
-        let (_, g) = self.victim.gradient(obs, batch, &mut |out| {
+        // The loss reads the victim's distribution alone (the value is the critic's Q).
+        let (_, g) = self.victim.dist_gradient(obs, batch, &mut |out| {
             let a = Self::actions(&out.dist);
             let (q, dq_da) = self.critic.grad_action(&clean, &a, batch);
             let w = PolicyOutput {
