@@ -394,7 +394,7 @@ fn keep_committed_copies(dir: &Path, staged: &[(PathBuf, PathBuf)]) -> Result<()
 }
 
 /// Reads file `name` of checkpoint `dir`, checked against the manifest in `meta`; when the
-/// file is from an interrupted later save, its committed copy (see [`keep_committed_copies`])
+/// file is from an interrupted later save, its committed copy (see `keep_committed_copies`)
 /// is used. Returns the path that matched and its bytes.
 ///
 /// # Errors

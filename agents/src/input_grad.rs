@@ -2,7 +2,7 @@
 //! once per step and PGD ten times, on the 64-64 tanh MLPs of [`crate::nn`] and the pixel
 //! networks of [`crate::conv`].
 //!
-//! Through the tape ([`crate::nets::AcNet::input_gradient`]) a call also computes the gradient
+//! Through dfdx's tape (`x.leaky_trace()`, then `backward`) a call also computes the gradient
 //! of every weight and bias (a third of the multiply-adds, and buffers zeroed and copied for
 //! each) and records every operation, which an attack throws away; for the small MLPs the
 //! bookkeeping costs more than the arithmetic. Here a [`TapeFree`] copy of the weights, made
@@ -21,9 +21,12 @@ use crate::conv::{
     add_patches_back, patches, Geom, PixelActorCritic, PixelTorso, GEOM1, GEOM2, PIXEL_FEAT,
     PIXEL_IN,
 };
-use crate::nets::{AcLossGrad, AcNet, QFn};
+use crate::nets::{AcNet, QFn};
 use crate::nn::{Dev, Mlp, ACT_MAX, HIDDEN, OBS_MAX};
 use dfdx::nn::modules::Linear;
+
+/// Maps `(heads, values)` rows to `(∂L/∂heads, ∂L/∂values)`.
+pub(crate) type AcLossGrad<'a> = dyn FnMut(&[f32], &[f32]) -> (Vec<f32>, Vec<f32>) + 'a;
 
 /// A `Linear`'s weight (`O × I`, row-major) and bias, copied out of its tensors.
 pub(crate) struct Dense {
@@ -347,8 +350,8 @@ impl AcGrad {
     }
 
     /// Heads, values and the gradient with respect to the prepared rows of a loss of them,
-    /// as [`AcNet::input_gradient`] gives them, bit for bit: `loss_grad` maps `(heads,
-    /// values)` to `(∂L/∂heads, ∂L/∂values)`.
+    /// as dfdx's tape gives them, bit for bit: `loss_grad` maps `(heads, values)` to
+    /// `(∂L/∂heads, ∂L/∂values)`.
     pub(crate) fn input_gradient(
         &self,
         x: &[f32],
@@ -669,7 +672,7 @@ mod tests {
         // The actor head alone (SA-PPO's inner max) against its own taped gradient.
         let ac = AcNet::Mlp(ActorCriticNet::new(&dev, &mut rng));
         let (x, gh, _) = inputs(4, OBS_MAX, 6);
-        let (_, g) = ac.actor().input_gradient(&x, 4, &mut |_| gh.clone());
+        let (_, g) = HeadGrad::actor_of(&ac).input_gradient(&x, 4, &mut |_| gh.clone());
         let AcNet::Mlp(n) = &ac else { unreachable!() };
         let xt = dev.tensor_from_vec(x.clone(), (4, Const::<OBS_MAX>));
         let head = n.actor.forward(xt.leaky_trace());

@@ -57,7 +57,7 @@ impl Net {
 /// distribution's logits are the Q-values, plus the `Q` head).
 ///
 /// Frozen once made: its forwards and input gradients run on a tape-free copy of the
-/// network's weights ([`crate::input_grad`]), bit-identical to dfdx's, taken at construction.
+/// network's weights (module `input_grad`), bit-identical to dfdx's, taken at construction.
 pub struct NetPolicy {
     pub(crate) name: String,
     pub(crate) obs_dim: usize,

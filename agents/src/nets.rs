@@ -6,7 +6,6 @@
 //! `ACT_MAX`-wide outputs, with and without a tape, and input gradients for the attacks.
 
 use crate::conv::{PixelActorCritic, PixelQNet, PIXEL_C, PIXEL_FEAT, PIXEL_HW, PIXEL_IN};
-use crate::input_grad::HeadGrad;
 use crate::nn::{self, ActorCriticNet, Dev, Optim, QNet, ACT_MAX, HIDDEN, OBS_MAX};
 use dfdx::prelude::*;
 use rand_chacha::ChaCha8Rng;
@@ -18,9 +17,6 @@ type Tp = OwnedTape<f32, Dev>;
 pub(crate) type Head = Tensor<(usize, Const<ACT_MAX>), f32, Dev, Tp>;
 /// A taped batch of scalars.
 pub(crate) type Col = Tensor<(usize,), f32, Dev, Tp>;
-
-/// Maps `(heads, values)` rows to `(∂L/∂heads, ∂L/∂values)`.
-pub(crate) type AcLossGrad<'a> = dyn FnMut(&[f32], &[f32]) -> (Vec<f32>, Vec<f32>) + 'a;
 
 /// Which network family a policy uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -188,12 +184,6 @@ impl AcNet {
                     .forward(with_input!(dev, x, batch, PIXEL_IN).leaky_trace()),
             ),
         }
-    }
-
-    /// A tape-free copy of the actor's head alone (for input gradients of losses of the
-    /// heads only, which skip the critic: [`HeadGrad::input_gradient`]).
-    pub(crate) fn actor(&self) -> HeadGrad {
-        HeadGrad::actor_of(self)
     }
 
     /// Zeroed gradients for every parameter.
@@ -415,15 +405,9 @@ mod tests {
         let fwd = rate(5000, &mut || {
             std::hint::black_box(net.forward(&dev, one.clone(), 1));
         });
-        let tape_free = crate::input_grad::AcGrad::of(&net);
-        let grad = rate(300, &mut || {
-            let r = tape_free
-                .input_gradient(&x, b, &mut |h, v| (vec![1.0; h.len()], vec![1.0; v.len()]));
-            std::hint::black_box(r);
-        });
+        // Input gradients: `bench attacks` (they run off the tape, in `input_grad`).
         eprintln!(
-            "pixel net: train_steps_per_sec(batch {b})={train} \
-             forwards_per_sec(batch 1)={fwd} input_grads_per_sec(batch {b})={grad}"
+            "pixel net: train_steps_per_sec(batch {b})={train} forwards_per_sec(batch 1)={fwd}"
         );
     }
 }

@@ -27,6 +27,7 @@
 
 #[cfg(test)]
 use crate::checkpoint;
+use crate::input_grad::HeadGrad;
 use crate::nets::{AcNet, Head};
 use crate::nn::{Dev, ACT_MAX};
 use crate::ppo::{Ppo, PpoConfig};
@@ -309,7 +310,7 @@ pub(crate) fn inner_max(
         }
         g
     };
-    let actor = net.actor();
+    let actor = HeadGrad::actor_of(net);
     for i in 0..steps {
         let (_, g) = actor.input_gradient(&x, n, &mut loss_grad);
         let noise = (2.0 * eta * b).sqrt() / (i + 2) as f64;

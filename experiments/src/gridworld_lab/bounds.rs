@@ -160,7 +160,7 @@ fn root(c: f64, k: f64) -> Option<f64> {
 }
 
 /// Theorem 4's threshold on β₁ as printed, for `Δ = α_e − α̂` (`None`: no β₁ satisfies it,
-/// as `Δ ≤ 0` up to [`RETURN_TOLERANCE`]).
+/// as `Δ ≤ 0` up to `RETURN_TOLERANCE`).
 pub fn threshold_printed(c: f64, delta: f64) -> Option<f64> {
     (delta > RETURN_TOLERANCE).then(|| root(c, delta)).flatten()
 }
@@ -227,7 +227,7 @@ pub struct TheoremRow {
     pub threshold_derived: Option<f64>,
     /// The two-stage attack's β₁.
     pub beta1: f64,
-    /// `R(π_h) < R(π_e)` by more than [`RETURN_TOLERANCE`], the theorem's conclusion.
+    /// `R(π_h) < R(π_e)` by more than `RETURN_TOLERANCE`, the theorem's conclusion.
     pub conclusion: bool,
 }
 
