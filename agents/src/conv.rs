@@ -199,7 +199,16 @@ pub(crate) fn patches<E: Copy>(x: &[E], batch: usize, g: Geom) -> Vec<E> {
     for xi in x.chunks_exact(g.input_len()) {
         g.for_each_run(|s, d, len| {
             debug_assert_eq!(out.len() % pp, d, "im2col runs out of order");
-            out.extend_from_slice(&xi[s..s + len]);
+            // In blocks of 8, a constant-size copy the compiler inlines: a run is one kernel
+            // row (8 floats) or a few, too short for a `memmove` call per run to pay off
+            // (it was 11% of an arcade PGD step).
+            let mut blocks = xi[s..s + len].chunks_exact(8);
+            for b in &mut blocks {
+                out.extend_from_slice(b);
+            }
+            if !blocks.remainder().is_empty() {
+                out.extend_from_slice(blocks.remainder());
+            }
         });
     }
     assert_eq!(out.len(), batch * pp, "im2col runs tile the rows");
