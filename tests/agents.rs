@@ -230,7 +230,6 @@ fn pixel_checkpoint_round_trips_and_refuses_other_envs() {
 /// `--resume` that names another source (or none) is refused naming the flag.
 #[test]
 fn fine_tuning_starts_from_the_source_checkpoint() {
-    use feint_agents::ppo::Ppo;
     use feint_agents::DistBatch::Gaussian;
     use feint_agents::Trainer;
     let root = tmp("fine-tune");
@@ -259,7 +258,7 @@ fn fine_tuning_starts_from_the_source_checkpoint() {
     let fresh = make_trainer(Algo::Ppo, "pendulum", 1000, 9, true).unwrap();
     assert!(mean_gap(&fresh.policy(), victim.as_ref()) > 1e-2);
 
-    let ft = Ppo::fine_tune(&source, 9, 1000, true).unwrap();
+    let ft = feint_agents::run::fine_tune(&source, 9, 1000, true).unwrap();
     assert!(mean_gap(&ft.policy(), victim.as_ref()) < 1e-3);
     let from = ft.init_from().unwrap();
     assert!(from.optimizer_state, "the source kept its train_state.json");
@@ -271,7 +270,7 @@ fn fine_tuning_starts_from_the_source_checkpoint() {
     for f in [META_FILE, WEIGHTS_FILE] {
         std::fs::copy(source.join(f), bare.join(f)).unwrap();
     }
-    let ft_bare = Ppo::fine_tune(&bare, 9, 1000, true).unwrap();
+    let ft_bare = feint_agents::run::fine_tune(&bare, 9, 1000, true).unwrap();
     assert!(!ft_bare.init_from().unwrap().optimizer_state);
     assert!(mean_gap(&ft_bare.policy(), victim.as_ref()) < 1e-3);
 

@@ -377,18 +377,27 @@ pub(crate) struct PpoState {
     space: Option<SpaceMeta>,
 }
 
-/// The PPO hyperparameters recorded in `meta.json` (for SA-PPO and ATLA-PPO, the victim's
-/// PPO part of their config).
-fn ppo_config_of(meta: &CheckpointMeta) -> Result<PpoConfig, serde_json::Error> {
-    match meta.algo {
-        Algo::SaPpo => {
-            serde_json::from_value::<crate::sappo::SaPpoConfig>(meta.config.clone()).map(|c| c.ppo)
-        }
-        Algo::AtlaPpo => {
-            serde_json::from_value::<crate::atla::AtlaConfig>(meta.config.clone()).map(|c| c.victim)
-        }
-        _ => serde_json::from_value(meta.config.clone()),
-    }
+/// What a fine-tuned run ([`Ppo::fine_tuned`]) takes from the checkpoint it starts from.
+pub(crate) struct FineTuneSource {
+    /// The checkpoint's metadata.
+    pub(crate) meta: CheckpointMeta,
+    /// Its actor-critic.
+    pub(crate) net: AcNet,
+    /// The device the network lives on.
+    pub(crate) dev: Dev,
+    /// What its training left besides the weights.
+    pub(crate) trained: Trained,
+    /// Where it came from, for `meta.json`.
+    pub(crate) init_from: InitFrom,
+}
+
+/// A source checkpoint's PPO training state, or, where it kept none (the committed zoo keeps
+/// only weights and metadata), its config and the optimiser to start afresh.
+pub(crate) enum Trained {
+    /// Its `train_state.json` (the victim's part, for ATLA-PPO).
+    State(Box<PpoState>),
+    /// Its PPO config from `meta.json` and the kind of a fresh optimiser.
+    Config { config: PpoConfig, optim: OptimKind },
 }
 
 /// Who a learner is: its algorithm, env (or MDP) name, seed, run length and reward sign.
@@ -686,82 +695,44 @@ impl Ppo {
         }
     }
 
-    /// A run of `total_steps` env steps that starts from the trained PPO or A2C checkpoint
-    /// `from` instead of a fresh network (`feint train --init-from`): the paper's stage 1 as
-    /// its code runs it, where π⁻ is the victim fine-tuned on `−r` (`flip_reward`).
+    /// A run of `total_steps` env steps that starts from the trained network in `source`
+    /// instead of a fresh one (`feint train --init-from`, resolved by
+    /// [`crate::run::fine_tune`], which knows what each algorithm's checkpoint holds): the
+    /// paper's stage 1 as its code runs it, where π⁻ is the victim fine-tuned on `−r`
+    /// (`flip_reward`).
     ///
-    /// Loaded from `from`: actor and critic weights, the observation normaliser (which keeps
-    /// updating, as in the reference), and, when the checkpoint kept its `train_state.json`,
-    /// the trainer config, optimiser moments and reward normaliser. A checkpoint without it
-    /// (the committed zoo keeps only weights and metadata) gets its config from `meta.json`
-    /// and a fresh optimiser and reward normaliser. The envs, the generators and the step
-    /// count start afresh from `seed`.
+    /// Taken from `source`: actor and critic weights, the observation normaliser (which keeps
+    /// updating, as in the reference), and, when the checkpoint kept its training state, the
+    /// trainer config, optimiser moments and reward normaliser; otherwise its config from
+    /// `meta.json` and a fresh optimiser of `source.optim` and reward normaliser. The envs,
+    /// the generators and the step count start afresh from `seed`.
     ///
     /// A budget shorter than one rollout is one update on a `total_steps`-step rollout (so
     /// "1,000 env steps" means 1,000, not one 2,048-step rollout), split into the divisor of
     /// the rollout closest to the configured minibatch size.
     ///
     /// # Errors
-    /// A checkpoint error, a DQN checkpoint (its Q-network is not an actor-critic), or an
-    /// env error.
-    pub fn fine_tune(
-        from: &Path,
+    /// An invalid config, or an env error.
+    pub(crate) fn fine_tuned(
+        source: FineTuneSource,
         seed: u64,
         total_steps: u64,
         flip_reward: bool,
     ) -> Result<Self, AgentError> {
-        let (meta, policy) = checkpoint::load(from)?;
-        let Net::ActorCritic(net) = policy.net else {
-            return Err(AgentError::Unsupported {
-                algo: meta.algo.to_string(),
-                env: meta.env,
-                reason: format!(
-                    "{}: --init-from needs a PPO or A2C checkpoint (a DQN's Q-network has no \
-                     policy head to fine-tune)",
-                    from.display()
-                ),
-            });
-        };
-        let state = if !from.join(checkpoint::STATE_FILE).exists() {
-            None
-        } else if meta.algo == Algo::AtlaPpo {
-            Some(crate::atla::victim_state(from, &meta)?)
-        } else {
-            Some(checkpoint::read_state(from, &meta, |s: &PpoState| {
-                s.global_step
-            })?)
-        };
-        let init_from = InitFrom::of(from, &meta, state.is_some())?;
-        let (mut cfg, optim, obs_norm, reward_scaler) = match state {
-            Some(st) => (
-                st.config,
-                Some(st.optim),
-                st.obs_norm,
-                Some(st.reward_scaler),
-            ),
-            None => {
-                let cfg = ppo_config_of(&meta).map_err(|e| crate::CheckpointError::Corrupt {
-                    path: from.join(checkpoint::META_FILE),
-                    detail: format!("field `config`: {e}"),
-                })?;
-                (cfg, None, meta.obs_norm.clone(), None)
-            }
+        let FineTuneSource {
+            meta,
+            net,
+            dev,
+            trained,
+            init_from,
+        } = source;
+        let (mut cfg, optim, obs_norm, reward_scaler) = match trained {
+            Trained::State(st) => (st.config, Ok(st.optim), st.obs_norm, Some(st.reward_scaler)),
+            Trained::Config { config, optim } => (config, Err(optim), meta.obs_norm.clone(), None),
         };
         fit_rollout_to_budget(&mut cfg, total_steps);
         cfg.validate()?;
-        let optim = optim.unwrap_or_else(|| {
-            let kind = match meta.algo {
-                Algo::A2c => {
-                    let a = crate::a2c::A2cConfig::default();
-                    OptimKind::RmsProp {
-                        alpha: a.rms_alpha,
-                        eps: a.rms_eps,
-                    }
-                }
-                _ => OptimKind::Adam { eps: cfg.adam_eps },
-            };
-            Optim::new(kind, cfg.learning_rate)
-        });
+        let optim = optim.unwrap_or_else(|kind| Optim::new(kind, cfg.learning_rate));
         let pool = EnvPool::new(&meta.env, cfg.num_envs, seed)?;
         let space = pool.action_space().clone();
         let mut obs_norm = obs_norm;
@@ -776,7 +747,7 @@ impl Ppo {
             obs_dim: pool.obs_dim(),
             space,
             pool,
-            dev: policy.dev,
+            dev,
             net,
             env_id: meta.env,
             action_rng: stream_rng(seed, "exploration"),

@@ -12,9 +12,11 @@
 //! at the end; `--resume` reloads it, drops curve rows past it, and continues: the result is
 //! the one the uninterrupted run reaches (only `charts/SPS`, a wall-clock rate, differs).
 
-use crate::checkpoint;
+use crate::checkpoint::{self, InitFrom};
+use crate::net_policy::Net;
 use crate::nets::Arch;
-use crate::ppo::{Ppo, PpoConfig};
+use crate::nn::OptimKind;
+use crate::ppo::{FineTuneSource, Ppo, PpoConfig, PpoState, Trained};
 use crate::trainer::{evaluate_policy, Algo, EvalStats, Trainer};
 use crate::{AgentError, CheckpointError};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -48,7 +50,7 @@ pub struct TrainOptions {
     /// Train on `−r` (a deceptive policy).
     pub flip_reward: bool,
     /// Start from this trained PPO/A2C checkpoint instead of a fresh network
-    /// ([`Ppo::fine_tune`]): the paper's π⁻ is the victim fine-tuned on `−r`.
+    /// ([`fine_tune`]): the paper's π⁻ is the victim fine-tuned on `−r`.
     pub init_from: Option<PathBuf>,
     /// Continue from the checkpoint in `out`.
     pub resume: bool,
@@ -205,12 +207,93 @@ fn fine_tune_trainer(opts: &TrainOptions, from: &Path) -> Result<Box<dyn Trainer
         }
         .into());
     }
-    Ok(Box::new(Ppo::fine_tune(
+    Ok(Box::new(fine_tune(
         from,
         opts.seed,
         opts.steps,
         opts.flip_reward,
     )?))
+}
+
+/// A PPO (or, from an A2C checkpoint, A2C) run of `total_steps` env steps that starts from
+/// the trained checkpoint `from` instead of a fresh network (`feint train --init-from`; see
+/// [`Ppo::fine_tuned`] for what it keeps): the paper's stage 1 as its code runs it, where π⁻
+/// is the victim fine-tuned on `−r` (`flip_reward`). PPO, A2C, SA-PPO and ATLA-PPO
+/// checkpoints (ATLA's victim) are accepted; this is where what each one holds is known.
+///
+/// # Errors
+/// A checkpoint error, a DQN checkpoint (its Q-network is not an actor-critic), or an
+/// env error.
+pub fn fine_tune(
+    from: &Path,
+    seed: u64,
+    total_steps: u64,
+    flip_reward: bool,
+) -> Result<Ppo, AgentError> {
+    let (meta, policy) = checkpoint::load(from)?;
+    let Net::ActorCritic(net) = policy.net else {
+        return Err(AgentError::Unsupported {
+            algo: meta.algo.to_string(),
+            env: meta.env,
+            reason: format!(
+                "{}: --init-from needs a PPO or A2C checkpoint (a DQN's Q-network has no \
+                 policy head to fine-tune)",
+                from.display()
+            ),
+        });
+    };
+    let state = if !from.join(checkpoint::STATE_FILE).exists() {
+        None
+    } else if meta.algo == Algo::AtlaPpo {
+        Some(crate::atla::victim_state(from, &meta)?)
+    } else {
+        Some(checkpoint::read_state(from, &meta, |s: &PpoState| {
+            s.global_step()
+        })?)
+    };
+    let init_from = InitFrom::of(from, &meta, state.is_some())?;
+    let trained = match state {
+        Some(st) => Trained::State(Box::new(st)),
+        None => {
+            // The PPO part of the recorded config (SA-PPO's and ATLA-PPO's victim's).
+            let config = match meta.algo {
+                Algo::SaPpo => {
+                    serde_json::from_value::<crate::sappo::SaPpoConfig>(meta.config.clone())
+                        .map(|c| c.ppo)
+                }
+                Algo::AtlaPpo => {
+                    serde_json::from_value::<crate::atla::AtlaConfig>(meta.config.clone())
+                        .map(|c| c.victim)
+                }
+                _ => serde_json::from_value::<PpoConfig>(meta.config.clone()),
+            }
+            .map_err(|e| CheckpointError::Corrupt {
+                path: from.join(checkpoint::META_FILE),
+                detail: format!("field `config`: {e}"),
+            })?;
+            let optim = match meta.algo {
+                Algo::A2c => {
+                    let a = crate::a2c::A2cConfig::default();
+                    OptimKind::RmsProp {
+                        alpha: a.rms_alpha,
+                        eps: a.rms_eps,
+                    }
+                }
+                _ => OptimKind::Adam {
+                    eps: config.adam_eps,
+                },
+            };
+            Trained::Config { config, optim }
+        }
+    };
+    let source = FineTuneSource {
+        meta,
+        net,
+        dev: policy.dev.clone(),
+        trained,
+        init_from,
+    };
+    Ppo::fine_tuned(source, seed, total_steps, flip_reward)
 }
 
 /// The trainer saved in checkpoint `dir`.

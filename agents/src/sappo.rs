@@ -682,7 +682,7 @@ mod tests {
             if !keep_state {
                 std::fs::remove_file(dir.join(checkpoint::STATE_FILE)).unwrap();
             }
-            let ft = Ppo::fine_tune(&dir, 1, 100, true).unwrap();
+            let ft = crate::run::fine_tune(&dir, 1, 100, true).unwrap();
             assert_eq!(ft.algo(), crate::Algo::Ppo);
             assert_eq!(ft.cfg.learning_rate, small().learning_rate);
             assert_eq!(weights(&ft), weights(&victim));

@@ -72,7 +72,7 @@ pub struct DeceptiveSpec {
 #[serde(deny_unknown_fields)]
 pub struct FineTuneSpec {
     /// Env steps of fine-tuning per seed (below one rollout: one update on exactly this many
-    /// steps, [`feint_agents::ppo::Ppo::fine_tune`]).
+    /// steps, [`feint_agents::run::fine_tune`]).
     pub steps: u64,
     /// One policy per seed.
     pub seeds: Vec<u64>,
