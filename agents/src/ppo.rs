@@ -19,7 +19,6 @@ use crate::nets::{AcNet, Arch};
 use crate::nn::{Dev, Optim, OptimKind, ACT_MAX};
 use crate::normalize::{ObsNormalizer, RewardScaler};
 use crate::rollout::{EnvPool, EnvPoolState, RolloutEnv};
-use crate::sappo::{SaConfig, SaState};
 use crate::trainer::{stream_rng, training_reward, Algo, EvalStats, IterLog, RngState, Trainer};
 use crate::AgentError;
 use dfdx::prelude::*;
@@ -368,9 +367,10 @@ pub(crate) struct PpoState {
     /// The checkpoint a fine-tuned run started from (absent in runs from scratch).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     init_from: Option<InitFrom>,
-    /// SA-PPO's regulariser (absent in PPO and A2C states).
+    /// The regulariser's state ([`Regulariser::saved`]; SA-PPO's, absent in PPO and A2C
+    /// states), restored by whoever attaches it again ([`crate::sappo::resume`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    sa: Option<crate::sappo::SaSaved>,
+    pub(crate) sa: Option<serde_json::Value>,
     /// The action space of a learner without envs (ATLA's adversary); others read theirs
     /// from the env.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -421,6 +421,50 @@ impl PpoState {
     }
 }
 
+/// Where a minibatch is in the run: what a [`Regulariser`]'s schedule reads.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Progress {
+    /// The iteration, from 1.
+    pub(crate) iteration: u64,
+    /// The minibatch within the iteration's epochs, from 1.
+    pub(crate) batch: usize,
+    /// Minibatches per iteration (epochs × minibatches).
+    pub(crate) batches_per_iter: usize,
+    /// Iterations in the run.
+    pub(crate) num_iterations: u64,
+}
+
+/// A term PPO adds to every minibatch's loss, which makes it another algorithm (SA-PPO's
+/// state-adversarial regulariser, [`crate::sappo`], is the one there is). PPO knows only
+/// this interface; the term's module builds, saves and restores it.
+pub(crate) trait Regulariser: Send {
+    /// What PPO with this term is called (its checkpoints' `algo`).
+    fn algo(&self) -> Algo;
+    /// The weighted term on a minibatch of prepared rows `rows` (`n` of them, the first
+    /// `obs_dim` floats of each an observation) whose clean heads are `mu` (`ACT_MAX`-wide
+    /// rows, the first `act_dim` used), at `progress`: the taped scalar (on its own tape) and
+    /// its unweighted value, or `None` where it is zero.
+    #[allow(clippy::too_many_arguments)] // one minibatch's pieces
+    fn term(
+        &mut self,
+        dev: &Dev,
+        net: &AcNet,
+        rows: &[f32],
+        n: usize,
+        obs_dim: usize,
+        act_dim: usize,
+        mu: &[f32],
+        progress: Progress,
+    ) -> Option<(Tensor<(), f32, Dev, Tp>, f64)>;
+    /// Its metrics for an iteration whose last minibatch's term had value `last` (0 when
+    /// the term was `None`).
+    fn metrics(&self, last: f64) -> Vec<(&'static str, f64)>;
+    /// `meta.json`'s config of the run, whose PPO part is `ppo`.
+    fn config(&self, ppo: &PpoConfig) -> serde_json::Value;
+    /// Its part of `train_state.json`.
+    fn saved(&self) -> serde_json::Value;
+}
+
 /// A PPO run (also the engine of [`crate::a2c`], of SA-PPO with its regulariser
 /// [`crate::sappo`], and of both players of [`crate::atla`]).
 pub struct Ppo {
@@ -444,8 +488,8 @@ pub struct Ppo {
     pub(crate) action_rng: ChaCha8Rng,
     shuffle_rng: ChaCha8Rng,
     init_from: Option<InitFrom>,
-    /// SA-PPO's state-adversarial regulariser, added to every minibatch's loss.
-    sa: Option<SaState>,
+    /// A term added to every minibatch's loss (SA-PPO's regulariser).
+    sa: Option<Box<dyn Regulariser>>,
 }
 
 impl Ppo {
@@ -595,26 +639,16 @@ impl Ppo {
         })
     }
 
-    /// Adds SA-PPO's regulariser (config `sa`, its SGLD draws from the run's `"sa-sgld"`
-    /// stream) to every minibatch of this run, which is renamed `sa-ppo`.
-    ///
-    /// # Errors
-    /// A bad `sa` config, or a policy the regulariser does not apply to (it needs Gaussian
-    /// actions on vector observations).
-    pub(crate) fn with_regulariser(mut self, sa: SaConfig) -> Result<Self, AgentError> {
-        sa.validate()?;
-        if !matches!(self.kind, ActKind::Gaussian(_)) || self.net.arch() != Arch::Mlp {
-            return Err(AgentError::Unsupported {
-                algo: Algo::SaPpo.to_string(),
-                env: self.env_id.clone(),
-                reason: "the SA regulariser is defined for Gaussian policies on vector \
-                         observations (continuous actions)"
-                    .into(),
-            });
-        }
-        self.algo = Algo::SaPpo;
-        self.sa = Some(SaState::new(sa, stream_rng(self.seed, "sa-sgld")));
-        Ok(self)
+    /// Adds `term` to every minibatch of this run, which is renamed after it.
+    pub(crate) fn with_regulariser(mut self, term: Box<dyn Regulariser>) -> Self {
+        self.algo = term.algo();
+        self.sa = Some(term);
+        self
+    }
+
+    /// The run's seed.
+    pub(crate) fn seed(&self) -> u64 {
+        self.seed
     }
 
     /// The run's algorithm name.
@@ -627,8 +661,27 @@ impl Ppo {
     /// # Errors
     /// A missing or corrupt state file, or an env error during replay.
     pub fn resume(dir: &Path) -> Result<Self, AgentError> {
+        match Self::resume_parts(dir)? {
+            (ppo, None) => Ok(ppo),
+            (ppo, Some(_)) => Err(crate::CheckpointError::WrongAlgo {
+                path: dir.to_path_buf(),
+                expected: "ppo or a2c (an sa-ppo run resumes with sappo::resume)".into(),
+                found: ppo.algo.to_string(),
+            }
+            .into()),
+        }
+    }
+
+    /// The run saved in checkpoint `dir` without its regulariser, and the regulariser's
+    /// saved state, for its module to attach again.
+    ///
+    /// # Errors
+    /// As [`Ppo::resume`].
+    pub(crate) fn resume_parts(
+        dir: &Path,
+    ) -> Result<(Self, Option<serde_json::Value>), AgentError> {
         let (meta, policy) = checkpoint::load(dir)?;
-        let st: PpoState = checkpoint::read_state(dir, &meta, |s: &PpoState| s.global_step)?;
+        let mut st: PpoState = checkpoint::read_state(dir, &meta, |s: &PpoState| s.global_step)?;
         let Net::ActorCritic(net) = policy.net else {
             return Err(crate::CheckpointError::WrongAlgo {
                 path: dir.to_path_buf(),
@@ -638,7 +691,8 @@ impl Ppo {
             .into());
         };
         let pool = st.restore_pool()?;
-        Ok(Self::from_state(meta.algo, st, net, policy.dev, pool))
+        let sa = st.sa.take();
+        Ok((Self::from_state(meta.algo, st, net, policy.dev, pool), sa))
     }
 
     /// Samples one action per prepared row of `rows` (`n` rows) from the current policy,
@@ -678,7 +732,8 @@ impl Ppo {
             pool,
             dev,
             net,
-            sa: st.sa.map(SaState::restore),
+            // Attached again by its module ([`Ppo::resume_parts`]).
+            sa: None,
             cfg: st.config,
             env_id: st.env,
             seed: st.seed,
@@ -962,7 +1017,7 @@ impl Ppo {
         let (mut clipfracs, mut approx_kl, mut old_approx_kl) = (Vec::new(), 0.0, 0.0);
         let (mut pg_l, mut v_l, mut ent_l, mut gnorm) = (0.0, 0.0, 0.0, 0.0);
         let c = cfg.clip_coef as f32;
-        let (mut sa_r, mut sa_eps) = (0.0, 0.0);
+        let mut sa_r = 0.0;
         let batches_per_iter = cfg.update_epochs * idx.chunks(mb).len();
         let num_iterations = self.num_iterations();
         let mut batch_no = 0;
@@ -999,16 +1054,14 @@ impl Ppo {
                 // SA-PPO: κ·R at the minibatch's inner max (R's tape joins the loss's below).
                 let sa_term = match self.sa.as_mut() {
                     Some(sa) => {
-                        sa_eps = sa.cfg.eps_at(
-                            self.iteration,
-                            batch_no,
+                        let progress = Progress {
+                            iteration: self.iteration,
+                            batch: batch_no,
                             batches_per_iter,
                             num_iterations,
-                        );
+                        };
                         let mu = head.as_vec();
-                        let t = sa.term(&self.dev, &self.net, &xo, n, self.obs_dim, w, &mu, sa_eps);
-                        let kappa = sa.cfg.kappa as f32;
-                        t.map(|(r, value)| (r * kappa, value))
+                        sa.term(&self.dev, &self.net, &xo, n, self.obs_dim, w, &mu, progress)
                     }
                     None => None,
                 };
@@ -1098,9 +1151,8 @@ impl Ppo {
             ("losses/explained_variance", ev),
             ("losses/grad_norm", gnorm),
         ];
-        if self.sa.is_some() {
-            log.metrics.push(("losses/sa_regulariser", sa_r));
-            log.metrics.push(("charts/sa_eps", sa_eps));
+        if let Some(sa) = &self.sa {
+            log.metrics.extend(sa.metrics(sa_r));
         }
         Ok(log)
     }
@@ -1121,11 +1173,8 @@ impl Ppo {
     /// The checkpoint metadata of the run now (`eval` at save time, if run).
     pub(crate) fn meta(&self, eval: Option<EvalStats>) -> CheckpointMeta {
         let config = match &self.sa {
-            None => serde_json::to_value(&self.cfg),
-            Some(sa) => serde_json::to_value(crate::sappo::SaPpoConfig {
-                ppo: self.cfg.clone(),
-                sa: sa.cfg.clone(),
-            }),
+            None => serde_json::to_value(&self.cfg).expect("configs serialise"),
+            Some(sa) => sa.config(&self.cfg),
         };
         CheckpointMeta {
             format: checkpoint::FORMAT,
@@ -1140,7 +1189,7 @@ impl Ppo {
             flip_reward: self.flip_reward,
             eval,
             crate_version: env!("CARGO_PKG_VERSION").into(),
-            config: config.expect("config serialises"),
+            config,
             files: Default::default(),
             init_from: self.init_from.clone(),
         }
@@ -1162,7 +1211,7 @@ impl Ppo {
             pool: self.pool.state(),
             action_rng: RngState::of(&self.action_rng),
             shuffle_rng: RngState::of(&self.shuffle_rng),
-            sa: self.sa.as_ref().map(SaState::saved),
+            sa: self.sa.as_ref().map(|sa| sa.saved()),
             space: (self.pool.len() == 0).then(|| SpaceMeta::of(&self.space)),
             init_from: self.init_from.clone(),
         }

@@ -303,7 +303,8 @@ pub fn fine_tune(
 pub fn resume_trainer(dir: &Path) -> Result<Box<dyn Trainer>, AgentError> {
     let meta = checkpoint::read_meta(dir)?;
     match meta.algo {
-        Algo::Ppo | Algo::A2c | Algo::SaPpo => Ok(Box::new(Ppo::resume(dir)?)),
+        Algo::Ppo | Algo::A2c => Ok(Box::new(Ppo::resume(dir)?)),
+        Algo::SaPpo => Ok(Box::new(crate::sappo::resume(dir)?)),
         Algo::Dqn => Ok(Box::new(crate::dqn::Dqn::resume(dir)?)),
         Algo::AtlaPpo => Ok(Box::new(crate::atla::AtlaPpo::resume(dir)?)),
     }

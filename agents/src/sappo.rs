@@ -25,19 +25,20 @@
 //! not SA_PPO's own base (separate value optimiser, no clip), so that SA-PPO and PPO victims
 //! differ by the regulariser only. κ and ε per env: [`SaConfig::for_env`].
 
-#[cfg(test)]
 use crate::checkpoint;
 use crate::input_grad::HeadGrad;
-use crate::nets::{AcNet, Head};
+use crate::net_policy::ActKind;
+use crate::nets::{AcNet, Arch, Head};
 use crate::nn::{Dev, ACT_MAX};
-use crate::ppo::{Ppo, PpoConfig};
-use crate::trainer::RngState;
-use crate::AgentError;
+use crate::ppo::{Ppo, PpoConfig, Progress, Regulariser};
+use crate::trainer::{stream_rng, Algo, RngState};
+use crate::{AgentError, CheckpointError};
 use dfdx::prelude::*;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
+use std::path::Path;
 
 type Tp = OwnedTape<f32, Dev>;
 
@@ -176,14 +177,51 @@ pub fn sa_ppo(
     seed: u64,
     total_steps: u64,
 ) -> Result<Ppo, AgentError> {
-    Ppo::new(env_id, ppo, seed, total_steps, false)?.with_regulariser(sa)
+    sa.validate()?;
+    let ppo = Ppo::new(env_id, ppo, seed, total_steps, false)?;
+    if !matches!(ppo.kind, ActKind::Gaussian(_)) || ppo.net.arch() != Arch::Mlp {
+        return Err(AgentError::Unsupported {
+            algo: Algo::SaPpo.to_string(),
+            env: ppo.env_id.clone(),
+            reason: "the SA regulariser is defined for Gaussian policies on vector \
+                     observations (continuous actions)"
+                .into(),
+        });
+    }
+    // Its SGLD draws come from the run's own "sa-sgld" stream.
+    let rng = stream_rng(ppo.seed(), "sa-sgld");
+    Ok(ppo.with_regulariser(Box::new(SaState::new(sa, rng))))
 }
 
-/// The regulariser inside a run: its config and the SGLD draws' generator.
+/// Resumes the SA-PPO run saved in checkpoint `dir`.
+///
+/// # Errors
+/// A missing or corrupt checkpoint, one of another algorithm, or an env error during replay.
+pub fn resume(dir: &Path) -> Result<Ppo, AgentError> {
+    let (ppo, saved) = Ppo::resume_parts(dir)?;
+    let state = checkpoint::STATE_FILE;
+    let Some(saved) = saved else {
+        return Err(CheckpointError::WrongAlgo {
+            path: dir.to_path_buf(),
+            expected: "sa-ppo".into(),
+            found: ppo.algo().to_string(),
+        }
+        .into());
+    };
+    let saved: SaSaved = serde_json::from_value(saved).map_err(|e| CheckpointError::Corrupt {
+        path: dir.join(state),
+        detail: format!("field `sa`: {e}"),
+    })?;
+    Ok(ppo.with_regulariser(Box::new(SaState::restore(saved))))
+}
+
+/// The regulariser inside a run: its config, the SGLD draws' generator, and the radius of
+/// the last minibatch (for the log).
 #[derive(Debug, Clone)]
 pub(crate) struct SaState {
     pub(crate) cfg: SaConfig,
     rng: ChaCha8Rng,
+    last_eps: f64,
 }
 
 /// What `train_state.json` holds of [`SaState`].
@@ -195,17 +233,18 @@ pub(crate) struct SaSaved {
 
 impl SaState {
     pub(crate) fn new(cfg: SaConfig, rng: ChaCha8Rng) -> Self {
-        Self { cfg, rng }
-    }
-
-    pub(crate) fn restore(saved: SaSaved) -> Self {
         Self {
-            cfg: saved.config,
-            rng: saved.rng.rng(),
+            cfg,
+            rng,
+            last_eps: 0.0,
         }
     }
 
-    pub(crate) fn saved(&self) -> SaSaved {
+    pub(crate) fn restore(saved: SaSaved) -> Self {
+        Self::new(saved.config, saved.rng.rng())
+    }
+
+    fn saved_state(&self) -> SaSaved {
         SaSaved {
             config: self.cfg.clone(),
             rng: RngState::of(&self.rng),
@@ -217,7 +256,7 @@ impl SaState {
     /// `act_dim` Gaussian means), at radius `eps_t`: the taped scalar (on its own tape) and
     /// its value. `None` when `eps_t = 0` (`R` and its gradient are 0 there).
     #[allow(clippy::too_many_arguments)] // one minibatch's pieces
-    pub(crate) fn term(
+    fn term_at(
         &mut self,
         dev: &Dev,
         net: &AcNet,
@@ -255,6 +294,52 @@ impl SaState {
         let r = regulariser(dev, net, s_hat, n, act_dim, mu);
         let value = f64::from(r.array());
         Some((r, value))
+    }
+}
+
+/// PPO's view of the regulariser: `κ·R` at the schedule's radius.
+impl Regulariser for SaState {
+    fn algo(&self) -> Algo {
+        Algo::SaPpo
+    }
+
+    fn term(
+        &mut self,
+        dev: &Dev,
+        net: &AcNet,
+        rows: &[f32],
+        n: usize,
+        obs_dim: usize,
+        act_dim: usize,
+        mu: &[f32],
+        p: Progress,
+    ) -> Option<(Tensor<(), f32, Dev, Tp>, f64)> {
+        let eps_t = self
+            .cfg
+            .eps_at(p.iteration, p.batch, p.batches_per_iter, p.num_iterations);
+        self.last_eps = eps_t;
+        let kappa = self.cfg.kappa as f32;
+        self.term_at(dev, net, rows, n, obs_dim, act_dim, mu, eps_t)
+            .map(|(r, value)| (r * kappa, value))
+    }
+
+    fn metrics(&self, last: f64) -> Vec<(&'static str, f64)> {
+        vec![
+            ("losses/sa_regulariser", last),
+            ("charts/sa_eps", self.last_eps),
+        ]
+    }
+
+    fn config(&self, ppo: &PpoConfig) -> serde_json::Value {
+        serde_json::to_value(SaPpoConfig {
+            ppo: ppo.clone(),
+            sa: self.cfg.clone(),
+        })
+        .expect("configs serialise")
+    }
+
+    fn saved(&self) -> serde_json::Value {
+        serde_json::to_value(self.saved_state()).expect("states serialise")
     }
 }
 
@@ -659,8 +744,12 @@ mod tests {
             second.iterate().unwrap();
         }
         second.save(&dir, None).unwrap();
-        let resumed = Ppo::resume(&dir).unwrap();
+        let resumed = resume(&dir).unwrap();
+        assert_eq!(resumed.algo(), crate::Algo::SaPpo);
         assert_eq!(weights(&resumed), weights(&full));
+        // Plain PPO's resume would drop the regulariser: it refuses, naming the way.
+        let e = Ppo::resume(&dir).err().expect("refused").to_string();
+        assert!(e.contains("sappo::resume"), "{e}");
         assert_eq!(
             serde_json::to_string(&resumed.state()).unwrap(),
             serde_json::to_string(&full.state()).unwrap()
