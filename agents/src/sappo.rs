@@ -250,13 +250,17 @@ impl SaState {
             rng: RngState::of(&self.rng),
         }
     }
+}
 
-    /// `R` on a minibatch of prepared rows `rows` (`n` of them, the first `obs_dim` floats of
-    /// each an observation) whose clean heads are `mu` (`ACT_MAX`-wide rows, the first
-    /// `act_dim` Gaussian means), at radius `eps_t`: the taped scalar (on its own tape) and
-    /// its value. `None` when `eps_t = 0` (`R` and its gradient are 0 there).
-    #[allow(clippy::too_many_arguments)] // one minibatch's pieces
-    fn term_at(
+/// PPO's view of the regulariser: `κ·R` at the schedule's radius.
+impl Regulariser for SaState {
+    fn algo(&self) -> Algo {
+        Algo::SaPpo
+    }
+
+    /// `κ·R` on the minibatch at the schedule's radius `ε_t` (the taped scalar on its own
+    /// tape) and `R`'s value; `None` while `ε_t = 0` (`R` and its gradient are 0 there).
+    fn term(
         &mut self,
         dev: &Dev,
         net: &AcNet,
@@ -265,8 +269,12 @@ impl SaState {
         obs_dim: usize,
         act_dim: usize,
         mu: &[f32],
-        eps_t: f64,
+        p: Progress,
     ) -> Option<(Tensor<(), f32, Dev, Tp>, f64)> {
+        let eps_t = self
+            .cfg
+            .eps_at(p.iteration, p.batch, p.batches_per_iter, p.num_iterations);
+        self.last_eps = eps_t;
         if eps_t <= 0.0 {
             return None;
         }
@@ -293,34 +301,7 @@ impl SaState {
         );
         let r = regulariser(dev, net, s_hat, n, act_dim, mu);
         let value = f64::from(r.array());
-        Some((r, value))
-    }
-}
-
-/// PPO's view of the regulariser: `κ·R` at the schedule's radius.
-impl Regulariser for SaState {
-    fn algo(&self) -> Algo {
-        Algo::SaPpo
-    }
-
-    fn term(
-        &mut self,
-        dev: &Dev,
-        net: &AcNet,
-        rows: &[f32],
-        n: usize,
-        obs_dim: usize,
-        act_dim: usize,
-        mu: &[f32],
-        p: Progress,
-    ) -> Option<(Tensor<(), f32, Dev, Tp>, f64)> {
-        let eps_t = self
-            .cfg
-            .eps_at(p.iteration, p.batch, p.batches_per_iter, p.num_iterations);
-        self.last_eps = eps_t;
-        let kappa = self.cfg.kappa as f32;
-        self.term_at(dev, net, rows, n, obs_dim, act_dim, mu, eps_t)
-            .map(|(r, value)| (r * kappa, value))
+        Some((r * self.cfg.kappa as f32, value))
     }
 
     fn metrics(&self, last: f64) -> Vec<(&'static str, f64)> {
