@@ -25,9 +25,10 @@
 //!   defence only) with ATLA's entropy bonus.
 //! - The adversary's reward is `−r` scaled by its own running return std (the reference
 //!   negates the victim's normalised reward).
-//! - The budget: the reference runs 2441 iterations (≈ 10M env steps with both rollouts);
-//!   we train at each env's vanilla zoo victim's budget in victim steps (hopper 2M: 976
-//!   iterations, ≈ 4M env steps; walker2d 1.5M), for lack of CPU time. [`AtlaConfig::for_env`] has the per-env numbers.
+//! - The budget is the caller's (`--steps`, in victim steps). The reference runs 2441
+//!   iterations, 4,999,168 victim steps (≈ 10M env steps with both rollouts). The zoo's
+//!   hopper victim gets that; its walker2d victim 1.5M, the vanilla one's budget (at 5M its
+//!   training return peaked near 1.5–2M steps and then fell to a third).
 
 use crate::checkpoint::{self, CheckpointMeta, SaveFile, ADVERSARY_FILE};
 use crate::net_policy::{ActKind, Net};
