@@ -217,7 +217,7 @@ fn fine_tune_trainer(opts: &TrainOptions, from: &Path) -> Result<Box<dyn Trainer
 
 /// A PPO (or, from an A2C checkpoint, A2C) run of `total_steps` env steps that starts from
 /// the trained checkpoint `from` instead of a fresh network (`feint train --init-from`; see
-/// [`Ppo::fine_tuned`] for what it keeps): the paper's stage 1 as its code runs it, where π⁻
+/// `Ppo::fine_tuned` for what it keeps): the paper's stage 1 as its code runs it, where π⁻
 /// is the victim fine-tuned on `−r` (`flip_reward`). PPO, A2C, SA-PPO and ATLA-PPO
 /// checkpoints (ATLA's victim) are accepted; this is where what each one holds is known.
 ///
