@@ -214,6 +214,23 @@ impl TorsoGrad {
         }
     }
 
+    /// The rows of linear head `head` on the features (`batch × ACT_MAX`) and the frames'
+    /// gradient of a loss of them alone (`loss_grad` maps the rows to their gradient).
+    fn head_input_gradient(
+        &self,
+        head: &Dense,
+        x: &[f32],
+        batch: usize,
+        loss_grad: &mut dyn FnMut(&[f32]) -> Vec<f32>,
+    ) -> (Vec<f32>, Vec<f32>) {
+        let a = self.forward(x, batch);
+        let h = head.forward(&a.features, batch);
+        let g = head_loss_grad(loss_grad, &h, batch);
+        let mut g_feat = vec![0.0; batch * PIXEL_FEAT];
+        head.backward_input(&g, batch, &mut g_feat, false);
+        (h, self.backward(&a, g_feat))
+    }
+
     /// The features alone (`batch × PIXEL_FEAT`).
     fn features(&self, x: &[f32], batch: usize) -> Vec<f32> {
         self.forward(x, batch).features
@@ -297,6 +314,32 @@ impl MlpGrad {
         tanh_backward(&a.a1, &mut g1);
         self.l0.backward_input(&g1, batch, g_x, accum);
     }
+
+    /// The outputs (`batch × ACT_MAX`) and the input gradient of a loss of them alone
+    /// (`loss_grad` maps the outputs to their gradient).
+    fn head_input_gradient(
+        &self,
+        x: &[f32],
+        batch: usize,
+        loss_grad: &mut dyn FnMut(&[f32]) -> Vec<f32>,
+    ) -> (Vec<f32>, Vec<f32>) {
+        let (h, acts) = self.forward(x, batch);
+        let g = head_loss_grad(loss_grad, &h, batch);
+        let mut gx = vec![0.0; batch * OBS_MAX];
+        self.backward(&acts, &g, &mut gx, false);
+        (h, gx)
+    }
+}
+
+/// `loss_grad` at an `ACT_MAX`-wide head's rows, checked to be as wide.
+fn head_loss_grad(
+    loss_grad: &mut dyn FnMut(&[f32]) -> Vec<f32>,
+    h: &[f32],
+    batch: usize,
+) -> Vec<f32> {
+    let g = loss_grad(h);
+    assert_eq!(g.len(), batch * ACT_MAX, "loss gradient");
+    g
 }
 
 /// An actor-critic's heads (`ACT_MAX` wide) and value, as plain arrays.
@@ -408,26 +451,10 @@ impl AcGrad {
         batch: usize,
         loss_grad: &mut dyn FnMut(&[f32]) -> Vec<f32>,
     ) -> (Vec<f32>, Vec<f32>) {
-        let mut checked = |h: &[f32]| {
-            let g = loss_grad(h);
-            assert_eq!(g.len(), batch * ACT_MAX, "loss gradient");
-            g
-        };
         match self {
-            AcGrad::Mlp { actor, .. } => {
-                let (head, acts) = actor.forward(x, batch);
-                let g = checked(&head);
-                let mut gx = vec![0.0; batch * OBS_MAX];
-                actor.backward(&acts, &g, &mut gx, false);
-                (head, gx)
-            }
+            AcGrad::Mlp { actor, .. } => actor.head_input_gradient(x, batch, loss_grad),
             AcGrad::Pixel { torso, actor, .. } => {
-                let a = torso.forward(x, batch);
-                let head = actor.forward(&a.features, batch);
-                let g = checked(&head);
-                let mut g_feat = vec![0.0; batch * PIXEL_FEAT];
-                actor.backward_input(&g, batch, &mut g_feat, false);
-                (head, torso.backward(&a, g_feat))
+                torso.head_input_gradient(actor, x, batch, loss_grad)
             }
         }
     }
@@ -482,27 +509,9 @@ impl HeadGrad {
         batch: usize,
         loss_grad: &mut dyn FnMut(&[f32]) -> Vec<f32>,
     ) -> (Vec<f32>, Vec<f32>) {
-        let mut checked = |h: &[f32]| {
-            let g = loss_grad(h);
-            assert_eq!(g.len(), batch * ACT_MAX, "loss gradient");
-            g
-        };
         match self {
-            HeadGrad::Mlp(m) => {
-                let (h, acts) = m.forward(x, batch);
-                let g = checked(&h);
-                let mut gx = vec![0.0; batch * OBS_MAX];
-                m.backward(&acts, &g, &mut gx, false);
-                (h, gx)
-            }
-            HeadGrad::Pixel { torso, head } => {
-                let a = torso.forward(x, batch);
-                let h = head.forward(&a.features, batch);
-                let g = checked(&h);
-                let mut g_feat = vec![0.0; batch * PIXEL_FEAT];
-                head.backward_input(&g, batch, &mut g_feat, false);
-                (h, torso.backward(&a, g_feat))
-            }
+            HeadGrad::Mlp(m) => m.head_input_gradient(x, batch, loss_grad),
+            HeadGrad::Pixel { torso, head } => torso.head_input_gradient(head, x, batch, loss_grad),
         }
     }
 }

@@ -456,8 +456,8 @@ pub(crate) trait Regulariser: Send {
         mu: &[f32],
         progress: Progress,
     ) -> Option<(Tensor<(), f32, Dev, Tp>, f64)>;
-    /// Its metrics for an iteration whose last minibatch's term had value `last` (0 when
-    /// the term was `None`).
+    /// Its metrics for an iteration, `last` the value of the last term it returned in it (0
+    /// if it returned none).
     fn metrics(&self, last: f64) -> Vec<(&'static str, f64)>;
     /// `meta.json`'s config of the run, whose PPO part is `ppo`.
     fn config(&self, ppo: &PpoConfig) -> serde_json::Value;
