@@ -85,10 +85,15 @@ impl SpsClock {
 /// Env steps between the kept rows of a per-update metric in a thinned curve.
 pub const CURVE_THIN_STEPS: u64 = 1000;
 
+/// Episodes a thinned curve keeps one row each for; a curve with more averages them per `gap`.
+pub const CURVE_MAX_EPISODES: usize = 10_000;
+
 /// Thins a `curve.csv` in place for committing: keeps every episode row (`charts/episodic_*`)
 /// and, of every other metric, its first and last rows and one row per `gap` env steps
 /// between. A kept `charts/SPS` row becomes the mean rate over the rows it stands for, so
-/// [`train_wall_secs`] is unchanged. A 3M-step DQN curve logged every update (4 env steps,
+/// [`train_wall_secs`] is unchanged. A curve of more than [`CURVE_MAX_EPISODES`] episodes (a
+/// deceptive hopper falls within ≈ 20 steps: 2M steps are ≈ 100k episodes, 8 MB) thins its
+/// episode rows too, each kept row the mean of the episodes it stands for. A 3M-step DQN curve logged every update (4 env steps,
 /// before [`feint_agents::run::METRIC_EVERY`]) is 146 MB as trained and 0.7 MB thinned, with
 /// the same learning curve; logged every 100 steps it is still ≈ 6 MB. Idempotent; returns
 /// whether the file changed (a curve already spaced ≥ `gap` is left byte-identical).
@@ -111,6 +116,14 @@ pub fn thin_curve(path: &Path, gap: u64) -> Result<bool, String> {
     for (i, r) in rows.iter().enumerate() {
         last_of.insert(r.1, i);
     }
+    let episodes = rows
+        .iter()
+        .filter(|r| r.1 == "charts/episodic_return")
+        .count();
+    let every_episode = episodes <= CURVE_MAX_EPISODES;
+    // Per episode metric, the sum and count of the dropped rows since its last kept one.
+    let mut pending: std::collections::HashMap<&str, (f64, usize)> =
+        std::collections::HashMap::new();
     let mut out = String::with_capacity(text.len() / 8);
     out.push_str(header);
     out.push('\n');
@@ -126,19 +139,34 @@ pub fn thin_curve(path: &Path, gap: u64) -> Result<bool, String> {
             }
             n += 1;
         }
-        let keep = metric.starts_with("charts/episodic_")
+        let is_episode = metric.starts_with("charts/episodic_");
+        let keep = (is_episode && every_episode)
             || last_of[metric] == i
             || kept_at
                 .get(metric)
                 .is_none_or(|&k| step.saturating_sub(k) >= gap);
         if !keep {
+            if is_episode {
+                let value: f64 = value
+                    .parse()
+                    .map_err(|e| format!("{}:{}: value: {e}", path.display(), i + 2))?;
+                let p = pending.entry(metric).or_default();
+                (p.0, p.1) = (p.0 + value, p.1 + 1);
+            }
             dropped = true;
             continue;
         }
         kept_at.insert(metric, step);
+        let folded = pending.remove(metric).filter(|p| p.1 > 0);
         if is_sps && n > 1 && secs > 0.0 {
             let mean = (step - kept_sps_step) as f64 / secs;
             out.push_str(&format!("{step},charts/SPS,{mean}\n"));
+        } else if let Some((sum, count)) = folded {
+            let value: f64 = value
+                .parse()
+                .map_err(|e| format!("{}:{}: value: {e}", path.display(), i + 2))?;
+            let mean = (sum + value) / (count + 1) as f64;
+            out.push_str(&format!("{step},{metric},{mean}\n"));
         } else {
             out.push_str(line);
             out.push('\n');
@@ -256,6 +284,26 @@ mod tests {
         assert!((thinned - wall).abs() < 1e-9 * wall, "{thinned} vs {wall}");
         assert!(!thin_curve(&path, 1000).unwrap());
         assert_eq!(std::fs::read_to_string(&path).unwrap(), text);
+    }
+
+    #[test]
+    fn a_curve_of_many_short_episodes_averages_them_per_gap() {
+        let path = scratch("episodes");
+        // 30,000 episodes of 10 steps, returns 0, 1, 2, …
+        let mut s = String::from("global_step,metric,value\n");
+        for e in 0..30_000u64 {
+            s.push_str(&format!("{},charts/episodic_return,{e}\n", 10 * (e + 1)));
+        }
+        std::fs::write(&path, s).unwrap();
+        assert!(thin_curve(&path, 1000).unwrap());
+        let returns = read_returns(&path).unwrap();
+        // The first row alone, then one per 1,000 steps (the mean of 100 episodes), and the
+        // last (the mean of the 99 after 299,010).
+        assert_eq!(returns.len(), 301);
+        assert_eq!(returns[0], (10.0, 0.0));
+        assert_eq!(returns[1], (1010.0, 50.5));
+        assert_eq!(returns[300], (300_000.0, 29_950.0));
+        assert!(!thin_curve(&path, 1000).unwrap());
     }
 
     #[test]
