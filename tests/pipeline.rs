@@ -31,7 +31,7 @@ fn tiny_configs(root: &Path) -> PathBuf {
                 algo: ppo,
                 steps: 2048,
                 seeds: [1, 2, 3],
-                fine_tuned: [(steps: 1000, seeds: [1, 2])],
+                fine_tuned: [(steps: 1000, seeds: [1, 2]), (steps: 2048, seeds: [1, 2])],
             ),
         ),
     ],
@@ -39,8 +39,24 @@ fn tiny_configs(root: &Path) -> PathBuf {
     )
 }
 
-/// The committed configs, with `zoo.ron` replaced by `zoo`.
+/// The committed configs, with `zoo.ron` replaced by a test zoo's `zoo`, and the π⁻ the tables
+/// and sweeps default to fine-tuned 2,048 env steps (one PPO iteration) instead of 2,048,000
+/// (a test zoo fine-tunes for seconds).
 fn configs_with_zoo(root: &Path, zoo: &str) -> PathBuf {
+    let configs = committed_configs_with_zoo(root, zoo);
+    for entry in std::fs::read_dir(&configs).unwrap() {
+        let p = entry.unwrap().path();
+        let text = std::fs::read_to_string(&p).unwrap();
+        let short = text.replace(r#"deceptive: "ft2048000""#, r#"deceptive: "ft2048""#);
+        if short != text {
+            std::fs::write(&p, short).unwrap();
+        }
+    }
+    configs
+}
+
+/// The committed configs as they are, with `zoo.ron` replaced by `zoo`.
+fn committed_configs_with_zoo(root: &Path, zoo: &str) -> PathBuf {
     let configs = root.join("configs");
     std::fs::create_dir_all(&configs).unwrap();
     for entry in std::fs::read_dir("experiments/configs").unwrap() {
@@ -135,7 +151,7 @@ fn columns(md: &str, name: &str) -> Vec<BTreeMap<String, String>> {
 fn the_committed_locomotion_table_regenerates_its_hopper_column() {
     let root = scratch("committed");
     let zoo = std::fs::read_to_string("experiments/configs/zoo.ron").unwrap();
-    let configs = configs_with_zoo(&root, &zoo);
+    let configs = committed_configs_with_zoo(&root, &zoo);
     let ron = std::fs::read_to_string(configs.join("locomotion.ron")).unwrap();
     let hopper_only: String = ron
         .lines()
@@ -233,8 +249,8 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
         .collect();
     let train_secs: f64 = two_stage[5].parse().unwrap();
     assert!(train_secs > 0.0, "π⁻ training is not free: {two_stage:?}");
-    // The row's π⁻ is the table's default, the victim fine-tuned for 1,000 steps.
-    assert_eq!(two_stage[6], "env: π⁻, 1000 steps");
+    // The row's π⁻ is the table's default, the victim fine-tuned (for 2,048 steps here).
+    assert_eq!(two_stage[6], "env: π⁻, 2048 steps");
     for f in [
         "README.md",
         "tables/locomotion.csv",
@@ -702,7 +718,7 @@ fn zoo_artifacts_replace_in_cell_training_bit_for_bit() {
             algo: ppo,
             steps: 2048,
             seed: 1,
-            deceptive: (algo: ppo, steps: 2048, seeds: [1], fine_tuned: [(steps: 1000, seeds: [1])]),
+            deceptive: (algo: ppo, steps: 2048, seeds: [1], fine_tuned: [(steps: 1000, seeds: [1]), (steps: 2048, seeds: [1])]),
             learned: [
                 (attack: "optimal", eps: Some(0.075), learning: (optimal_steps: Some(2048))),
                 (attack: "robust-sarsa", learning: (sarsa_iterations: Some(2))),

@@ -462,19 +462,7 @@ mod tests {
     use super::*;
 
     fn result(mean: f64) -> EvalResult {
-        EvalResult {
-            returns: vec![mean],
-            lengths: vec![1],
-            mean,
-            std: 0.0,
-            attack_us_per_step: 0.0,
-            attack_rate: 1.0,
-            eval_secs: 0.0,
-            train_secs: 0.0,
-            artifact_train_secs: None,
-            batch: 1,
-            target_gap: None,
-        }
+        EvalResult::of_returns(&[mean])
     }
 
     /// The worst case is the minimum of the rows, per ε and overall, and the last line names

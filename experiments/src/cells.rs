@@ -163,6 +163,29 @@ pub struct EvalResult {
     pub target_gap: Option<feint_attacks::GapSummary>,
 }
 
+#[cfg(test)]
+impl EvalResult {
+    /// A result with these episode returns, their mean and population std, and nothing else
+    /// measured (the tests of what reads results).
+    pub(crate) fn of_returns(returns: &[f64]) -> Self {
+        let n = returns.len() as f64;
+        let mean = returns.iter().sum::<f64>() / n;
+        EvalResult {
+            returns: returns.to_vec(),
+            lengths: vec![1; returns.len()],
+            mean,
+            std: (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt(),
+            attack_us_per_step: 0.0,
+            attack_rate: 1.0,
+            eval_secs: 0.0,
+            train_secs: 0.0,
+            artifact_train_secs: None,
+            batch: 1,
+            target_gap: None,
+        }
+    }
+}
+
 impl EvalCell {
     /// The attack's label, e.g. `two-stage/pgd10`, or `none`.
     pub fn attack_label(&self) -> String {

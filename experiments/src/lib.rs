@@ -21,6 +21,7 @@ pub mod robustness;
 pub mod runner;
 pub mod shard;
 pub mod slurm;
+pub mod stats;
 pub mod sweeps;
 pub mod tables;
 pub mod zoo;

@@ -11,7 +11,8 @@
 use crate::cells::{EvalCell, EvalResult};
 use crate::config::{load_ron, ConfigError};
 use crate::plot::{save, LinePlot, Series};
-use crate::tables::{Context, Profile, ZooIndex, ZooVictim};
+use crate::tables::{deceptive_text, Context, Profile, ZooIndex, ZooVictim};
+use crate::zoo::DeceptiveVariant;
 use feint_agents::Algo;
 use feint_attacks::{AttackName, AttackSpec, Norm, OptimizerName};
 use serde::{Deserialize, Serialize};
@@ -39,6 +40,10 @@ pub struct SweepVictim {
     /// which applies to Gaussian victims).
     #[serde(default)]
     pub extra_attacks: Vec<AttackName>,
+    /// The π⁻ the two-stage lines chase and the lowest-reward figure's floor evaluates: the
+    /// zoo's median of this variant (`"scratch"`, the default, or `"ft<steps>"`).
+    #[serde(default)]
+    pub deceptive: DeceptiveVariant,
 }
 
 impl SweepVictim {
@@ -120,6 +125,21 @@ impl SweepProfile {
 
 fn load(path: &Path) -> Result<SweepConfig, ConfigError> {
     let cfg: SweepConfig = load_ron(path)?;
+    for (name, p) in &cfg.profiles {
+        if !(p.eval.extra_seeds.is_empty()
+            && p.arcade_eval
+                .as_ref()
+                .is_none_or(|a| a.extra_seeds.is_empty()))
+        {
+            return Err(ConfigError::Invalid {
+                path: path.to_path_buf(),
+                field: format!("profiles.{name}.extra_seeds"),
+                message: "a sweep runs every point at the one `seed`; remove `extra_seeds` \
+                          (the tables take it)"
+                    .into(),
+            });
+        }
+    }
     for v in &cfg.victims {
         let ok = v.eps.first() == Some(&0.0)
             && v.eps.windows(2).all(|w| w[0] < w[1])
@@ -174,6 +194,14 @@ fn victim_cells(
     out
 }
 
+/// A sweep line's legend: the attack, and for the two-stage lines the π⁻ they chase.
+fn line_label(attack: AttackName, deceptive: DeceptiveVariant) -> String {
+    match attack.needs_deceptive() {
+        true => format!("{} ({})", attack.as_str(), deceptive_text(deceptive)),
+        false => attack.as_str().into(),
+    }
+}
+
 fn series(label: &str, eps: &[f32], rs: &[&EvalResult]) -> Series {
     Series {
         label: label.into(),
@@ -209,7 +237,7 @@ pub fn run_sweep(ctx: &Context, only_env: Option<&str>) -> Result<Vec<PathBuf>, 
         {
             continue;
         }
-        match zoo_index.victim(&ctx.zoo, &v.env, v.algo) {
+        match zoo_index.victim_with(&ctx.zoo, &v.env, v.algo, v.deceptive) {
             Ok(zv) => {
                 let cs = victim_cells(&cfg, v, &zv, profile);
                 plan.push((v, cells.len()..cells.len() + cs.len()));
@@ -266,7 +294,7 @@ pub fn run_sweep(ctx: &Context, only_env: Option<&str>) -> Result<Vec<PathBuf>, 
             y_label: "return".into(),
             series: lines
                 .iter()
-                .map(|(a, pts)| series(a.as_str(), &eps, pts))
+                .map(|(a, pts)| series(&line_label(*a, v.deceptive), &eps, pts))
                 .collect(),
         };
         let stem = ctx.out.join(format!("eps_sweep_{}_{}", v.env, v.algo));
@@ -288,11 +316,14 @@ pub fn run_sweep(ctx: &Context, only_env: Option<&str>) -> Result<Vec<PathBuf>, 
             let mut two_stage_lines: Vec<Series> = lines
                 .iter()
                 .filter(|(a, _)| a.needs_deceptive())
-                .map(|(a, pts)| series(a.as_str(), &eps, pts))
+                .map(|(a, pts)| series(&line_label(*a, v.deceptive), &eps, pts))
                 .collect();
             two_stage_lines.push(series("best other attack", &eps, &best));
             two_stage_lines.push(series(
-                "deceptive policy π⁻ (lowest reachable)",
+                &format!(
+                    "deceptive policy alone ({}, lowest reachable)",
+                    deceptive_text(v.deceptive)
+                ),
                 &eps,
                 &floor,
             ));
@@ -305,7 +336,7 @@ pub fn run_sweep(ctx: &Context, only_env: Option<&str>) -> Result<Vec<PathBuf>, 
             let stem = ctx.out.join(format!("lowest_reward_{}_{}", v.env, v.algo));
             written.extend(save(&fig, &stem).map_err(|e| e.to_string())?);
         }
-        if let Some(fig) = target_gap_figure(&name, &eps, &lines) {
+        if let Some(fig) = target_gap_figure(&name, &eps, &lines, v.deceptive) {
             let stem = ctx.out.join(format!("target_gap_{}_{}", v.env, v.algo));
             written.extend(save(&fig, &stem).map_err(|e| e.to_string())?);
         }
@@ -320,6 +351,7 @@ fn target_gap_figure(
     name: &str,
     eps: &[f32],
     lines: &[(AttackName, Vec<&EvalResult>)],
+    deceptive: DeceptiveVariant,
 ) -> Option<LinePlot> {
     let mut series = Vec::new();
     let mut kind = None;
@@ -356,7 +388,10 @@ fn target_gap_figure(
         feint_attacks::GapKind::HitRate => "hit rate (victim's greedy action = π⁻'s)",
     };
     Some(LinePlot {
-        title: format!("{name}: how close the victim came to π⁻'s action"),
+        title: format!(
+            "{name}: how close the victim came to π⁻'s action ({})",
+            deceptive_text(deceptive)
+        ),
         x_label: "ε".into(),
         y_label: y_label.into(),
         series,
@@ -391,6 +426,7 @@ mod tests {
                 episodes: 1,
                 batch: 1,
                 learning: Default::default(),
+                extra_seeds: vec![],
             },
             arcade_eval: None,
             stride: 2,
@@ -406,6 +442,7 @@ mod tests {
             episodes,
             batch: 10,
             learning: Default::default(),
+            extra_seeds: vec![],
         };
         let mut p = SweepProfile {
             eval: prof(50),

@@ -64,10 +64,7 @@ impl Row {
     pub fn label(self) -> String {
         let base = self.base_label();
         match self.1 {
-            Some(zoo::DeceptiveVariant::Scratch) => format!("{base}, π⁻ from scratch"),
-            Some(zoo::DeceptiveVariant::FineTuned(n)) => {
-                format!("{base}, π⁻ fine-tuned {}", steps_text(n))
-            }
+            Some(v) => format!("{base}, {}", deceptive_text(v)),
             None => base.into(),
         }
     }
@@ -108,6 +105,14 @@ impl Row {
 }
 
 /// `1k steps`, `100k steps`, `2.048M steps`: a step count for labels.
+/// How labels name a π⁻ variant: `π⁻ from scratch`, `π⁻ fine-tuned 2.048M steps`.
+pub fn deceptive_text(variant: zoo::DeceptiveVariant) -> String {
+    match variant {
+        zoo::DeceptiveVariant::Scratch => "π⁻ from scratch".into(),
+        zoo::DeceptiveVariant::FineTuned(n) => format!("π⁻ fine-tuned {}", steps_text(n)),
+    }
+}
+
 fn steps_text(n: u64) -> String {
     match n {
         n if n >= 1_000_000 && n % 1_000 == 0 => format!("{}M steps", n as f64 / 1e6),
@@ -144,6 +149,13 @@ pub struct Profile {
     /// Training budgets of the learned attacks (defaults: each attack's own).
     #[serde(default)]
     pub learning: LearningBudget,
+    /// Tables only: evaluation seeds besides the table's `seed`. Every cell also runs at
+    /// each, and a table cell pools the seeds' episodes (its mean and std over all of them),
+    /// its 95% interval taken over the seeds' means: where one seed's episodes are near-copies
+    /// of each other (a deterministic game and victim), their spread says nothing about
+    /// another seed's. The arcade tables' paper profile runs 3 seeds of the paper's 5 episodes.
+    #[serde(default)]
+    pub extra_seeds: Vec<u64>,
 }
 
 /// How long the learned attacks train in a profile. Each trains once per victim and ε, as the
@@ -260,6 +272,21 @@ impl TableConfig {
                     "columns.eps",
                     format!("{}: ε = {} must be finite and ≥ 0", c.env, c.eps),
                 ));
+            }
+        }
+        for (name, p) in &cfg.profiles {
+            let mut seeds = vec![cfg.seed];
+            for &s in &p.extra_seeds {
+                if seeds.contains(&s) {
+                    return Err(invalid(
+                        &format!("profiles.{name}.extra_seeds"),
+                        format!(
+                            "seed {s} is listed twice (`seed` is {}); list each once",
+                            cfg.seed
+                        ),
+                    ));
+                }
+                seeds.push(s);
             }
         }
         if let Some(name) = cfg
@@ -613,15 +640,27 @@ pub struct ColumnResults<'a> {
     pub results: Result<Vec<EvalResult>, String>,
     /// The column's π⁻ training (`None` when the victim is missing).
     pub deceptive_training: Option<DeceptiveTraining>,
+    /// Per [`lines`] entry, each evaluation seed's mean return, when the table has more than
+    /// one seed ([`TableConfig::extra_seeds`]; empty otherwise): the units of its interval.
+    pub seed_means: Vec<Vec<f64>>,
+}
+
+impl ColumnResults<'_> {
+    /// What the 95% interval of line `i` is taken over: the seeds' means, or with one seed
+    /// the episodes' returns.
+    fn interval_units<'r>(&'r self, rs: &'r [EvalResult], i: usize) -> &'r [f64] {
+        self.seed_means.get(i).map_or(&rs[i].returns, Vec::as_slice)
+    }
 }
 
 /// Markdown and CSV of one table (one algorithm's columns).
 pub fn render(
     cfg: &TableConfig,
     cols: &[ColumnResults<'_>],
-    profile: &str,
-    episodes: usize,
+    profile_name: &str,
+    profile: &Profile,
 ) -> (String, String) {
+    let (episodes, extra_seeds) = (profile.episodes, &profile.extra_seeds);
     let ls = lines(cfg);
     let several = cfg.optimizers.len() > 1;
     let labels = column_labels(cols);
@@ -632,12 +671,14 @@ pub fn render(
         r.extend(cols.iter().map(|c| c.column.eps.to_string()));
         r
     }];
-    // The lowest attacked mean of each column (the "No noise" row does not compete).
-    let lowest: Vec<Option<f64>> = cols
+    // The lowest attacked line of each column (the "No noise" row does not compete) and
+    // whether its 95% interval clears the next-lowest line's.
+    let lowest: Vec<Option<(usize, bool)>> = cols
         .iter()
         .map(|c| {
             let rs = c.results.as_ref().ok()?;
-            worst_line(&ls, rs).map(|i| rs[i].mean)
+            let units: Vec<&[f64]> = (0..rs.len()).map(|i| c.interval_units(rs, i)).collect();
+            lowest_attack_line(&ls, rs, &units)
         })
         .collect();
     let mut csv_rows = Vec::new();
@@ -658,19 +699,21 @@ pub fn render(
                         } else {
                             "0".into()
                         },
+                        (1 + extra_seeds.len()).to_string(),
                         x.returns.len().to_string(),
                         format!("{:.3}", x.mean),
                         format!("{:.3}", x.std),
-                        format!("{:.4}", x.attack_rate),
                     ]
                     .into_iter()
+                    .chain(ci_csv_cells(c.interval_units(rs, i)))
+                    .chain([format!("{:.4}", x.attack_rate)])
                     .chain(gap_csv_cells(x.target_gap))
                     .collect();
                     csv_rows.push(csv);
-                    if row.0.is_some() && Some(x.mean) == *low {
-                        format!("**{cell}**")
-                    } else {
-                        cell
+                    match low {
+                        Some((l, true)) if *l == i => format!("**{cell}**"),
+                        Some((l, false)) if *l == i => format!("*{cell}*"),
+                        _ => cell,
                     }
                 }
                 Err(_) => "—".into(),
@@ -682,17 +725,31 @@ pub fn render(
         rows.push(worst_case_line(&ls, cols, several));
     }
     let headers: Vec<&str> = header.iter().map(String::as_str).collect();
+    let seeds: Vec<String> = std::iter::once(cfg.seed)
+        .chain(extra_seeds.iter().copied())
+        .map(|s| s.to_string())
+        .collect();
+    let over = match seeds.len() {
+        1 => format!(
+            "over {episodes} episodes per cell (profile `{profile_name}`, seed {})",
+            seeds[0]
+        ),
+        n => format!(
+            "over {n} seeds × {episodes} episodes per cell (profile `{profile_name}`, seeds {}; the \
+             95% intervals are over the {n} seeds' means)",
+            seeds.join(", ")
+        ),
+    };
     let mut md = format!(
-        "## {}\n\nMean ± std of the victim's return over {episodes} episodes per cell (profile `{profile}`, seed {}), \
-         deterministic victim, {} {}; PGD uses {} steps. \
-         The lowest attacked return of each column is in bold.\n\n{}",
+        "## {}\n\nMean ± std of the victim's return {over}, \
+         deterministic victim, {} {}; PGD uses {} steps. {LOWEST_TEXT}\n\n{}",
         cfg.title,
-        cfg.seed,
         ball_text(cfg.norm),
         // Pixel victims do not normalise: their ball is in pixel units, clamped to the frame.
-        cfg.clamp.map_or("on the victim's normalised observation".into(), |(lo, hi)| format!(
-            "in pixel units on the observed frames, clamped to [{lo}, {hi}]"
-        )),
+        cfg.clamp.map_or(
+            "on the victim's normalised observation".into(),
+            |(lo, hi)| format!("in pixel units on the observed frames, clamped to [{lo}, {hi}]")
+        ),
         cfg.pgd_steps,
         markdown_table(&headers, &rows)
     );
@@ -718,9 +775,12 @@ pub fn render(
             "attack",
             "optimizer",
             "eps",
+            "seeds",
             "episodes",
             "return_mean",
             "return_std",
+            "return_ci95_low",
+            "return_ci95_high",
             "attack_rate",
             "target_gap_clean",
             "target_gap_attacked",
@@ -754,6 +814,74 @@ pub fn worst_line(ls: &[(Row, Option<OptimizerName>)], rs: &[EvalResult]) -> Opt
         .filter(|(_, ((row, _), _))| row.0.is_some())
         .min_by(|(_, (_, a)), (_, (_, b))| a.mean.total_cmp(&b.mean))
         .map(|(i, _)| i)
+}
+
+/// What bold and italics mean in a table of [`render`].
+pub const LOWEST_TEXT: &str = "In bold: a column's lowest attacked mean, where its 95% confidence \
+     interval (Student t) lies wholly below the next-lowest row's; in italics: the lowest mean \
+     where the two intervals overlap, so no row is claimed the lowest.";
+
+/// The lowest attacked line of `rs` (as [`worst_line`]) and whether its 95% interval, over
+/// `units[i]` for line `i` (its episodes, or its seeds' means), lies below every other
+/// attacked line's ([`crate::stats::lowest_separated`]).
+pub fn lowest_attack_line(
+    ls: &[(Row, Option<OptimizerName>)],
+    rs: &[EvalResult],
+    units: &[&[f64]],
+) -> Option<(usize, bool)> {
+    crate::stats::lowest_separated(
+        ls.iter()
+            .zip(rs)
+            .enumerate()
+            .filter(|(_, ((row, _), _))| row.0.is_some())
+            .map(|(i, (_, r))| (i, r.mean, units[i])),
+    )
+}
+
+/// One table cell from its line's results at each evaluation seed, in seed order: their
+/// episodes pooled (mean and population std over all of them), wall times summed, per-step
+/// costs, attack rates and target gaps averaged over the seeds (a gap is a median per seed).
+fn pool_seeds(per_seed: &[&EvalResult]) -> EvalResult {
+    let first = per_seed[0];
+    if per_seed.len() == 1 {
+        return first.clone();
+    }
+    let returns: Vec<f64> = per_seed
+        .iter()
+        .flat_map(|r| r.returns.iter().copied())
+        .collect();
+    let n = returns.len() as f64;
+    let mean = returns.iter().sum::<f64>() / n;
+    let k = per_seed.len() as f64;
+    let avg = |f: &dyn Fn(&EvalResult) -> f64| per_seed.iter().map(|r| f(r)).sum::<f64>() / k;
+    let target_gap = first.target_gap.map(|g| feint_attacks::GapSummary {
+        clean: avg(&|r| r.target_gap.map_or(f64::NAN, |g| g.clean)),
+        attacked: avg(&|r| r.target_gap.map_or(f64::NAN, |g| g.attacked)),
+        ..g
+    });
+    EvalResult {
+        std: (returns.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt(),
+        mean,
+        lengths: per_seed
+            .iter()
+            .flat_map(|r| r.lengths.iter().copied())
+            .collect(),
+        returns,
+        attack_us_per_step: avg(&|r| r.attack_us_per_step),
+        attack_rate: avg(&|r| r.attack_rate),
+        eval_secs: per_seed.iter().map(|r| r.eval_secs).sum(),
+        train_secs: per_seed.iter().map(|r| r.train_secs).sum(),
+        artifact_train_secs: first.artifact_train_secs,
+        batch: first.batch,
+        target_gap,
+    }
+}
+
+/// A result's 95% interval for the mean as two CSV cells (empty for a single episode).
+fn ci_csv_cells(returns: &[f64]) -> [String; 2] {
+    crate::stats::ci95(returns).map_or_else(Default::default, |(lo, hi)| {
+        [format!("{lo:.3}"), format!("{hi:.3}")]
+    })
 }
 
 /// The index of the unattacked ("none") line of `ls`, if the table has one.
@@ -997,7 +1125,16 @@ pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, S
         match column_victims(&cfg, col, &zoo_index, &ctx.zoo) {
             Ok(zv) => {
                 let first = cells.len();
-                cells.extend(column_cells(&cfg, col, &zv, &profile)?);
+                let base = column_cells(&cfg, col, &zv, &profile)?;
+                // The cells again at each further seed (seed-major), the artifacts the same.
+                for &seed in &profile.extra_seeds {
+                    let again: Vec<EvalCell> = base
+                        .iter()
+                        .map(|c| EvalCell { seed, ..c.clone() })
+                        .collect();
+                    cells.extend(again);
+                }
+                cells.splice(first..first, base);
                 let training = zv[&cfg.deceptive].deceptive_training;
                 spans.push(Ok((first..cells.len(), training)));
             }
@@ -1035,19 +1172,42 @@ pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, S
         return Ok(Vec::new());
     };
     let mut written = Vec::new();
+    let line_count = lines(&cfg).len();
     for algo in &algos {
         let cols: Vec<ColumnResults<'_>> = cfg
             .columns
             .iter()
             .zip(&spans)
             .filter(|(c, _)| cfg.one_file || c.algo == *algo)
-            .map(|(c, span)| ColumnResults {
-                column: c,
-                results: span.clone().map(|(span, _)| results[span].to_vec()),
-                deceptive_training: span.as_ref().ok().map(|(_, t)| *t),
+            .map(|(c, span)| {
+                let per_seed = span.as_ref().ok().map(|(span, _)| {
+                    let rs = &results[span.clone()];
+                    (0..line_count)
+                        .map(|i| rs.iter().skip(i).step_by(line_count).collect::<Vec<_>>())
+                        .collect::<Vec<_>>()
+                });
+                ColumnResults {
+                    column: c,
+                    results: span.clone().map(|_| {
+                        per_seed
+                            .iter()
+                            .flatten()
+                            .map(|line| pool_seeds(line))
+                            .collect()
+                    }),
+                    deceptive_training: span.as_ref().ok().map(|(_, t)| *t),
+                    seed_means: match profile.extra_seeds.is_empty() {
+                        true => Vec::new(),
+                        false => per_seed
+                            .iter()
+                            .flatten()
+                            .map(|line| line.iter().map(|r| r.mean).collect())
+                            .collect(),
+                    },
+                }
             })
             .collect();
-        let (md, csv) = render(&cfg, &cols, &ctx.profile, profile.episodes);
+        let (md, csv) = render(&cfg, &cols, &ctx.profile, &profile);
         let stem = stem_of(algo);
         refuse_blanking(
             &format!("table {name}"),
@@ -1190,6 +1350,48 @@ mod tests {
     use zoo::DeceptiveVariant::{FineTuned, Scratch};
 
     #[test]
+    fn the_lowest_attack_is_claimed_only_when_its_interval_clears_the_next() {
+        let row = |s: &str| Row::try_from(s.to_string()).unwrap();
+        let ls = vec![
+            (row("none"), None),
+            (row("random"), None),
+            (row("critic"), None),
+            (row("two-stage"), Some(OptimizerName::Pgd)),
+        ];
+        // "No noise" is lower still but does not compete; critic (mean 10) against two-stage
+        // (mean 12): intervals 10 ± 2.776·1/√5 and 12 ± 2.776·1/√5 overlap, then separate
+        // when two-stage moves to 14.
+        let result = EvalResult::of_returns;
+        let none = result(&[0.0; 5]);
+        let random = result(&[100.0, 101.0, 99.0, 100.0, 100.0]);
+        let critic = result(&[9.0, 11.0, 10.0, 9.0, 11.0]);
+        let near = result(&[11.0, 13.0, 12.0, 11.0, 13.0]);
+        let far = result(&[13.0, 15.0, 14.0, 13.0, 15.0]);
+        // With one seed, each line's interval is over its episodes.
+        let returns = |rs: &[&EvalResult]| -> Vec<Vec<f64>> {
+            rs.iter().map(|r| r.returns.clone()).collect()
+        };
+        for (two_stage, separated) in [(&near, false), (&far, true)] {
+            let rs = [&none, &random, &critic, two_stage];
+            let u = returns(&rs);
+            let u: Vec<&[f64]> = u.iter().map(Vec::as_slice).collect();
+            let rs: Vec<EvalResult> = rs.into_iter().cloned().collect();
+            assert_eq!(lowest_attack_line(&ls, &rs, &u), Some((2, separated)));
+        }
+        // Pooled over three seeds, critic's interval is over the seeds' means (10, 12, 10):
+        // 10.67 ± 4.303·1.155/√3 overlaps far's episodes, which cleared critic's alone.
+        let per_seed = [&critic, &near, &critic];
+        let pooled = pool_seeds(&per_seed);
+        assert_eq!(pooled.returns.len(), 15);
+        assert!((pooled.mean - 32.0 / 3.0).abs() < 1e-12, "{}", pooled.mean);
+        let seed_means: Vec<f64> = per_seed.iter().map(|r| r.mean).collect();
+        assert_eq!(seed_means, vec![10.0, 12.0, 10.0]);
+        let u: Vec<&[f64]> = vec![&[0.0], &random.returns, &seed_means, &far.returns];
+        let rs = vec![none.clone(), random.clone(), pooled, far.clone()];
+        assert_eq!(lowest_attack_line(&ls, &rs, &u), Some((2, false)));
+    }
+
+    #[test]
     fn rows_name_their_deceptive_policy_after_an_at() {
         let row = |s: &str| Row::try_from(s.to_string());
         assert_eq!(
@@ -1233,13 +1435,16 @@ mod tests {
 
     /// Every learned cell of the committed tables at the default (paper) profile has its
     /// artifact listed in the committed zoo.ron, so the default run trains none of them (the
-    /// audit audits the locomotion table's columns, so it is covered by it).
+    /// audit audits the two locomotion tables' columns, so it is covered by them).
     #[test]
     fn the_committed_zoo_lists_every_learned_cell_of_the_paper_tables() {
         let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
         let zoo = ZooIndex::load(&configs).unwrap();
         let audit = std::fs::read_to_string(configs.join("audit.ron")).unwrap();
-        assert!(audit.contains(r#"tables: ["locomotion"]"#), "{audit}");
+        assert!(
+            audit.contains(r#"tables: ["locomotion", "locomotion-sappo-eps"]"#),
+            "{audit}"
+        );
         let mut covered = 0;
         for table in ["locomotion", "locomotion_sappo_eps", "robust"] {
             let cfg = TableConfig::load(&configs.join(format!("{table}.ron"))).unwrap();
@@ -1313,6 +1518,25 @@ mod tests {
         assert!(err.contains("selection_episodes"), "{err}");
         assert!(
             err.contains("no profile `smoek`; this file defines: paper, quick, smoke"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn an_evaluation_seed_listed_twice_is_refused_naming_the_profile() {
+        let committed = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/arcade.ron");
+        let text = std::fs::read_to_string(&committed).unwrap();
+        let cfg = TableConfig::load(&committed).unwrap();
+        assert_eq!(cfg.profiles["paper"].extra_seeds, vec![1, 2]);
+        let twice = text.replace("extra_seeds: [1, 2]", "extra_seeds: [1, 0]");
+        assert_ne!(twice, text);
+        let path = std::env::temp_dir().join(format!("feint-seeds-{}.ron", std::process::id()));
+        std::fs::write(&path, twice).unwrap();
+        let err = TableConfig::load(&path).err().unwrap().to_string();
+        std::fs::remove_file(&path).unwrap();
+        assert!(err.contains("profiles.paper.extra_seeds"), "{err}");
+        assert!(
+            err.contains("seed 0 is listed twice (`seed` is 0)"),
             "{err}"
         );
     }
