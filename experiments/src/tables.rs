@@ -641,7 +641,7 @@ pub struct ColumnResults<'a> {
     /// The column's π⁻ training (`None` when the victim is missing).
     pub deceptive_training: Option<DeceptiveTraining>,
     /// Per [`lines`] entry, each evaluation seed's mean return, when the table has more than
-    /// one seed ([`TableConfig::extra_seeds`]; empty otherwise): the units of its interval.
+    /// one seed ([`Profile::extra_seeds`]; empty otherwise): the units of its interval.
     pub seed_means: Vec<Vec<f64>>,
 }
 
