@@ -846,12 +846,18 @@ fn pool_seeds(per_seed: &[&EvalResult]) -> EvalResult {
     if per_seed.len() == 1 {
         return first.clone();
     }
-    let returns: Vec<f64> = per_seed
-        .iter()
-        .flat_map(|r| r.returns.iter().copied())
-        .collect();
-    let n = returns.len() as f64;
-    let mean = returns.iter().sum::<f64>() / n;
+    // The mean and std as a cell computes them, over the pooled episodes.
+    let episodes = feint_attacks::EpisodeStats {
+        returns: per_seed
+            .iter()
+            .flat_map(|r| r.returns.iter().copied())
+            .collect(),
+        lengths: per_seed
+            .iter()
+            .flat_map(|r| r.lengths.iter().copied())
+            .collect(),
+        ..Default::default()
+    };
     let k = per_seed.len() as f64;
     let avg = |f: &dyn Fn(&EvalResult) -> f64| per_seed.iter().map(|r| f(r)).sum::<f64>() / k;
     let target_gap = first.target_gap.map(|g| feint_attacks::GapSummary {
@@ -860,13 +866,10 @@ fn pool_seeds(per_seed: &[&EvalResult]) -> EvalResult {
         ..g
     });
     EvalResult {
-        std: (returns.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt(),
-        mean,
-        lengths: per_seed
-            .iter()
-            .flat_map(|r| r.lengths.iter().copied())
-            .collect(),
-        returns,
+        mean: episodes.mean_return(),
+        std: episodes.std_return(),
+        returns: episodes.returns,
+        lengths: episodes.lengths,
         attack_us_per_step: avg(&|r| r.attack_us_per_step),
         attack_rate: avg(&|r| r.attack_rate),
         eval_secs: per_seed.iter().map(|r| r.eval_secs).sum(),
@@ -1503,18 +1506,27 @@ mod tests {
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
-    #[test]
-    fn a_selection_for_an_unknown_profile_names_the_field_and_the_profiles() {
-        let committed = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/deceptive_seeds.ron");
+    /// The committed table config `name` (loaded) and the error of loading it with `from`
+    /// replaced by `to` (which must occur in it).
+    fn committed_and_edited(name: &str, from: &str, to: &str) -> (TableConfig, String) {
+        let committed = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("configs")
+            .join(name);
         let text = std::fs::read_to_string(&committed).unwrap();
-        let cfg = TableConfig::load(&committed).unwrap();
-        assert_eq!(cfg.selection_episodes.get("paper"), Some(&20));
-        let typo = text.replace("{\"smoke\": 2", "{\"smoek\": 2");
-        assert_ne!(typo, text, "the committed config lists a smoke selection");
-        let path = std::env::temp_dir().join(format!("feint-selection-{}.ron", std::process::id()));
-        std::fs::write(&path, typo).unwrap();
+        let edited = text.replace(from, to);
+        assert_ne!(edited, text, "{name} has no `{from}`");
+        let path = std::env::temp_dir().join(format!("feint-edited-{}-{name}", std::process::id()));
+        std::fs::write(&path, edited).unwrap();
         let err = TableConfig::load(&path).err().unwrap().to_string();
         std::fs::remove_file(&path).unwrap();
+        (TableConfig::load(&committed).unwrap(), err)
+    }
+
+    #[test]
+    fn a_selection_for_an_unknown_profile_names_the_field_and_the_profiles() {
+        let (cfg, err) =
+            committed_and_edited("deceptive_seeds.ron", "{\"smoke\": 2", "{\"smoek\": 2");
+        assert_eq!(cfg.selection_episodes.get("paper"), Some(&20));
         assert!(err.contains("selection_episodes"), "{err}");
         assert!(
             err.contains("no profile `smoek`; this file defines: paper, quick, smoke"),
@@ -1524,16 +1536,9 @@ mod tests {
 
     #[test]
     fn an_evaluation_seed_listed_twice_is_refused_naming_the_profile() {
-        let committed = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/arcade.ron");
-        let text = std::fs::read_to_string(&committed).unwrap();
-        let cfg = TableConfig::load(&committed).unwrap();
+        let (cfg, err) =
+            committed_and_edited("arcade.ron", "extra_seeds: [1, 2]", "extra_seeds: [1, 0]");
         assert_eq!(cfg.profiles["paper"].extra_seeds, vec![1, 2]);
-        let twice = text.replace("extra_seeds: [1, 2]", "extra_seeds: [1, 0]");
-        assert_ne!(twice, text);
-        let path = std::env::temp_dir().join(format!("feint-seeds-{}.ron", std::process::id()));
-        std::fs::write(&path, twice).unwrap();
-        let err = TableConfig::load(&path).err().unwrap().to_string();
-        std::fs::remove_file(&path).unwrap();
         assert!(err.contains("profiles.paper.extra_seeds"), "{err}");
         assert!(
             err.contains("seed 0 is listed twice (`seed` is 0)"),
