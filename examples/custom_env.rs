@@ -5,7 +5,7 @@
 //! prints a table of returns under no attack, random noise, stochastic MAD (SA-PPO's) and two-stage at ε = 0.5).
 //!
 //! The env, `reach`: a point mass on a walled 4 m × 4 m table, pushed by a 2-D force toward a
-//! target. Observation `[x, y, vx, vy, gx − x, gy − y]` (6 floats: the networks take up to 32),
+//! target. Observation `[x, y, vx, vy, gx − x, gy − y]` (6 floats; the networks take any width),
 //! action a force in `[−1, 1]²` (clipped), reward `−‖g − p‖ − 0.01‖a‖²` per step, 60 steps.
 
 use anyhow::Context;

@@ -8,7 +8,7 @@
 //! The optimiser is PyTorch-style RMSprop (α 0.99, ε 1e-5), as SB3. Metrics and truncation
 //! handling are those of PPO.
 
-use crate::nn::OptimKind;
+use crate::nn::{MlpSpec, OptimKind};
 use crate::ppo::{Ppo, PpoConfig};
 use crate::trainer::Algo;
 use crate::AgentError;
@@ -44,6 +44,9 @@ pub struct A2cConfig {
     pub norm_reward: bool,
     /// Train on the reward's sign (SB3 Atari: `ClipRewardEnv`).
     pub clip_reward: bool,
+    /// The actor's and the critic's hidden layers (64-64 tanh by default; vector envs only).
+    #[serde(skip_serializing_if = "MlpSpec::is_default")]
+    pub network: MlpSpec,
 }
 
 impl Default for A2cConfig {
@@ -62,6 +65,7 @@ impl Default for A2cConfig {
             norm_obs: false,
             norm_reward: false,
             clip_reward: false,
+            network: MlpSpec::default(),
         }
     }
 }
@@ -105,6 +109,7 @@ impl A2cConfig {
             norm_obs: self.norm_obs,
             norm_reward: self.norm_reward,
             clip_reward: self.clip_reward,
+            network: self.network.clone(),
         }
     }
 

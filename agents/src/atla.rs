@@ -32,7 +32,7 @@
 
 use crate::checkpoint::{self, CheckpointMeta, SaveFile, ADVERSARY_FILE};
 use crate::net_policy::{ActKind, Net};
-use crate::nets::{AcNet, Arch};
+use crate::nets::{AcNet, Arch, Layout};
 use crate::nn::{Dev, OptimKind};
 use crate::ppo::{LearnerId, Ppo, PpoConfig, PpoState};
 use crate::rollout::{EnvPool, RolloutEnv};
@@ -356,8 +356,11 @@ impl AtlaPpo {
         };
         let (path, _) = checkpoint::read_verified(dir, &meta, ADVERSARY_FILE)?;
         let dev = Dev::default();
+        // The adversary acts on the victim's observation and outputs a perturbation of it.
+        let d = meta.obs_dim;
+        let layout = Layout::new(Arch::Mlp, d, d, &st.adversary.config().network);
         let mut adv = AcNet::new(
-            Arch::Mlp,
+            &layout,
             &dev,
             &mut rand_chacha::ChaCha8Rng::seed_from_u64(0),
         );
@@ -441,7 +444,7 @@ impl Trainer for AtlaPpo {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nn::{flat_params, OBS_MAX};
+    use crate::nn::{flat_params, MIN_WIDTH};
 
     fn small() -> AtlaConfig {
         let ppo = PpoConfig {
@@ -512,10 +515,10 @@ mod tests {
                 adversary: &mut atla.adversary,
                 eps: 0.2,
             };
-            phase.perturb(&mut rows, OBS_MAX).unwrap();
+            phase.perturb(&mut rows, MIN_WIDTH).unwrap();
             for (k, (x, c)) in rows.iter().zip(&clean).enumerate() {
                 let moved = (x - c).abs();
-                if k % OBS_MAX < d {
+                if k % MIN_WIDTH < d {
                     assert!(moved <= 0.2 * (1.0 + 1e-6), "moved {moved}");
                     max = max.max(moved);
                 } else {

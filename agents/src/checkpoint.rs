@@ -12,9 +12,10 @@
 //! so a checkpoint torn by a kill mid-save, or a weights file copied in from another run, is
 //! an error naming the file rather than a silently mixed checkpoint.
 
+use crate::conv::{CONV1_F, CONV2_F, PIXEL_ACTIONS, PIXEL_FEAT, PIXEL_IN};
 use crate::net_policy::{Net, NetPolicy};
-use crate::nets::{AcNet, Arch, QFn};
-use crate::nn::{Dev, ACT_MAX};
+use crate::nets::{AcNet, Arch, Layout, QFn};
+use crate::nn::{Activation, Dev, MlpSpec};
 use crate::normalize::ObsNormalizer;
 use crate::trainer::{Algo, EvalStats};
 use crate::{CheckpointError, Policy};
@@ -100,24 +101,79 @@ pub struct NetworkMeta {
     pub output: usize,
 }
 
+/// The kind name of an MLP network (`q` for DQN, `actor-critic` otherwise).
+fn mlp_kind(algo: Algo) -> &'static str {
+    if algo == Algo::Dqn {
+        "q-mlp"
+    } else {
+        "actor-critic-mlp"
+    }
+}
+
+/// The kind name of a pixel network: the conv stack spelt out.
+fn pixel_kind(algo: Algo) -> &'static str {
+    if algo == Algo::Dqn {
+        "q-cnn-c8s4x16-c4s2x32-fc256"
+    } else {
+        "actor-critic-cnn-c8s4x16-c4s2x32-fc256"
+    }
+}
+
 impl NetworkMeta {
-    /// The network `algo` trains for observations of architecture `arch`.
-    pub fn of(algo: Algo, arch: Arch) -> Self {
-        let (kind, hidden, activation) = arch.describe(algo == Algo::Dqn);
-        Self {
-            kind,
-            hidden,
-            activation: activation.into(),
-            input: arch.input_width(),
-            output: ACT_MAX,
+    /// The record of a network of `layout` trained by `algo`.
+    pub fn of(algo: Algo, layout: &Layout) -> Self {
+        match layout {
+            Layout::Mlp {
+                input,
+                spec,
+                output,
+            } => Self {
+                kind: mlp_kind(algo).into(),
+                hidden: spec.hidden.clone(),
+                activation: spec.activation.name().into(),
+                input: *input,
+                output: *output,
+            },
+            Layout::Pixel => Self {
+                kind: pixel_kind(algo).into(),
+                hidden: vec![CONV1_F, CONV2_F, PIXEL_FEAT],
+                activation: "relu".into(),
+                input: PIXEL_IN,
+                output: PIXEL_ACTIONS,
+            },
         }
     }
 
-    /// Which architecture this describes, if this build has it.
-    pub fn arch(&self, algo: Algo) -> Option<Arch> {
-        [Arch::Mlp, Arch::Pixel]
-            .into_iter()
-            .find(|&a| Self::of(algo, a) == *self)
+    /// The layout this describes for a network trained by `algo`.
+    ///
+    /// # Errors
+    /// A network kind this build does not have, or an MLP without hidden layers, as a reason.
+    pub fn layout(&self, algo: Algo) -> Result<Layout, String> {
+        if self.kind == mlp_kind(algo) {
+            let spec = MlpSpec {
+                hidden: self.hidden.clone(),
+                activation: Activation::parse(&self.activation)
+                    .map_err(|e| format!("field `network.activation`: {e}"))?,
+            };
+            spec.validate()
+                .map_err(|e| format!("field `network.hidden`: {e}"))?;
+            if self.input == 0 || self.output == 0 {
+                return Err("fields `network.input` and `network.output` must be positive".into());
+            }
+            return Ok(Layout::Mlp {
+                input: self.input,
+                spec,
+                output: self.output,
+            });
+        }
+        if *self == Self::of(algo, &Layout::Pixel) {
+            return Ok(Layout::Pixel);
+        }
+        Err(format!(
+            "network {self:?}: this build has `{}` MLPs (any widths) and the pixel network {:?}",
+            mlp_kind(algo),
+            Self::of(algo, &Layout::Pixel)
+        ))
     }
 }
 
@@ -337,7 +393,7 @@ pub fn save_policy<C: Serialize>(
         env: env.into(),
         obs_dim: policy.obs_dim,
         action_space: SpaceMeta::of(&policy.space),
-        network: NetworkMeta::of(algo, policy.net.arch()),
+        network: NetworkMeta::of(algo, &policy.net.layout()),
         obs_norm: policy.norm.clone(),
         seed,
         steps,
@@ -530,18 +586,10 @@ pub fn read_meta(dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
             meta.format
         )));
     }
-    let Some(arch) = meta.network.arch(meta.algo) else {
+    let layout = meta.network.layout(meta.algo).map_err(bad)?;
+    if layout == Layout::Pixel && meta.obs_dim != PIXEL_IN {
         return Err(bad(format!(
-            "network {:?} but this build has {:?} and {:?}",
-            meta.network,
-            NetworkMeta::of(meta.algo, Arch::Mlp),
-            NetworkMeta::of(meta.algo, Arch::Pixel),
-        )));
-    };
-    if arch == Arch::Pixel && meta.obs_dim != arch.input_width() {
-        return Err(bad(format!(
-            "a pixel network takes {} floats but obs_dim is {}",
-            arch.input_width(),
+            "a pixel network takes {PIXEL_IN} floats but obs_dim is {}",
             meta.obs_dim
         )));
     }
@@ -635,16 +683,13 @@ fn build_policy(dir: &Path, meta: &CheckpointMeta) -> Result<NetPolicy, Checkpoi
         path: w.clone(),
         detail,
     };
-    let arch = meta
-        .network
-        .arch(meta.algo)
-        .expect("read_meta checked the network");
+    let layout = meta.network.layout(meta.algo).map_err(corrupt)?;
     let net = if meta.algo == Algo::Dqn {
-        let mut n = QFn::new(arch, &dev, &mut rng);
+        let mut n = QFn::new(&layout, &dev, &mut rng);
         n.load(&w).map_err(corrupt)?;
         Net::Q(n)
     } else {
-        let mut n = AcNet::new(arch, &dev, &mut rng);
+        let mut n = AcNet::new(&layout, &dev, &mut rng);
         n.load(&w).map_err(corrupt)?;
         Net::ActorCritic(n)
     };
@@ -696,7 +741,7 @@ fn fits_env(dir: &Path, meta: &CheckpointMeta, env: &str) -> Result<(), Checkpoi
         return Ok(()); // an env this build does not know: the caller reports it
     };
     let shape = &e.observation_space().shape;
-    let fits = Arch::for_obs(shape).ok() == meta.network.arch(meta.algo)
+    let fits = Arch::for_obs(shape).ok() == meta.network.layout(meta.algo).ok().map(|l| l.arch())
         && e.observation_space().len() == meta.obs_dim;
     let bad = |detail: String| CheckpointError::Incompatible {
         path: dir.to_path_buf(),

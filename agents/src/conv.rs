@@ -3,8 +3,8 @@
 //! A convolution here is **im2col → `Linear<K, F>`**: `im2col` is a small custom tape op that
 //! lays every receptive field out as a row (forward: copy the contiguous runs of each patch;
 //! backward: scatter-add them back), and a plain dfdx `Linear` multiplies the rows by the
-//! filters. The parameters are ordinary `Linear`s, so our [`crate::nn::Optim`], gradient
-//! clipping and safetensors checkpoints work unchanged.
+//! filters. The parameters are ordinary `Linear`s, listed by `nn::Params` like an MLP's, so our
+//! [`crate::nn::Optim`], gradient clipping and safetensors checkpoints treat both alike.
 //!
 //! The network ([`PixelTorso`], after the Nature-CNN of Mnih et al. 2015 and CleanRL's
 //! `ppo_atari.py`, scaled to 48 × 48 frames): `[4, 48, 48]` → conv 8×8 stride 4, 16 filters,
@@ -19,11 +19,9 @@
 //! the second conv reads an HWC image. `Geom` knows both: in CHW a patch is `c · k` runs of
 //! `k` floats, in HWC `k` runs of `k · c` floats.
 
-use crate::nn::{orthogonal, Dev, ACT_MAX};
+use crate::nn::{orthogonal, Dev, Param, ParamName, Params};
 use dfdx::nn::modules::Linear;
-use dfdx::prelude::{
-    BuildModule, Module, ModuleVisitor, ReshapeTo, SplitTape, Tensor, TensorCollection,
-};
+use dfdx::prelude::{BuildModule, Module, ReshapeTo, SplitTape, Tensor};
 use dfdx::shapes::{Const, Dtype, HasShape};
 use dfdx::tensor::{PutTape, Storage, Tape, TensorFromVec};
 use dfdx::tensor_ops::Device;
@@ -287,12 +285,15 @@ pub(crate) fn init_linear<const I: usize, const O: usize>(
     l.bias.copy_from(&[0.0; O]);
 }
 
-/// Actor-critic on pixels: one torso, a categorical head (`ACT_MAX` logits, the first `n`
-/// used) and a value head.
+/// Outputs of the pixel heads: the first `n` are used (Atari's 18 actions fit).
+pub const PIXEL_ACTIONS: usize = 32;
+
+/// Actor-critic on pixels: one torso, a categorical head (`PIXEL_ACTIONS` logits, the first
+/// `n` used) and a value head.
 #[derive(Debug, Clone)]
 pub struct PixelActorCritic {
     pub(crate) torso: PixelTorso,
-    pub(crate) actor: Linear<PIXEL_FEAT, ACT_MAX, f32, Dev>,
+    pub(crate) actor: Linear<PIXEL_FEAT, PIXEL_ACTIONS, f32, Dev>,
     pub(crate) critic: Linear<PIXEL_FEAT, 1, f32, Dev>,
 }
 
@@ -312,11 +313,11 @@ impl PixelActorCritic {
     }
 }
 
-/// Q-network on pixels: the torso and `ACT_MAX` Q-values (the first `n` used).
+/// Q-network on pixels: the torso and `PIXEL_ACTIONS` Q-values (the first `n` used).
 #[derive(Debug, Clone)]
 pub struct PixelQNet {
     pub(crate) torso: PixelTorso,
-    pub(crate) q: Linear<PIXEL_FEAT, ACT_MAX, f32, Dev>,
+    pub(crate) q: Linear<PIXEL_FEAT, PIXEL_ACTIONS, f32, Dev>,
 }
 
 impl PixelQNet {
@@ -329,54 +330,77 @@ impl PixelQNet {
     }
 }
 
-/// The never-used dtype/device-converted form of the pixel networks.
-#[derive(Debug)]
-pub struct PixelNetAs<E, D>(std::marker::PhantomData<(E, D)>);
+/// A `Linear`'s weight and bias in module `module`, as dfdx names them.
+fn linear_params<'a, const I: usize, const O: usize>(
+    module: &'static str,
+    l: &'a Linear<I, O, f32, Dev>,
+) -> [(ParamName, &'a dyn Param); 2] {
+    [
+        (name(module, "weight"), &l.weight),
+        (name(module, "bias"), &l.bias),
+    ]
+}
 
-impl TensorCollection<f32, Dev> for PixelTorso {
-    type To<E2: Dtype, D2: Device<E2>> = PixelNetAs<E2, D2>;
-    fn iter_tensors<V: ModuleVisitor<Self, f32, Dev>>(
-        visitor: &mut V,
-    ) -> Result<Option<Self::To<V::E2, V::D2>>, V::Err> {
-        visitor.visit_fields(
-            (
-                Self::module("conv1", |s| &s.conv1, |s| &mut s.conv1),
-                Self::module("conv2", |s| &s.conv2, |s| &mut s.conv2),
-                Self::module("fc", |s| &s.fc, |s| &mut s.fc),
-            ),
-            |_| PixelNetAs(std::marker::PhantomData),
-        )
+fn linear_params_mut<'a, const I: usize, const O: usize>(
+    module: &'static str,
+    l: &'a mut Linear<I, O, f32, Dev>,
+) -> [(ParamName, &'a mut dyn Param); 2] {
+    [
+        (name(module, "weight"), &mut l.weight),
+        (name(module, "bias"), &mut l.bias),
+    ]
+}
+
+const fn name(module: &'static str, field: &'static str) -> ParamName {
+    ParamName {
+        module,
+        index: None,
+        field,
     }
 }
 
-impl TensorCollection<f32, Dev> for PixelActorCritic {
-    type To<E2: Dtype, D2: Device<E2>> = PixelNetAs<E2, D2>;
-    fn iter_tensors<V: ModuleVisitor<Self, f32, Dev>>(
-        visitor: &mut V,
-    ) -> Result<Option<Self::To<V::E2, V::D2>>, V::Err> {
-        visitor.visit_fields(
-            (
-                Self::module("torso", |s| &s.torso, |s| &mut s.torso),
-                Self::module("actor", |s| &s.actor, |s| &mut s.actor),
-                Self::module("critic", |s| &s.critic, |s| &mut s.critic),
-            ),
-            |_| PixelNetAs(std::marker::PhantomData),
-        )
+impl PixelTorso {
+    fn params(&self) -> Vec<(ParamName, &dyn Param)> {
+        let mut out = Vec::with_capacity(6);
+        out.extend(linear_params("torso.conv1", &self.conv1));
+        out.extend(linear_params("torso.conv2", &self.conv2));
+        out.extend(linear_params("torso.fc", &self.fc));
+        out
+    }
+    fn params_mut(&mut self) -> Vec<(ParamName, &mut dyn Param)> {
+        let mut out = Vec::with_capacity(6);
+        out.extend(linear_params_mut("torso.conv1", &mut self.conv1));
+        out.extend(linear_params_mut("torso.conv2", &mut self.conv2));
+        out.extend(linear_params_mut("torso.fc", &mut self.fc));
+        out
     }
 }
 
-impl TensorCollection<f32, Dev> for PixelQNet {
-    type To<E2: Dtype, D2: Device<E2>> = PixelNetAs<E2, D2>;
-    fn iter_tensors<V: ModuleVisitor<Self, f32, Dev>>(
-        visitor: &mut V,
-    ) -> Result<Option<Self::To<V::E2, V::D2>>, V::Err> {
-        visitor.visit_fields(
-            (
-                Self::module("torso", |s| &s.torso, |s| &mut s.torso),
-                Self::module("q", |s| &s.q, |s| &mut s.q),
-            ),
-            |_| PixelNetAs(std::marker::PhantomData),
-        )
+impl Params for PixelActorCritic {
+    fn params(&self) -> Vec<(ParamName, &dyn Param)> {
+        let mut out = self.torso.params();
+        out.extend(linear_params("actor", &self.actor));
+        out.extend(linear_params("critic", &self.critic));
+        out
+    }
+    fn params_mut(&mut self) -> Vec<(ParamName, &mut dyn Param)> {
+        let mut out = self.torso.params_mut();
+        out.extend(linear_params_mut("actor", &mut self.actor));
+        out.extend(linear_params_mut("critic", &mut self.critic));
+        out
+    }
+}
+
+impl Params for PixelQNet {
+    fn params(&self) -> Vec<(ParamName, &dyn Param)> {
+        let mut out = self.torso.params();
+        out.extend(linear_params("q", &self.q));
+        out
+    }
+    fn params_mut(&mut self) -> Vec<(ParamName, &mut dyn Param)> {
+        let mut out = self.torso.params_mut();
+        out.extend(linear_params_mut("q", &mut self.q));
+        out
     }
 }
 

@@ -11,11 +11,10 @@ use crate::checkpoint::{
     self, CheckpointMeta, NetworkMeta, SaveFile, SpaceMeta, REPLAY_FILE, TARGET_FILE,
 };
 use crate::net_policy::{pad_rows_to, unpad, Net, NetPolicy};
-use crate::nets::{Arch, QFn};
-use crate::nn::{Dev, Optim, OptimKind, ACT_MAX};
+use crate::nets::{Arch, Layout, QFn};
+use crate::nn::{Dev, MlpSpec, Optim, OptimKind};
 use crate::normalize::ObsNormalizer;
 use crate::policy::argmax;
-use crate::ppo::check_dims;
 use crate::rollout::{EnvPool, EnvPoolState};
 use crate::trainer::{stream_rng, training_reward, Algo, EvalStats, IterLog, RngState, Trainer};
 use crate::AgentError;
@@ -63,6 +62,10 @@ pub struct DqnConfig {
     pub adam_eps: f64,
     /// Store the reward's sign in the replay (CleanRL `dqn_atari.py`: `ClipRewardEnv`).
     pub clip_reward: bool,
+    /// The Q-network's hidden layers (CleanRL: 64-64; ours tanh; vector envs only, the pixel
+    /// network's size is fixed). Left out of configs when it is the default.
+    #[serde(skip_serializing_if = "MlpSpec::is_default")]
+    pub network: MlpSpec,
 }
 
 impl Default for DqnConfig {
@@ -84,6 +87,7 @@ impl Default for DqnConfig {
             max_grad_norm: 10.0,
             adam_eps: 1e-8,
             clip_reward: false,
+            network: MlpSpec::default(),
         }
     }
 }
@@ -153,6 +157,9 @@ impl DqnConfig {
         };
         if self.buffer_size < self.batch_size {
             return bad("buffer_size", "must be ≥ batch_size");
+        }
+        if let Err(reason) = self.network.validate() {
+            return bad("network.hidden", &reason);
         }
         if self.train_frequency == 0 || self.target_network_frequency == 0 {
             return bad(
@@ -326,13 +333,14 @@ impl Dqn {
             });
         };
         let obs_dim = pool.obs_dim();
-        let arch = check_dims(Algo::Dqn, env_id, &pool.obs_shape(), &space)?;
+        let layout = Layout::for_env(&pool.obs_shape(), &space, &cfg.network)
+            .map_err(|reason| AgentError::unsupported(Algo::Dqn, env_id, reason))?;
         let dev = Dev::default();
-        let q = QFn::new(arch, &dev, &mut stream_rng(seed, "init"));
+        let q = QFn::new(&layout, &dev, &mut stream_rng(seed, "init"));
         Ok(Self {
             target: q.clone(),
             optim: Optim::new(OptimKind::Adam { eps: cfg.adam_eps }, cfg.learning_rate),
-            replay: Replay::new(obs_dim, cfg.buffer_size, arch == Arch::Pixel),
+            replay: Replay::new(obs_dim, cfg.buffer_size, layout.arch() == Arch::Pixel),
             env_id: env_id.into(),
             action_rng: stream_rng(seed, "exploration"),
             sample_rng: stream_rng(seed, "replay"),
@@ -411,7 +419,7 @@ impl Dqn {
     /// Raw rows as network input (DQN never normalises; vectors are zero-padded).
     fn prepare(&self, raw: &[f32], batch: usize) -> Vec<f32> {
         let norm = ObsNormalizer::new(self.obs_dim, false);
-        let width = self.q.arch().input_width();
+        let width = self.q.input_width();
         pad_rows_to(&norm, raw, self.obs_dim, batch, width)
     }
 
@@ -445,15 +453,15 @@ impl Dqn {
                     + (self.cfg.gamma as f32) * not_done * q_next_target[k * n + a]
             })
             .collect();
-        let mut onehot = vec![0.0f32; b * ACT_MAX];
+        let row = self.q.output_width();
+        let mut onehot = vec![0.0f32; b * row];
         for (k, &i) in idx.iter().enumerate() {
-            onehot[k * ACT_MAX + self.replay.action[i]] = 1.0;
+            onehot[k * row + self.replay.action[i]] = 1.0;
         }
         let x = self.prepare(&o, b);
         let grads = self.q.alloc_grads();
         let q_all = self.q.forward_traced(&self.dev, x, b, grads);
-        let q_sa = (q_all * self.dev.tensor_from_vec(onehot, (b, Const::<ACT_MAX>)))
-            .sum::<(usize,), Axis<1>>();
+        let q_sa = (q_all * self.dev.tensor_from_vec(onehot, (b, row))).sum::<(usize,), Axis<1>>();
         let q_mean = q_sa.as_vec().iter().map(|&v| f64::from(v)).sum::<f64>() / b as f64;
         let y = self.dev.tensor_from_vec(y, (b,));
         let loss = dfdx::losses::huber_loss(q_sa, y, self.cfg.huber_delta as f32);
@@ -548,7 +556,7 @@ impl Trainer for Dqn {
             env: self.env_id.clone(),
             obs_dim: self.obs_dim,
             action_space: SpaceMeta::of(&self.space),
-            network: NetworkMeta::of(Algo::Dqn, self.q.arch()),
+            network: NetworkMeta::of(Algo::Dqn, &self.q.layout()),
             obs_norm: norm,
             seed: self.seed,
             steps: self.global_step,

@@ -82,6 +82,17 @@ pub enum AgentError {
     },
 }
 
+impl AgentError {
+    /// [`AgentError::Unsupported`]: `algo` cannot train on `env`, because of `reason`.
+    pub fn unsupported(algo: impl ToString, env: &str, reason: String) -> Self {
+        AgentError::Unsupported {
+            algo: algo.to_string(),
+            env: env.to_string(),
+            reason,
+        }
+    }
+}
+
 /// Errors loading or saving a checkpoint; each names the file and the mismatch.
 #[derive(Debug, Error)]
 #[non_exhaustive]

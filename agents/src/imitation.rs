@@ -17,8 +17,9 @@
 
 use crate::attack_support::{collect_victim_rollouts, progress_bar, VictimRollouts};
 use crate::net_policy::{pad_rows_to, ActKind, Net, NetPolicy};
+use crate::nets::Layout;
 use crate::nets::{AcNet, Arch};
-use crate::nn::{ActorCriticNet, Dev, Optim, OptimKind, ACT_MAX, OBS_MAX};
+use crate::nn::{self, ActorCriticNet, Dev, MlpSpec, Optim, OptimKind, Params};
 use crate::normalize::ObsNormalizer;
 use crate::policy::argmax;
 use crate::trainer::stream_rng;
@@ -118,21 +119,29 @@ fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> 
     Option::<f64>::deserialize(d).map(|v| v.unwrap_or(f64::NAN))
 }
 
-/// Rows `rows` of `data`: padded normalised observations and padded targets.
-fn batch_of(norm: &ObsNormalizer, data: &VictimRollouts, rows: &[usize]) -> (Vec<f32>, Vec<f32>) {
+/// Rows `rows` of `data`: normalised observations padded to `net`'s input and targets
+/// padded to its output.
+fn batch_of(
+    norm: &ObsNormalizer,
+    net: &ActorCriticNet,
+    data: &VictimRollouts,
+    rows: &[usize],
+) -> (Vec<f32>, Vec<f32>) {
     let (o, a) = (data.obs_dim, data.act_dim);
+    let row = net.actor.output();
     let mut obs = Vec::with_capacity(rows.len() * o);
-    let mut target = vec![0.0f32; rows.len() * ACT_MAX];
+    let mut target = vec![0.0f32; rows.len() * row];
     for (b, &i) in rows.iter().enumerate() {
         obs.extend_from_slice(&data.obs[i * o..(i + 1) * o]);
         let d = &data.dist[i * a..(i + 1) * a];
         if data.discrete {
-            target[b * ACT_MAX + argmax(d)] = 1.0;
+            target[b * row + argmax(d)] = 1.0;
         } else {
-            target[b * ACT_MAX..b * ACT_MAX + a].copy_from_slice(d);
+            target[b * row..b * row + a].copy_from_slice(d);
         }
     }
-    (pad_rows_to(norm, &obs, o, rows.len(), OBS_MAX), target)
+    let width = net.actor.input();
+    (pad_rows_to(norm, &obs, o, rows.len(), width), target)
 }
 
 type Tp = OwnedTape<f32, Dev>;
@@ -146,25 +155,25 @@ fn loss_of(
     target: Vec<f32>,
     n: usize,
 ) -> Tensor<Rank0, f32, Dev, Tp> {
-    let x = dev.tensor_from_vec(obs, (n, Const::<OBS_MAX>));
+    let x = nn::rows(dev, obs, n, net.actor.input());
     let head = net.actor.forward(x.traced(net.alloc_grads()));
+    let row = net.actor.output();
+    let shape = (n, row);
     match kind {
         ActKind::Categorical(k) => {
             // Cross-entropy over the first `k` logits (surplus outputs masked to −∞).
-            let shape = (n, Const::<ACT_MAX>);
-            let mut bias = vec![0.0f32; n * ACT_MAX];
+            let mut bias = vec![0.0f32; n * row];
             for b in 0..n {
-                bias[b * ACT_MAX + k..(b + 1) * ACT_MAX].fill(-1e9);
+                bias[b * row + k..(b + 1) * row].fill(-1e9);
             }
             let lp = (head + dev.tensor_from_vec(bias, shape)).log_softmax::<Axis<1>>();
             let onehot = dev.tensor_from_vec(target, shape);
             (lp * onehot).sum::<(), _>().negate() / n as f32
         }
         ActKind::Gaussian(dim) => {
-            let shape = (n, Const::<ACT_MAX>);
-            let mut mask = vec![0.0f32; n * ACT_MAX];
+            let mut mask = vec![0.0f32; n * row];
             for b in 0..n {
-                mask[b * ACT_MAX..b * ACT_MAX + dim].fill(1.0);
+                mask[b * row..b * row + dim].fill(1.0);
             }
             let t = dev.tensor_from_vec(target, shape);
             let m = dev.tensor_from_vec(mask, shape);
@@ -200,7 +209,8 @@ pub fn behaviour_clone(
             ),
         });
     }
-    crate::ppo::check_dims(crate::Algo::Ppo, env_id, &shape, &space)?;
+    let layout = Layout::for_env(&shape, &space, &MlpSpec::default())
+        .map_err(|reason| AgentError::unsupported(crate::Algo::Ppo, env_id, reason))?;
     let data = collect_victim_rollouts(
         env_id,
         victim,
@@ -213,7 +223,16 @@ pub fn behaviour_clone(
 
     // ---- The proxy: same family as the victim, own normaliser ---------------------------------
     let dev = Dev::default();
-    let mut net = ActorCriticNet::new(&dev, &mut stream_rng(seed, "imitation/init"));
+    let Layout::Mlp {
+        input,
+        spec,
+        output,
+    } = &layout
+    else {
+        unreachable!("vector observations take an MLP (checked above)")
+    };
+    let mut rng = stream_rng(seed, "imitation/init");
+    let mut net = ActorCriticNet::new(&dev, *input, spec, *output, &mut rng);
     let mut norm = ObsNormalizer::new(data.obs_dim, true);
     norm.observe(
         &data.obs[..n_train * data.obs_dim]
@@ -223,12 +242,12 @@ pub fn behaviour_clone(
     );
     norm.frozen = true;
     if let ActKind::Gaussian(dim) = kind {
-        let mut ls = vec![0.0f32; ACT_MAX];
+        let mut ls = vec![0.0f32; *output];
         for (j, l) in ls.iter_mut().enumerate().take(dim) {
             let col = data.log_std.iter().skip(j).step_by(dim).take(n_train);
             *l = col.sum::<f32>() / n_train as f32;
         }
-        net.log_std = dev.tensor_from_vec(ls, (Const::<ACT_MAX>,));
+        net.log_std = dev.tensor_from_vec(ls, (*output,));
     }
 
     // ---- Supervised epochs ----------------------------------------------------------------
@@ -241,7 +260,7 @@ pub fn behaviour_clone(
         idx.shuffle(&mut shuffle);
         let (mut sum, mut count) = (0.0, 0usize);
         for chunk in idx.chunks(cfg.minibatch_size) {
-            let (obs, target) = batch_of(&norm, &data, chunk);
+            let (obs, target) = batch_of(&norm, &net, &data, chunk);
             let loss = loss_of(&dev, &net, kind, obs, target, chunk.len());
             sum += f64::from(loss.array()) * chunk.len() as f64;
             count += chunk.len();

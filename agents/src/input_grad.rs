@@ -1,5 +1,5 @@
 //! The policy networks without dfdx's tape: what every gradient-based attack asks for, FGSM
-//! once per step and PGD ten times, on the 64-64 tanh MLPs of [`crate::nn`] and the pixel
+//! once per step and PGD ten times, on the MLPs of [`crate::nn`] and the pixel
 //! networks of [`crate::conv`].
 //!
 //! Through dfdx's tape (`x.leaky_trace()`, then `backward`) a call also computes the gradient
@@ -17,12 +17,13 @@
 //! tests compare both paths bit for bit, so no committed figure moved when the attacks
 //! switched to this path.
 
+use crate::conv::PIXEL_ACTIONS;
 use crate::conv::{
     add_patches_back, patches, Geom, PixelActorCritic, PixelTorso, GEOM1, GEOM2, PIXEL_FEAT,
     PIXEL_IN,
 };
 use crate::nets::{AcNet, QFn};
-use crate::nn::{Dev, Mlp, ACT_MAX, HIDDEN, OBS_MAX};
+use crate::nn::{Activation, Dev, Mlp};
 use dfdx::nn::modules::Linear;
 
 /// Maps `(heads, values)` rows to `(∂L/∂heads, ∂L/∂values)`.
@@ -37,6 +38,15 @@ pub(crate) struct Dense {
 }
 
 impl Dense {
+    fn of_layer(l: &crate::nn::Dense) -> Self {
+        Self {
+            w: l.weight.as_vec(),
+            b: l.bias.as_vec(),
+            inputs: l.inputs(),
+            outputs: l.outputs(),
+        }
+    }
+
     fn of<const I: usize, const O: usize>(l: &Linear<I, O, f32, Dev>) -> Self {
         let (mut w, mut b) = (vec![0.0; O * I], vec![0.0; O]);
         l.weight.copy_into(&mut w);
@@ -214,7 +224,7 @@ impl TorsoGrad {
         }
     }
 
-    /// The rows of linear head `head` on the features (`batch × ACT_MAX`) and the frames'
+    /// The rows of linear head `head` on the features (`batch × PIXEL_ACTIONS`) and the frames'
     /// gradient of a loss of them alone (`loss_grad` maps the rows to their gradient).
     fn head_input_gradient(
         &self,
@@ -225,7 +235,7 @@ impl TorsoGrad {
     ) -> (Vec<f32>, Vec<f32>) {
         let a = self.forward(x, batch);
         let h = head.forward(&a.features, batch);
-        let g = head_loss_grad(loss_grad, &h, batch);
+        let g = head_loss_grad(loss_grad, &h, batch, head.outputs);
         let mut g_feat = vec![0.0; batch * PIXEL_FEAT];
         head.backward_input(&g, batch, &mut g_feat, false);
         (h, self.backward(&a, g_feat))
@@ -269,53 +279,70 @@ fn tanh_backward(y: &[f32], g: &mut [f32]) {
     }
 }
 
-/// An [`Mlp`] (`OBS_MAX → 64 → tanh → 64 → tanh → O`) as plain arrays.
+/// An [`Mlp`] as plain arrays.
 pub(crate) struct MlpGrad {
-    l0: Dense,
-    l1: Dense,
-    l2: Dense,
+    layers: Vec<Dense>,
+    activation: Activation,
 }
 
-/// An MLP forward's hidden activations, kept for the backward.
+/// An MLP forward's hidden activations (each hidden layer's output), kept for the backward.
 struct MlpActs {
     batch: usize,
-    a1: Vec<f32>,
-    a2: Vec<f32>,
+    hidden: Vec<Vec<f32>>,
 }
 
 impl MlpGrad {
-    fn of<const O: usize>(m: &Mlp<O>) -> Self {
+    fn of(m: &Mlp) -> Self {
         Self {
-            l0: Dense::of(&m.0),
-            l1: Dense::of(&m.2),
-            l2: Dense::of(&m.4),
+            layers: m.layers.iter().map(Dense::of_layer).collect(),
+            activation: m.activation,
         }
     }
 
-    /// `batch` padded rows → outputs (`batch × O`) and the activations.
-    fn forward(&self, x: &[f32], batch: usize) -> (Vec<f32>, MlpActs) {
-        assert_eq!(x.len(), batch * OBS_MAX, "MLP batch");
-        let mut a1 = self.l0.forward(x, batch);
-        tanh(&mut a1);
-        let mut a2 = self.l1.forward(&a1, batch);
-        tanh(&mut a2);
-        (self.l2.forward(&a2, batch), MlpActs { batch, a1, a2 })
+    fn input_width(&self) -> usize {
+        self.layers[0].inputs
     }
 
-    /// Adds (`accum`) or writes the input gradient (`batch × OBS_MAX`) of the outputs'
+    fn output_width(&self) -> usize {
+        self.layers[self.layers.len() - 1].outputs
+    }
+
+    /// `batch` prepared rows → outputs (`batch × output width`) and the activations.
+    fn forward(&self, x: &[f32], batch: usize) -> (Vec<f32>, MlpActs) {
+        assert_eq!(x.len(), batch * self.input_width(), "MLP batch");
+        let (last, rest) = self.layers.split_last().expect("an MLP has a layer");
+        let mut hidden: Vec<Vec<f32>> = Vec::with_capacity(rest.len());
+        for l in rest {
+            let mut a = l.forward(hidden.last().map_or(x, Vec::as_slice), batch);
+            match self.activation {
+                Activation::Tanh => tanh(&mut a),
+                Activation::Relu => relu(&mut a),
+            }
+            hidden.push(a);
+        }
+        let out = last.forward(hidden.last().map_or(x, Vec::as_slice), batch);
+        (out, MlpActs { batch, hidden })
+    }
+
+    /// Adds (`accum`) or writes the input gradient (`batch × input width`) of the outputs'
     /// gradient `g_out` into `g_x`.
     fn backward(&self, a: &MlpActs, g_out: &[f32], g_x: &mut [f32], accum: bool) {
         let batch = a.batch;
-        let mut g2 = vec![0.0; batch * HIDDEN];
-        self.l2.backward_input(g_out, batch, &mut g2, false);
-        tanh_backward(&a.a2, &mut g2);
-        let mut g1 = vec![0.0; batch * HIDDEN];
-        self.l1.backward_input(&g2, batch, &mut g1, false);
-        tanh_backward(&a.a1, &mut g1);
-        self.l0.backward_input(&g1, batch, g_x, accum);
+        let mut g = g_out.to_vec();
+        for k in (1..self.layers.len()).rev() {
+            let l = &self.layers[k];
+            let mut g_in = vec![0.0; batch * l.inputs];
+            l.backward_input(&g, batch, &mut g_in, false);
+            match self.activation {
+                Activation::Tanh => tanh_backward(&a.hidden[k - 1], &mut g_in),
+                Activation::Relu => relu_backward(&a.hidden[k - 1], &mut g_in),
+            }
+            g = g_in;
+        }
+        self.layers[0].backward_input(&g, batch, g_x, accum);
     }
 
-    /// The outputs (`batch × ACT_MAX`) and the input gradient of a loss of them alone
+    /// The outputs (`batch × output width`) and the input gradient of a loss of them alone
     /// (`loss_grad` maps the outputs to their gradient).
     fn head_input_gradient(
         &self,
@@ -324,25 +351,28 @@ impl MlpGrad {
         loss_grad: &mut dyn FnMut(&[f32]) -> Vec<f32>,
     ) -> (Vec<f32>, Vec<f32>) {
         let (h, acts) = self.forward(x, batch);
-        let g = head_loss_grad(loss_grad, &h, batch);
-        let mut gx = vec![0.0; batch * OBS_MAX];
+        let g = head_loss_grad(loss_grad, &h, batch, self.output_width());
+        let mut gx = vec![0.0; batch * self.input_width()];
         self.backward(&acts, &g, &mut gx, false);
         (h, gx)
     }
 }
 
-/// `loss_grad` at an `ACT_MAX`-wide head's rows, checked to be as wide.
+/// `loss_grad` at a `width`-wide head's rows, checked to be as wide.
 fn head_loss_grad(
     loss_grad: &mut dyn FnMut(&[f32]) -> Vec<f32>,
     h: &[f32],
     batch: usize,
+    width: usize,
 ) -> Vec<f32> {
     let g = loss_grad(h);
-    assert_eq!(g.len(), batch * ACT_MAX, "loss gradient");
+    assert_eq!(g.len(), batch * width, "loss gradient");
     g
 }
 
-/// An actor-critic's heads (`ACT_MAX` wide) and value, as plain arrays.
+/// An actor-critic's heads and value, as plain arrays.
+// One per policy, never stored in bulk.
+#[allow(clippy::large_enum_variant)]
 pub(crate) enum AcGrad {
     /// Separate actor and critic MLPs on the padded vector.
     Mlp { actor: MlpGrad, critic: MlpGrad },
@@ -374,7 +404,7 @@ impl AcGrad {
         }
     }
 
-    /// Heads (`batch × ACT_MAX`) and values (`batch`) of prepared rows, as
+    /// Heads (`batch × output width`) and values (`batch`) of prepared rows, as
     /// [`AcNet::forward`] gives them, bit for bit.
     pub(crate) fn forward(&self, x: &[f32], batch: usize) -> (Vec<f32>, Vec<f32>) {
         match self {
@@ -401,10 +431,14 @@ impl AcGrad {
         batch: usize,
         loss_grad: &mut AcLossGrad<'_>,
     ) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+        let width = match self {
+            AcGrad::Mlp { actor, .. } => actor.output_width(),
+            AcGrad::Pixel { .. } => PIXEL_ACTIONS,
+        };
         let checked = |(gh, gv): (Vec<f32>, Vec<f32>)| {
             assert_eq!(
                 (gh.len(), gv.len()),
-                (batch * ACT_MAX, batch),
+                (batch * width, batch),
                 "loss gradient"
             );
             (gh, gv)
@@ -417,7 +451,7 @@ impl AcGrad {
                 let (head, acts_a) = actor.forward(x, batch);
                 let (value, acts_c) = critic.forward(x, batch);
                 let (gh, gv) = checked(loss_grad(&head, &value));
-                let mut gx = vec![0.0; batch * OBS_MAX];
+                let mut gx = vec![0.0; batch * actor.input_width()];
                 critic.backward(&acts_c, &gv, &mut gx, false);
                 actor.backward(&acts_a, &gh, &mut gx, true);
                 (head, value, gx)
@@ -460,8 +494,10 @@ impl AcGrad {
     }
 }
 
-/// One `ACT_MAX`-wide head as plain arrays: an MLP on the padded vector, or a linear head on
+/// One head as plain arrays: an MLP on the (padded) vector, or a linear head on
 /// the pixel torso (the Q head of [`QFn`], or the actor of [`AcNet`] alone).
+// One per policy, never stored in bulk.
+#[allow(clippy::large_enum_variant)]
 pub(crate) enum HeadGrad {
     /// An MLP on the padded vector.
     Mlp(MlpGrad),
@@ -486,14 +522,14 @@ impl HeadGrad {
         }
     }
 
-    fn on_torso(torso: &PixelTorso, head: &Linear<PIXEL_FEAT, ACT_MAX, f32, Dev>) -> Self {
+    fn on_torso(torso: &PixelTorso, head: &Linear<PIXEL_FEAT, PIXEL_ACTIONS, f32, Dev>) -> Self {
         HeadGrad::Pixel {
             torso: TorsoGrad::of(torso),
             head: Dense::of(head),
         }
     }
 
-    /// The head's rows (`batch × ACT_MAX`) on prepared rows, as dfdx's forward, bit for bit.
+    /// The head's rows on prepared rows, as dfdx's forward, bit for bit.
     pub(crate) fn forward(&self, x: &[f32], batch: usize) -> Vec<f32> {
         match self {
             HeadGrad::Mlp(m) => m.forward(x, batch).0,
@@ -528,7 +564,7 @@ pub(crate) enum TapeFree {
 mod tests {
     use super::*;
     use crate::conv::PixelQNet;
-    use crate::nn::{ActorCriticNet, QNet};
+    use crate::nn::{ActorCriticNet, MlpSpec, QNet};
     use dfdx::prelude::*;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
@@ -537,14 +573,12 @@ mod tests {
 
     /// Input rows of `width` floats (in [0, 1] for frames; in [−3, 3], the normaliser's range,
     /// for vectors) and a loss gradient with zeros of both signs among its entries.
-    fn inputs(batch: usize, width: usize, seed: u64) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    fn inputs(batch: usize, width: usize, out: usize, seed: u64) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let hi = if width == PIXEL_IN { 1.0 } else { 3.0 };
         let lo = if width == PIXEL_IN { 0.0 } else { -3.0 };
         let x = (0..batch * width).map(|_| rng.gen_range(lo..hi)).collect();
-        let mut gh: Vec<f32> = (0..batch * ACT_MAX)
-            .map(|_| rng.gen_range(-1.0..1.0))
-            .collect();
+        let mut gh: Vec<f32> = (0..batch * out).map(|_| rng.gen_range(-1.0..1.0)).collect();
         gh[0] = -0.0;
         gh[1] = 0.0;
         let gv = (0..batch).map(|_| rng.gen_range(-1.0..1.0)).collect();
@@ -565,11 +599,11 @@ mod tests {
         gh: &[f32],
         gv: &[f32],
     ) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
-        let ght = dev.tensor_from_vec(gh.to_vec(), (batch, Const::<ACT_MAX>));
-        let gvt = dev.tensor_from_vec(gv.to_vec(), (batch, Const::<1>));
         match net {
             AcNet::Mlp(n) => {
-                let xt = dev.tensor_from_vec(x.to_vec(), (batch, Const::<OBS_MAX>));
+                let ght = dev.tensor_from_vec(gh.to_vec(), (batch, n.actor.output()));
+                let gvt = dev.tensor_from_vec(gv.to_vec(), (batch, 1));
+                let xt = dev.tensor_from_vec(x.to_vec(), (batch, n.actor.input()));
                 let head = n.actor.forward(xt.leaky_trace());
                 let v = n.critic.forward(xt.leaky_trace());
                 let (h, vv) = (head.as_vec(), v.as_vec());
@@ -577,6 +611,8 @@ mod tests {
                 (h, vv, g.get(&xt).as_vec())
             }
             AcNet::Pixel(n) => {
+                let ght = dev.tensor_from_vec(gh.to_vec(), (batch, Const::<PIXEL_ACTIONS>));
+                let gvt = dev.tensor_from_vec(gv.to_vec(), (batch, Const::<1>));
                 let xt = dev.tensor_from_vec(x.to_vec(), (batch, Const::<PIXEL_IN>));
                 let f = n.torso.forward(xt.leaky_trace());
                 let head = n.actor.forward(f.retaped::<Tp>());
@@ -590,15 +626,16 @@ mod tests {
 
     /// dfdx's taped rows and input gradient of `Σ head ⊙ g` of a Q network.
     fn taped_q(dev: &Dev, net: &QFn, x: &[f32], batch: usize, g: &[f32]) -> (Vec<f32>, Vec<f32>) {
-        let gt = dev.tensor_from_vec(g.to_vec(), (batch, Const::<ACT_MAX>));
         match net {
             QFn::Mlp(n) => {
-                let xt = dev.tensor_from_vec(x.to_vec(), (batch, Const::<OBS_MAX>));
+                let gt = dev.tensor_from_vec(g.to_vec(), (batch, n.q.output()));
+                let xt = dev.tensor_from_vec(x.to_vec(), (batch, n.q.input()));
                 let head = n.q.forward(xt.leaky_trace());
                 let h = head.as_vec();
                 (h, (head * gt).sum::<(), _>().backward().get(&xt).as_vec())
             }
             QFn::Pixel(n) => {
+                let gt = dev.tensor_from_vec(g.to_vec(), (batch, Const::<PIXEL_ACTIONS>));
                 let xt = dev.tensor_from_vec(x.to_vec(), (batch, Const::<PIXEL_IN>));
                 let head = n.q.forward(n.torso.forward(xt.leaky_trace()));
                 let h = head.as_vec();
@@ -614,15 +651,21 @@ mod tests {
     fn actor_critic_gradient_is_the_tapes_bit_for_bit() {
         let dev = Dev::default();
         let mut rng = ChaCha8Rng::seed_from_u64(7);
+        // The padded 64-64 tanh MLP, a wide ReLU one sized at run time, and the pixel net.
+        let wide = MlpSpec {
+            hidden: vec![256, 128, 256],
+            activation: Activation::Relu,
+        };
         let nets = [
-            AcNet::Mlp(ActorCriticNet::new(&dev, &mut rng)),
+            AcNet::Mlp(ActorCriticNet::padded(&dev, &mut rng)),
+            AcNet::Mlp(ActorCriticNet::new(&dev, 100, &wide, 7, &mut rng)),
             AcNet::Pixel(PixelActorCritic::new(&dev, &mut rng)),
         ];
         for net in &nets {
-            let width = net.arch().input_width();
+            let (width, out) = (net.input_width(), net.output_width());
             let ours_net = AcGrad::of(net);
             for (batch, seed) in [(1, 1), (3, 2), (10, 3)] {
-                let (x, gh, gv) = inputs(batch, width, seed);
+                let (x, gh, gv) = inputs(batch, width, out, seed);
                 for gv in [gv.clone(), vec![0.0; batch]] {
                     let taped = taped_actor_critic(&dev, net, &x, batch, &gh, &gv);
                     let mut seen = None;
@@ -630,7 +673,7 @@ mod tests {
                         seen = Some((h.to_vec(), v.to_vec()));
                         (gh.clone(), gv.clone())
                     });
-                    let what = format!("{:?} batch {batch}", net.arch());
+                    let what = format!("{:?} batch {batch}", net.layout());
                     assert_eq!(bits(&ours.0), bits(&taped.0), "heads, {what}");
                     assert_eq!(bits(&ours.1), bits(&taped.1), "values, {what}");
                     assert_eq!(bits(&ours.2), bits(&taped.2), "input gradient, {what}");
@@ -656,18 +699,23 @@ mod tests {
     fn head_gradient_is_the_tapes_bit_for_bit() {
         let dev = Dev::default();
         let mut rng = ChaCha8Rng::seed_from_u64(8);
+        let wide = MlpSpec {
+            hidden: vec![48],
+            activation: Activation::Relu,
+        };
         let nets = [
-            QFn::Mlp(QNet::new(&dev, &mut rng)),
+            QFn::Mlp(QNet::padded(&dev, &mut rng)),
+            QFn::Mlp(QNet::new(&dev, 40, &wide, 33, &mut rng)),
             QFn::Pixel(PixelQNet::new(&dev, &mut rng)),
         ];
         for net in &nets {
-            let width = net.arch().input_width();
+            let (width, out) = (net.input_width(), net.output_width());
             let ours_net = HeadGrad::q_of(net);
             for (batch, seed) in [(1, 4), (5, 5)] {
-                let (x, gq, _) = inputs(batch, width, seed);
+                let (x, gq, _) = inputs(batch, width, out, seed);
                 let (h, g) = taped_q(&dev, net, &x, batch, &gq);
                 let ours = ours_net.input_gradient(&x, batch, &mut |_| gq.clone());
-                let what = format!("{:?} batch {batch}", net.arch());
+                let what = format!("{:?} batch {batch}", net.layout());
                 assert_eq!(bits(&ours.0), bits(&h), "Q values, {what}");
                 assert_eq!(bits(&ours.1), bits(&g), "gradient, {what}");
                 let fwd = net.forward(&dev, x.clone(), batch);
@@ -679,13 +727,13 @@ mod tests {
             }
         }
         // The actor head alone (SA-PPO's inner max) against its own taped gradient.
-        let ac = AcNet::Mlp(ActorCriticNet::new(&dev, &mut rng));
-        let (x, gh, _) = inputs(4, OBS_MAX, 6);
+        let ac = AcNet::Mlp(ActorCriticNet::padded(&dev, &mut rng));
+        let (x, gh, _) = inputs(4, ac.input_width(), ac.output_width(), 6);
         let (_, g) = HeadGrad::actor_of(&ac).input_gradient(&x, 4, &mut |_| gh.clone());
         let AcNet::Mlp(n) = &ac else { unreachable!() };
-        let xt = dev.tensor_from_vec(x.clone(), (4, Const::<OBS_MAX>));
+        let xt = dev.tensor_from_vec(x.clone(), (4, n.actor.input()));
         let head = n.actor.forward(xt.leaky_trace());
-        let ght = dev.tensor_from_vec(gh.clone(), (4, Const::<ACT_MAX>));
+        let ght = dev.tensor_from_vec(gh.clone(), (4, n.actor.output()));
         let taped = (head * ght).sum::<(), _>().backward().get(&xt).as_vec();
         assert_eq!(bits(&g), bits(&taped), "actor head");
     }

@@ -2,8 +2,8 @@
 //! observation normaliser, so attacks see raw observations and gradients with respect to them.
 
 use crate::input_grad::{AcGrad, HeadGrad, TapeFree};
-use crate::nets::{AcNet, Arch, QFn};
-use crate::nn::{Dev, ACT_MAX};
+use crate::nets::{AcNet, Layout, QFn};
+use crate::nn::Dev;
 use crate::normalize::ObsNormalizer;
 use crate::policy::{DistBatch, Heads, OutputGrad, Policy, PolicyError, PolicyOutput};
 use feint_envs::Space;
@@ -44,11 +44,27 @@ pub(crate) enum Net {
 }
 
 impl Net {
-    /// Its architecture.
-    pub(crate) fn arch(&self) -> Arch {
+    /// Its shape.
+    pub(crate) fn layout(&self) -> Layout {
         match self {
-            Net::ActorCritic(n) => n.arch(),
-            Net::Q(n) => n.arch(),
+            Net::ActorCritic(n) => n.layout(),
+            Net::Q(n) => n.layout(),
+        }
+    }
+
+    /// Floats per prepared input row.
+    pub(crate) fn input_width(&self) -> usize {
+        match self {
+            Net::ActorCritic(n) => n.input_width(),
+            Net::Q(n) => n.input_width(),
+        }
+    }
+
+    /// Head outputs per row.
+    pub(crate) fn output_width(&self) -> usize {
+        match self {
+            Net::ActorCritic(n) => n.output_width(),
+            Net::Q(n) => n.output_width(),
         }
     }
 }
@@ -80,7 +96,7 @@ impl std::fmt::Debug for NetPolicy {
 }
 
 /// Normalises `batch` raw rows of width `obs_dim` and zero-pads them to `width` (a network's
-/// [`Arch::input_width`]; pixels are not padded, `width == obs_dim`).
+/// input width; MLPs pad narrow observations, see [`crate::nn::MIN_WIDTH`]).
 pub(crate) fn pad_rows_to(
     norm: &ObsNormalizer,
     obs: &[f32],
@@ -100,20 +116,27 @@ pub(crate) fn pad_rows_to(
     out
 }
 
-/// Keeps the first `w` of every `ACT_MAX`-wide row.
+/// Keeps the first `w` of each of the `batch` equal rows of `x` (a network's output rows).
 pub(crate) fn unpad(x: &[f32], batch: usize, w: usize) -> Vec<f32> {
+    if batch == 0 {
+        return Vec::new();
+    }
+    let row = x.len() / batch;
+    if row == w {
+        return x.to_vec();
+    }
     let mut out = Vec::with_capacity(batch * w);
     for b in 0..batch {
-        out.extend_from_slice(&x[b * ACT_MAX..b * ACT_MAX + w]);
+        out.extend_from_slice(&x[b * row..b * row + w]);
     }
     out
 }
 
-/// Spreads `batch × w` values into `ACT_MAX`-wide rows (zeros elsewhere).
-pub(crate) fn repad(x: &[f32], batch: usize, w: usize) -> Vec<f32> {
-    let mut out = vec![0.0f32; batch * ACT_MAX];
+/// Spreads `batch × w` values into `row`-wide rows (zeros elsewhere).
+pub(crate) fn repad(x: &[f32], batch: usize, w: usize, row: usize) -> Vec<f32> {
+    let mut out = vec![0.0f32; batch * row];
     for b in 0..batch {
-        out[b * ACT_MAX..b * ACT_MAX + w].copy_from_slice(&x[b * w..(b + 1) * w]);
+        out[b * row..b * row + w].copy_from_slice(&x[b * w..(b + 1) * w]);
     }
     out
 }
@@ -165,7 +188,7 @@ impl NetPolicy {
 
     /// Normalises and pads raw rows for the network.
     fn prepare(&self, obs: &[f32], batch: usize) -> Vec<f32> {
-        let width = self.net.arch().input_width();
+        let width = self.net.input_width();
         pad_rows_to(&self.norm, obs, self.obs_dim, batch, width)
     }
 
@@ -282,8 +305,9 @@ impl NetPolicy {
     ) -> Result<(PolicyOutput, Vec<f32>), PolicyError> {
         self.check(obs, batch)?;
         let x = self.prepare(obs, batch);
-        let width = self.net.arch().input_width();
+        let width = self.net.input_width();
         let w = self.kind.width();
+        let row = self.net.output_width();
         let mut out = None;
         let gx = match &self.tape_free {
             TapeFree::ActorCritic(ac) => {
@@ -296,10 +320,10 @@ impl NetPolicy {
                     let g = loss_grad(&o);
                     out = Some(o);
                     let gd = match &g.dist {
-                        Some(DistBatch::Categorical { logits, .. }) => repad(logits, batch, w),
+                        Some(DistBatch::Categorical { logits, .. }) => repad(logits, batch, w, row),
                         // log-std is state-independent: its gradient does not reach the obs.
-                        Some(DistBatch::Gaussian { mean, .. }) => repad(mean, batch, w),
-                        None => vec![0.0; batch * ACT_MAX],
+                        Some(DistBatch::Gaussian { mean, .. }) => repad(mean, batch, w, row),
+                        None => vec![0.0; batch * row],
                     };
                     (gd, g.value)
                 };
@@ -335,7 +359,7 @@ impl NetPolicy {
                     if let Some(gqv) = &g.q {
                         gq.iter_mut().zip(gqv).for_each(|(a, b)| *a += b);
                     }
-                    repad(&gq, batch, w)
+                    repad(&gq, batch, w, row)
                 });
                 gx
             }
@@ -363,7 +387,7 @@ mod tests {
     /// An f64 reference forward of one MLP on raw `obs` (normalised and padded as the policy
     /// does, but in f64 with no clipping inside the tested region).
     fn mlp64(layers: &[crate::nn::Layer64], norm: &ObsNormalizer, obs: &[f64]) -> Vec<f64> {
-        let mut x = vec![0.0f64; crate::nn::OBS_MAX];
+        let mut x = vec![0.0f64; layers[0].1];
         for (j, &v) in obs.iter().enumerate() {
             let z = (v - norm.rms.mean[j]) / (norm.rms.var[j] + 1e-8).sqrt();
             x[j] = z.clamp(-f64::from(norm.clip), f64::from(norm.clip));
@@ -385,19 +409,17 @@ mod tests {
         norm.observe(&rows);
         norm.frozen = true;
         let net = if q {
-            Net::Q(QFn::Mlp(crate::nn::QNet::new(&dev, &mut rng)))
+            Net::Q(QFn::Mlp(crate::nn::QNet::padded(&dev, &mut rng)))
         } else {
-            let mut ac = crate::nn::ActorCriticNet::new(&dev, &mut rng);
+            let mut ac = crate::nn::ActorCriticNet::padded(&dev, &mut rng);
             // Larger head weights than the 0.01-gain init, so the test exercises real slopes.
-            let w: Vec<f32> = ac
-                .actor
-                .4
+            let w: Vec<f32> = ac.actor.layers[2]
                 .weight
                 .as_vec()
                 .iter()
                 .map(|v| v * 100.0)
                 .collect();
-            ac.actor.4.weight.copy_from(&w);
+            ac.actor.layers[2].weight.copy_from(&w);
             Net::ActorCritic(AcNet::Mlp(ac))
         };
         NetPolicy::new("test".into(), obs_dim, space, norm, net, dev)

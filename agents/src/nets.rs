@@ -1,20 +1,22 @@
-//! The network of a policy, chosen from the env's observation shape: the 64-64 tanh MLPs of
-//! [`crate::nn`] for vectors, the conv torso of [`crate::conv`] for `[4, 48, 48]` frames.
+//! The network of a policy, chosen from the env's observation shape: the MLPs of
+//! [`crate::nn`] for vectors (sized at run time, [`Layout`]), the conv torso of
+//! [`crate::conv`] for `[4, 48, 48]` frames.
 //!
 //! `AcNet` (PPO, A2C) and `QFn` (DQN) hide which one a trainer or policy holds: they take
-//! prepared input rows (normalised and padded to [`Arch::input_width`]) and return
-//! `ACT_MAX`-wide outputs, with and without a tape, and input gradients for the attacks.
+//! prepared input rows (normalised and padded to the network's input width) and return
+//! rows of its output width, with and without a tape, and input gradients for the attacks.
 
-use crate::conv::{PixelActorCritic, PixelQNet, PIXEL_C, PIXEL_FEAT, PIXEL_HW, PIXEL_IN};
-use crate::nn::{self, ActorCriticNet, Dev, Optim, QNet, ACT_MAX, HIDDEN, OBS_MAX};
+use crate::conv::{PixelActorCritic, PixelQNet, PIXEL_ACTIONS, PIXEL_C, PIXEL_HW, PIXEL_IN};
+use crate::nn::{self, ActorCriticNet, Dev, MlpSpec, Optim, Params, QNet, MIN_WIDTH};
 use dfdx::prelude::*;
+use feint_envs::Space;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 type Tp = OwnedTape<f32, Dev>;
-/// A taped batch of `ACT_MAX`-wide head outputs.
-pub(crate) type Head = Tensor<(usize, Const<ACT_MAX>), f32, Dev, Tp>;
+/// A taped batch of head outputs (a row per input, the network's output width).
+pub(crate) type Head = Tensor<(usize, usize), f32, Dev, Tp>;
 /// A taped batch of scalars.
 pub(crate) type Col = Tensor<(usize,), f32, Dev, Tp>;
 
@@ -22,7 +24,7 @@ pub(crate) type Col = Tensor<(usize,), f32, Dev, Tp>;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Arch {
-    /// 64-64 tanh MLPs on (padded) vectors of at most `OBS_MAX` floats.
+    /// MLPs on vectors.
     Mlp,
     /// The conv torso on `[4, 48, 48]` frames in `[0, 1]`.
     Pixel,
@@ -35,23 +37,12 @@ impl Arch {
     /// A description of why no network takes the shape (for `AgentError::Unsupported`).
     pub fn for_obs(shape: &[usize]) -> Result<Self, String> {
         match shape {
-            [n] if *n <= OBS_MAX => Ok(Arch::Mlp),
-            [n] => Err(format!(
-                "vector observations have {n} floats; the MLP takes at most {OBS_MAX}"
-            )),
+            [n] if *n > 0 => Ok(Arch::Mlp),
             [c, h, w] if (*c, *h, *w) == (PIXEL_C, PIXEL_HW, PIXEL_HW) => Ok(Arch::Pixel),
             other => Err(format!(
-                "observations of shape {other:?}: the networks take vectors of at most \
-                 {OBS_MAX} floats or [{PIXEL_C}, {PIXEL_HW}, {PIXEL_HW}] frames"
+                "observations of shape {other:?}: the networks take non-empty vectors or \
+                 [{PIXEL_C}, {PIXEL_HW}, {PIXEL_HW}] frames"
             )),
-        }
-    }
-
-    /// Floats per input row (vectors are zero-padded to it).
-    pub fn input_width(self) -> usize {
-        match self {
-            Arch::Mlp => OBS_MAX,
-            Arch::Pixel => PIXEL_IN,
         }
     }
 
@@ -60,26 +51,118 @@ impl Arch {
     pub fn normalises(self) -> bool {
         self == Arch::Mlp
     }
+}
 
-    /// `(kind, hidden widths, activation)` as checkpoint metadata records them.
-    pub(crate) fn describe(self, q: bool) -> (String, Vec<usize>, &'static str) {
-        let head = if q { "q" } else { "actor-critic" };
+/// A network's whole shape: what a checkpoint records and a network is rebuilt from.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Layout {
+    /// An MLP on `input` floats (observations zero-padded to it) with `output` head outputs.
+    Mlp {
+        /// Floats per input row (at least the observation's).
+        input: usize,
+        /// Hidden layers and activation.
+        spec: MlpSpec,
+        /// Head outputs (at least the action space's).
+        output: usize,
+    },
+    /// The conv torso and [`PIXEL_ACTIONS`]-wide heads.
+    Pixel,
+}
+
+impl Layout {
+    /// A new network of family `arch` for `obs_dim`-float observations and `outputs` head
+    /// outputs: an MLP with hidden layers `spec` takes those widths, each at least
+    /// [`MIN_WIDTH`] (see [`crate::nn`]).
+    pub fn new(arch: Arch, obs_dim: usize, outputs: usize, spec: &MlpSpec) -> Self {
+        match arch {
+            Arch::Mlp => Layout::Mlp {
+                input: obs_dim.max(MIN_WIDTH),
+                spec: spec.clone(),
+                output: outputs.max(MIN_WIDTH),
+            },
+            Arch::Pixel => Layout::Pixel,
+        }
+    }
+
+    /// The network a new run trains for observations of `obs_shape` and actions in `space`:
+    /// an MLP of hidden layers `spec` ([`Layout::new`]), or the pixel network.
+    ///
+    /// # Errors
+    /// Why no network fits (for [`crate::AgentError::Unsupported`]).
+    pub fn for_env(obs_shape: &[usize], space: &Space, spec: &MlpSpec) -> Result<Self, String> {
+        let arch = Arch::for_obs(obs_shape)?;
+        let outputs = match space {
+            Space::Discrete(n) => *n,
+            Space::Box(b) => b.len(),
+        };
+        if outputs == 0 {
+            return Err("an action space with no actions".into());
+        }
+        if arch == Arch::Pixel {
+            if matches!(space, Space::Box(_)) {
+                return Err(
+                    "the pixel network has a categorical head only (continuous actions on pixels)"
+                        .into(),
+                );
+            }
+            if outputs > PIXEL_ACTIONS {
+                return Err(format!(
+                    "the pixel network has {PIXEL_ACTIONS} action outputs; the env has {outputs}"
+                ));
+            }
+            if !spec.is_default() {
+                return Err("the pixel network's size is fixed; `network` (--hidden, \
+                            --activation) applies to vector observations"
+                    .into());
+            }
+        }
+        Ok(Layout::new(arch, obs_shape.iter().product(), outputs, spec))
+    }
+
+    /// The layout of MLP `m` (an actor-critic's is its actor's: the critic shares input and
+    /// hidden layers).
+    pub(crate) fn of_mlp(m: &nn::Mlp) -> Self {
+        Layout::Mlp {
+            input: m.input(),
+            spec: m.spec(),
+            output: m.output(),
+        }
+    }
+
+    /// Its family.
+    pub fn arch(&self) -> Arch {
         match self {
-            Arch::Mlp => (format!("{head}-mlp"), vec![HIDDEN, HIDDEN], "tanh"),
-            Arch::Pixel => (
-                format!("{head}-cnn-c8s4x16-c4s2x32-fc256"),
-                vec![crate::conv::CONV1_F, crate::conv::CONV2_F, PIXEL_FEAT],
-                "relu",
-            ),
+            Layout::Mlp { .. } => Arch::Mlp,
+            Layout::Pixel => Arch::Pixel,
+        }
+    }
+
+    /// Floats per input row.
+    pub fn input_width(&self) -> usize {
+        match self {
+            Layout::Mlp { input, .. } => *input,
+            Layout::Pixel => PIXEL_IN,
+        }
+    }
+
+    /// Head outputs per row.
+    pub fn output_width(&self) -> usize {
+        match self {
+            Layout::Mlp { output, .. } => *output,
+            Layout::Pixel => PIXEL_ACTIONS,
         }
     }
 }
 
-/// An input tensor of `batch` prepared rows of const width `$n` (the two families differ).
-macro_rules! with_input {
-    ($dev:expr, $x:expr, $batch:expr, $n:ty) => {
-        $dev.tensor_from_vec($x, ($batch, Const::<$n>))
-    };
+/// The layout of a 64-64 tanh MLP of [`MIN_WIDTH`] inputs and outputs (tests).
+#[cfg(test)]
+pub(crate) fn padded_mlp() -> Layout {
+    Layout::new(Arch::Mlp, 1, 1, &MlpSpec::default())
+}
+
+/// An input tensor of `batch` prepared pixel rows.
+fn pixel_rows(dev: &Dev, x: Vec<f32>, batch: usize) -> Tensor<(usize, Const<PIXEL_IN>), f32, Dev> {
+    dev.tensor_from_vec(x, (batch, Const::<PIXEL_IN>))
 }
 
 /// Actor-critic of PPO and A2C.
@@ -94,11 +177,23 @@ pub(crate) enum AcNet {
 }
 
 impl AcNet {
-    /// A freshly initialised network of `arch`.
-    pub(crate) fn new(arch: Arch, dev: &Dev, rng: &mut ChaCha8Rng) -> Self {
-        match arch {
-            Arch::Mlp => AcNet::Mlp(ActorCriticNet::new(dev, rng)),
-            Arch::Pixel => AcNet::Pixel(PixelActorCritic::new(dev, rng)),
+    /// A freshly initialised network of `layout`.
+    pub(crate) fn new(layout: &Layout, dev: &Dev, rng: &mut ChaCha8Rng) -> Self {
+        match layout {
+            Layout::Mlp {
+                input,
+                spec,
+                output,
+            } => AcNet::Mlp(ActorCriticNet::new(dev, *input, spec, *output, rng)),
+            Layout::Pixel => AcNet::Pixel(PixelActorCritic::new(dev, rng)),
+        }
+    }
+
+    /// Its shape.
+    pub(crate) fn layout(&self) -> Layout {
+        match self {
+            AcNet::Mlp(n) => Layout::of_mlp(&n.actor),
+            AcNet::Pixel(_) => Layout::Pixel,
         }
     }
 
@@ -110,26 +205,42 @@ impl AcNet {
         }
     }
 
-    /// The state-independent log-std (Gaussian MLP policies only).
-    pub(crate) fn log_std(&self) -> Option<&Tensor<Rank1<ACT_MAX>, f32, Dev>> {
+    /// Floats per prepared input row.
+    pub(crate) fn input_width(&self) -> usize {
+        match self {
+            AcNet::Mlp(n) => n.actor.input(),
+            AcNet::Pixel(_) => PIXEL_IN,
+        }
+    }
+
+    /// Head outputs per row.
+    pub(crate) fn output_width(&self) -> usize {
+        match self {
+            AcNet::Mlp(n) => n.actor.output(),
+            AcNet::Pixel(_) => PIXEL_ACTIONS,
+        }
+    }
+
+    /// The state-independent log-std (Gaussian MLP policies only), output-width long.
+    pub(crate) fn log_std(&self) -> Option<&Tensor<(usize,), f32, Dev>> {
         match self {
             AcNet::Mlp(n) => Some(&n.log_std),
             AcNet::Pixel(_) => None,
         }
     }
 
-    /// Heads (`batch × ACT_MAX`) and values (`batch`) without a tape.
+    /// Heads (`batch × output width`) and values (`batch`) without a tape.
     pub(crate) fn forward(&self, dev: &Dev, x: Vec<f32>, batch: usize) -> (Vec<f32>, Vec<f32>) {
         match self {
             AcNet::Mlp(n) => {
-                let x = with_input!(dev, x, batch, OBS_MAX);
+                let x = nn::rows(dev, x, batch, n.actor.input());
                 (
                     nn::mlp_forward(&n.actor, x.clone()),
                     nn::mlp_forward(&n.critic, x),
                 )
             }
             AcNet::Pixel(n) => {
-                let f = n.torso.forward(with_input!(dev, x, batch, PIXEL_IN));
+                let f = n.torso.forward(pixel_rows(dev, x, batch));
                 (
                     n.actor.forward(f.clone()).as_vec(),
                     n.critic.forward(f).as_vec(),
@@ -141,7 +252,7 @@ impl AcNet {
     /// Values only (the MLP skips its actor).
     pub(crate) fn values(&self, dev: &Dev, x: Vec<f32>, batch: usize) -> Vec<f32> {
         match self {
-            AcNet::Mlp(n) => nn::mlp_forward(&n.critic, with_input!(dev, x, batch, OBS_MAX)),
+            AcNet::Mlp(n) => nn::mlp_forward(&n.critic, nn::rows(dev, x, batch, n.critic.input())),
             AcNet::Pixel(_) => self.forward(dev, x, batch).1,
         }
     }
@@ -156,18 +267,16 @@ impl AcNet {
     ) -> (Head, Col) {
         match self {
             AcNet::Mlp(n) => {
-                let x = with_input!(dev, x, batch, OBS_MAX);
+                let x = nn::rows(dev, x, batch, n.actor.input());
                 let head = n.actor.forward(x.clone().traced(grads));
                 let v = n.critic.forward(x.retaped::<Tp>());
                 (head, v.reshape_like(&(batch,)))
             }
             AcNet::Pixel(n) => {
-                let f = n
-                    .torso
-                    .forward(with_input!(dev, x, batch, PIXEL_IN).traced(grads));
+                let f = n.torso.forward(pixel_rows(dev, x, batch).traced(grads));
                 let head = n.actor.forward(f.retaped::<Tp>());
                 let v = n.critic.forward(f);
-                (head, v.reshape_like(&(batch,)))
+                (head.realize::<(usize, usize)>(), v.reshape_like(&(batch,)))
             }
         }
     }
@@ -178,20 +287,32 @@ impl AcNet {
         match self {
             AcNet::Mlp(n) => n
                 .actor
-                .forward(with_input!(dev, x, batch, OBS_MAX).leaky_trace()),
-            AcNet::Pixel(n) => n.actor.forward(
-                n.torso
-                    .forward(with_input!(dev, x, batch, PIXEL_IN).leaky_trace()),
-            ),
+                .forward(nn::rows(dev, x, batch, n.actor.input()).leaky_trace()),
+            AcNet::Pixel(n) => n
+                .actor
+                .forward(n.torso.forward(pixel_rows(dev, x, batch).leaky_trace()))
+                .realize::<(usize, usize)>(),
+        }
+    }
+
+    /// Its parameters, in order.
+    fn net(&self) -> &dyn Params {
+        match self {
+            AcNet::Mlp(n) => n,
+            AcNet::Pixel(n) => n,
+        }
+    }
+
+    fn net_mut(&mut self) -> &mut dyn Params {
+        match self {
+            AcNet::Mlp(n) => n,
+            AcNet::Pixel(n) => n,
         }
     }
 
     /// Zeroed gradients for every parameter.
     pub(crate) fn alloc_grads(&self) -> Gradients<f32, Dev> {
-        match self {
-            AcNet::Mlp(n) => n.alloc_grads(),
-            AcNet::Pixel(n) => n.alloc_grads(),
-        }
+        self.net().alloc_grads()
     }
 
     /// Clips `grads` to global norm `max_norm` and takes one `optim` step; returns the norm
@@ -202,34 +323,19 @@ impl AcNet {
         grads: &mut Gradients<f32, Dev>,
         max_norm: f64,
     ) -> f64 {
-        match self {
-            AcNet::Mlp(n) => {
-                let norm = nn::clip_grad_norm(n, grads, max_norm);
-                optim.step(n, grads);
-                norm
-            }
-            AcNet::Pixel(n) => {
-                let norm = nn::clip_grad_norm(n, grads, max_norm);
-                optim.step(n, grads);
-                norm
-            }
-        }
+        let norm = nn::clip_grad_norm(self.net(), grads, max_norm);
+        optim.step(self.net_mut(), grads);
+        norm
     }
 
     /// Saves the weights as safetensors.
     pub(crate) fn save(&self, path: &Path) -> Result<(), String> {
-        match self {
-            AcNet::Mlp(n) => nn::save_weights(n, path),
-            AcNet::Pixel(n) => nn::save_weights(n, path),
-        }
+        nn::save_weights(self.net(), path)
     }
 
     /// Loads safetensors weights (names and shapes must match).
     pub(crate) fn load(&mut self, path: &Path) -> Result<(), String> {
-        match self {
-            AcNet::Mlp(n) => nn::load_weights(n, path),
-            AcNet::Pixel(n) => nn::load_weights(n, path),
-        }
+        nn::load_weights(self.net_mut(), path)
     }
 }
 
@@ -237,35 +343,52 @@ impl AcNet {
 #[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 pub(crate) enum QFn {
-    /// 64-64 tanh MLP.
+    /// An MLP.
     Mlp(QNet),
     /// Conv torso and Q head.
     Pixel(PixelQNet),
 }
 
 impl QFn {
-    /// A freshly initialised network of `arch`.
-    pub(crate) fn new(arch: Arch, dev: &Dev, rng: &mut ChaCha8Rng) -> Self {
-        match arch {
-            Arch::Mlp => QFn::Mlp(QNet::new(dev, rng)),
-            Arch::Pixel => QFn::Pixel(PixelQNet::new(dev, rng)),
+    /// A freshly initialised network of `layout`.
+    pub(crate) fn new(layout: &Layout, dev: &Dev, rng: &mut ChaCha8Rng) -> Self {
+        match layout {
+            Layout::Mlp {
+                input,
+                spec,
+                output,
+            } => QFn::Mlp(QNet::new(dev, *input, spec, *output, rng)),
+            Layout::Pixel => QFn::Pixel(PixelQNet::new(dev, rng)),
         }
     }
 
-    /// Its architecture.
-    pub(crate) fn arch(&self) -> Arch {
+    /// Its shape.
+    pub(crate) fn layout(&self) -> Layout {
         match self {
-            QFn::Mlp(_) => Arch::Mlp,
-            QFn::Pixel(_) => Arch::Pixel,
+            QFn::Mlp(n) => Layout::of_mlp(&n.q),
+            QFn::Pixel(_) => Layout::Pixel,
         }
     }
 
-    /// `Q(s, ·)`, `batch × ACT_MAX`, without a tape.
+    /// Floats per prepared input row.
+    pub(crate) fn input_width(&self) -> usize {
+        self.layout().input_width()
+    }
+
+    /// Q-values per row.
+    pub(crate) fn output_width(&self) -> usize {
+        match self {
+            QFn::Mlp(n) => n.q.output(),
+            QFn::Pixel(_) => PIXEL_ACTIONS,
+        }
+    }
+
+    /// `Q(s, ·)`, `batch × output width`, without a tape.
     pub(crate) fn forward(&self, dev: &Dev, x: Vec<f32>, batch: usize) -> Vec<f32> {
         match self {
-            QFn::Mlp(n) => nn::mlp_forward(&n.q, with_input!(dev, x, batch, OBS_MAX)),
+            QFn::Mlp(n) => nn::mlp_forward(&n.q, nn::rows(dev, x, batch, n.q.input())),
             QFn::Pixel(n) => {
-                n.q.forward(n.torso.forward(with_input!(dev, x, batch, PIXEL_IN)))
+                n.q.forward(n.torso.forward(pixel_rows(dev, x, batch)))
                     .as_vec()
             }
         }
@@ -281,21 +404,32 @@ impl QFn {
     ) -> Head {
         match self {
             QFn::Mlp(n) => {
-                n.q.forward(with_input!(dev, x, batch, OBS_MAX).traced(grads))
+                n.q.forward(nn::rows(dev, x, batch, n.q.input()).traced(grads))
             }
-            QFn::Pixel(n) => n.q.forward(
-                n.torso
-                    .forward(with_input!(dev, x, batch, PIXEL_IN).traced(grads)),
-            ),
+            QFn::Pixel(n) => {
+                n.q.forward(n.torso.forward(pixel_rows(dev, x, batch).traced(grads)))
+                    .realize::<(usize, usize)>()
+            }
+        }
+    }
+
+    fn net(&self) -> &dyn Params {
+        match self {
+            QFn::Mlp(n) => n,
+            QFn::Pixel(n) => n,
+        }
+    }
+
+    fn net_mut(&mut self) -> &mut dyn Params {
+        match self {
+            QFn::Mlp(n) => n,
+            QFn::Pixel(n) => n,
         }
     }
 
     /// Zeroed gradients for every parameter.
     pub(crate) fn alloc_grads(&self) -> Gradients<f32, Dev> {
-        match self {
-            QFn::Mlp(n) => n.alloc_grads(),
-            QFn::Pixel(n) => n.alloc_grads(),
-        }
+        self.net().alloc_grads()
     }
 
     /// Clips and steps, as [`AcNet::clip_and_step`].
@@ -305,18 +439,9 @@ impl QFn {
         grads: &mut Gradients<f32, Dev>,
         max_norm: f64,
     ) -> f64 {
-        match self {
-            QFn::Mlp(n) => {
-                let norm = nn::clip_grad_norm(n, grads, max_norm);
-                optim.step(n, grads);
-                norm
-            }
-            QFn::Pixel(n) => {
-                let norm = nn::clip_grad_norm(n, grads, max_norm);
-                optim.step(n, grads);
-                norm
-            }
-        }
+        let norm = nn::clip_grad_norm(self.net(), grads, max_norm);
+        optim.step(self.net_mut(), grads);
+        norm
     }
 
     /// `self ← τ·src + (1 − τ)·self`, parameter by parameter.
@@ -333,18 +458,12 @@ impl QFn {
 
     /// Saves the weights as safetensors.
     pub(crate) fn save(&self, path: &Path) -> Result<(), String> {
-        match self {
-            QFn::Mlp(n) => nn::save_weights(n, path),
-            QFn::Pixel(n) => nn::save_weights(n, path),
-        }
+        nn::save_weights(self.net(), path)
     }
 
     /// Loads safetensors weights.
     pub(crate) fn load(&mut self, path: &Path) -> Result<(), String> {
-        match self {
-            QFn::Mlp(n) => nn::load_weights(n, path),
-            QFn::Pixel(n) => nn::load_weights(n, path),
-        }
+        nn::load_weights(self.net_mut(), path)
     }
 }
 
@@ -364,7 +483,7 @@ mod tests {
         std::env::set_var("RAYON_NUM_THREADS", "1");
         let dev = Dev::default();
         let mut rng = ChaCha8Rng::seed_from_u64(0);
-        let mut net = AcNet::new(Arch::Pixel, &dev, &mut rng);
+        let mut net = AcNet::new(&crate::nets::Layout::Pixel, &dev, &mut rng);
         let b = 32;
         let x: Vec<f32> = (0..b * PIXEL_IN).map(|_| rng.gen_range(0.0..1.0)).collect();
         let mut opt = Optim::new(OptimKind::Adam { eps: 1e-5 }, 1e-4);

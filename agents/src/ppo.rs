@@ -15,8 +15,8 @@
 
 use crate::checkpoint::{self, CheckpointMeta, InitFrom, NetworkMeta, SaveFile, SpaceMeta};
 use crate::net_policy::{pad_rows_to, unpad, ActKind, Net, NetPolicy};
-use crate::nets::{AcNet, Arch};
-use crate::nn::{Dev, Optim, OptimKind, ACT_MAX};
+use crate::nets::{AcNet, Arch, Layout};
+use crate::nn::{Dev, MlpSpec, Optim, OptimKind};
 use crate::normalize::{ObsNormalizer, RewardScaler};
 use crate::rollout::{EnvPool, EnvPoolState, RolloutEnv};
 use crate::trainer::{stream_rng, training_reward, Algo, EvalStats, IterLog, RngState, Trainer};
@@ -74,6 +74,10 @@ pub struct PpoConfig {
     /// Train on the reward's sign (CleanRL `ppo_atari.py`: `ClipRewardEnv`); applied before
     /// `norm_reward`.
     pub clip_reward: bool,
+    /// The actor's and the critic's hidden layers (CleanRL: 64-64 tanh; vector envs only,
+    /// the pixel network's size is fixed). Left out of configs when it is the default.
+    #[serde(skip_serializing_if = "MlpSpec::is_default")]
+    pub network: MlpSpec,
 }
 
 impl Default for PpoConfig {
@@ -98,6 +102,7 @@ impl Default for PpoConfig {
             norm_obs: true,
             norm_reward: true,
             clip_reward: false,
+            network: MlpSpec::default(),
         }
     }
 }
@@ -196,6 +201,9 @@ impl PpoConfig {
         if self.learning_rate <= 0.0 {
             return bad("learning_rate", "must be > 0");
         }
+        if let Err(reason) = self.network.validate() {
+            return bad("network.hidden", &reason);
+        }
         Ok(())
     }
 }
@@ -241,23 +249,24 @@ use crate::nets::{Col, Head};
 
 /// Log-probabilities of `actions` and entropies under the heads `head` (a taped batch).
 ///
-/// `actions` holds `ACT_MAX`-wide rows: one-hot for categorical, the sampled vector for
-/// Gaussian. Surplus outputs are masked out. `log_std` is needed (and used) only by Gaussian
-/// policies.
+/// `actions` holds rows as wide as the heads: one-hot for categorical, the sampled vector
+/// for Gaussian. Surplus outputs are masked out. `log_std` is
+/// needed (and used) only by Gaussian policies.
 pub(crate) fn logp_entropy(
     dev: &Dev,
     kind: ActKind,
     head: Head,
-    log_std: Option<&Tensor<Rank1<ACT_MAX>, f32, Dev>>,
+    log_std: Option<&Tensor<(usize,), f32, Dev>>,
     actions: Vec<f32>,
     batch: usize,
 ) -> (Col, Col) {
-    let shape = (batch, Const::<ACT_MAX>);
+    let row = head.shape().1;
+    let shape = (batch, row);
     match kind {
         ActKind::Categorical(n) => {
-            let mut bias = vec![0.0f32; batch * ACT_MAX];
+            let mut bias = vec![0.0f32; batch * row];
             for b in 0..batch {
-                bias[b * ACT_MAX + n..(b + 1) * ACT_MAX].fill(-1e9);
+                bias[b * row + n..(b + 1) * row].fill(-1e9);
             }
             let lp = (head + dev.tensor_from_vec(bias, shape)).log_softmax::<Axis<1>>();
             let onehot = dev.tensor_from_vec(actions, shape);
@@ -270,11 +279,15 @@ pub(crate) fn logp_entropy(
         ActKind::Gaussian(dim) => {
             let log_std = log_std.expect("Gaussian policies have a log-std");
             let half_ln_2pi = 0.5 * (2.0 * std::f32::consts::PI).ln();
-            let mut mask = vec![0.0f32; batch * ACT_MAX];
+            let mut mask = vec![0.0f32; batch * row];
             for b in 0..batch {
-                mask[b * ACT_MAX..b * ACT_MAX + dim].fill(1.0);
+                mask[b * row..b * row + dim].fill(1.0);
             }
-            let ls = || log_std.retaped::<Tp>().broadcast_like(&shape);
+            let ls = || {
+                log_std
+                    .retaped::<Tp>()
+                    .broadcast_like::<(usize, usize), Axis<0>>(&shape)
+            };
             let a = dev.tensor_from_vec(actions, shape);
             let z = (head - a) * ls().negate().exp();
             let elem = z.square() * -0.5 - ls() - half_ln_2pi;
@@ -286,19 +299,21 @@ pub(crate) fn logp_entropy(
     }
 }
 
-/// Samples one action per row from the (unpadded) heads; returns the env actions, the padded
-/// stored actions (one-hot or raw sample) and log-probabilities.
+/// Samples one action per row from the (unpadded) heads; returns the env actions, the
+/// stored actions (one-hot or raw sample) in rows of the network's output width `out_w`, and
+/// log-probabilities.
 pub(crate) fn sample_actions(
     kind: ActKind,
     heads: &[f32],
     log_std: &[f32],
     space: &Space,
+    out_w: usize,
     rng: &mut ChaCha8Rng,
 ) -> (Vec<Action>, Vec<f32>, Vec<f64>) {
     let w = kind.width();
     let batch = heads.len() / w;
     let mut acts = Vec::with_capacity(batch);
-    let mut stored = vec![0.0f32; batch * ACT_MAX];
+    let mut stored = vec![0.0f32; batch * out_w];
     let mut logps = Vec::with_capacity(batch);
     for b in 0..batch {
         let row = &heads[b * w..(b + 1) * w];
@@ -321,7 +336,7 @@ pub(crate) fn sample_actions(
                         break;
                     }
                 }
-                stored[b * ACT_MAX + a] = 1.0;
+                stored[b * out_w + a] = 1.0;
                 logps.push(row[a] as f64 - lse);
                 acts.push(Action::Discrete(a));
             }
@@ -335,7 +350,7 @@ pub(crate) fn sample_actions(
                     lp += -0.5 * z * z - s - 0.5 * (2.0 * std::f64::consts::PI).ln();
                     v.push(x as f32);
                 }
-                stored[b * ACT_MAX..b * ACT_MAX + dim].copy_from_slice(&v);
+                stored[b * out_w..b * out_w + dim].copy_from_slice(&v);
                 logps.push(lp);
                 // The env sees the action clipped into its box (CleanRL `ClipAction`).
                 if let Space::Box(bx) = space {
@@ -410,6 +425,11 @@ pub(crate) struct LearnerId<'a> {
 }
 
 impl PpoState {
+    /// The saved run's config.
+    pub(crate) fn config(&self) -> &PpoConfig {
+        &self.config
+    }
+
     /// Env steps of the saved run.
     pub(crate) fn global_step(&self) -> u64 {
         self.global_step
@@ -441,7 +461,7 @@ pub(crate) trait Regulariser: Send {
     /// What PPO with this term is called (its checkpoints' `algo`).
     fn algo(&self) -> Algo;
     /// The weighted term on a minibatch of prepared rows `rows` (`n` of them, the first
-    /// `obs_dim` floats of each an observation) whose clean heads are `mu` (`ACT_MAX`-wide
+    /// `obs_dim` floats of each an observation) whose clean heads are `mu` (output-width
     /// rows, the first `act_dim` used), at `progress`: the taped scalar (on its own tape) and
     /// its unweighted value, or `None` where it is zero.
     #[allow(clippy::too_many_arguments)] // one minibatch's pieces
@@ -540,7 +560,7 @@ impl Ppo {
     /// registry, so it cannot resume them (it fails with an unknown-env error naming `name`).
     ///
     /// # Errors
-    /// A bad config or an observation wider than `OBS_MAX`.
+    /// A bad config, or an env no network takes.
     pub fn from_factory(
         name: &str,
         factory: &crate::rollout::EnvFactory,
@@ -601,8 +621,9 @@ impl Ppo {
         cfg.validate()?;
         let space = space.clone();
         let obs_dim = obs_shape.iter().product();
-        let arch = check_dims(algo, env_id, obs_shape, &space)?;
-        if cfg.norm_obs && !arch.normalises() {
+        let layout = Layout::for_env(obs_shape, &space, &cfg.network)
+            .map_err(|reason| AgentError::unsupported(algo, env_id, reason))?;
+        if cfg.norm_obs && !layout.arch().normalises() {
             return Err(AgentError::Config {
                 field: "norm_obs",
                 reason: "must be false for pixel observations (already in [0, 1]; attacks \
@@ -611,7 +632,7 @@ impl Ppo {
             });
         }
         let dev = Dev::default();
-        let net = AcNet::new(arch, &dev, &mut stream_rng(seed, "init"));
+        let net = AcNet::new(&layout, &dev, &mut stream_rng(seed, "init"));
         let mut obs_norm = ObsNormalizer::new(obs_dim, cfg.norm_obs);
         obs_norm.observe(first);
         Ok(Self {
@@ -706,6 +727,7 @@ impl Ppo {
             &heads,
             &log_std,
             &self.space,
+            self.net.output_width(),
             &mut self.action_rng,
         );
         acts
@@ -837,7 +859,7 @@ impl Ppo {
 
     /// Normalises and pads raw rows for the network.
     pub(crate) fn prepare(&self, raw: &[f32], batch: usize) -> Vec<f32> {
-        let width = self.net.arch().input_width();
+        let width = self.net.input_width();
         pad_rows_to(&self.obs_norm, raw, self.obs_dim, batch, width)
     }
 
@@ -864,30 +886,6 @@ fn fit_rollout_to_budget(cfg: &mut PpoConfig, total_steps: u64) {
         .filter(|d| batch % d == 0)
         .min_by_key(|d| (batch / d).abs_diff(want_mb))
         .unwrap_or(1);
-}
-
-/// The network architecture for an env's observations, or why none fits.
-pub(crate) fn check_dims(
-    algo: Algo,
-    env: &str,
-    obs_shape: &[usize],
-    space: &Space,
-) -> Result<Arch, AgentError> {
-    let unsupported = |reason: String| AgentError::Unsupported {
-        algo: algo.to_string(),
-        env: env.to_string(),
-        reason,
-    };
-    let arch = Arch::for_obs(obs_shape).map_err(unsupported)?;
-    if ActKind::of(space).width() > ACT_MAX {
-        return Err(unsupported(format!("more than {ACT_MAX} action outputs")));
-    }
-    if arch == Arch::Pixel && matches!(space, Space::Box(_)) {
-        return Err(unsupported(
-            "the pixel network has a categorical head only (continuous actions on pixels)".into(),
-        ));
-    }
-    Ok(arch)
 }
 
 impl Trainer for Ppo {
@@ -949,9 +947,9 @@ impl Ppo {
         }
 
         // ---- Rollout (no tape) --------------------------------------------------------------
-        let in_w = self.net.arch().input_width();
+        let (in_w, out_w) = (self.net.input_width(), self.net.output_width());
         let mut obs_buf = Vec::with_capacity(batch * in_w);
-        let mut act_buf = Vec::with_capacity(batch * ACT_MAX);
+        let mut act_buf = Vec::with_capacity(batch * out_w);
         let mut logp_buf = Vec::with_capacity(batch);
         let mut val_buf = Vec::with_capacity(batch);
         let mut rew_buf = Vec::with_capacity(batch);
@@ -967,6 +965,7 @@ impl Ppo {
                 &heads,
                 &log_std,
                 &self.space,
+                out_w,
                 &mut self.action_rng,
             );
             let steps = env.step(&acts)?;
@@ -1026,10 +1025,10 @@ impl Ppo {
             for chunk in idx.chunks(mb) {
                 batch_no += 1;
                 let mut xo = Vec::with_capacity(mb * in_w);
-                let mut xa = Vec::with_capacity(mb * ACT_MAX);
+                let mut xa = Vec::with_capacity(mb * out_w);
                 for &i in chunk {
                     xo.extend_from_slice(&obs_buf[i * in_w..(i + 1) * in_w]);
-                    xa.extend_from_slice(&act_buf[i * ACT_MAX..(i + 1) * ACT_MAX]);
+                    xa.extend_from_slice(&act_buf[i * out_w..(i + 1) * out_w]);
                 }
                 let old_lp: Vec<f32> = chunk.iter().map(|&i| logp_buf[i] as f32).collect();
                 let mut a: Vec<f64> = chunk.iter().map(|&i| adv[i]).collect();
@@ -1182,7 +1181,7 @@ impl Ppo {
             env: self.env_id.clone(),
             obs_dim: self.obs_dim,
             action_space: SpaceMeta::of(&self.space),
-            network: NetworkMeta::of(self.algo, self.net.arch()),
+            network: NetworkMeta::of(self.algo, &self.net.layout()),
             obs_norm: self.obs_norm.clone(),
             seed: self.seed,
             steps: self.global_step,

@@ -15,7 +15,7 @@
 use crate::checkpoint::{self, InitFrom};
 use crate::net_policy::Net;
 use crate::nets::Arch;
-use crate::nn::OptimKind;
+use crate::nn::{MlpSpec, OptimKind};
 use crate::ppo::{FineTuneSource, Ppo, PpoConfig, PpoState, Trained};
 use crate::trainer::{evaluate_policy, Algo, EvalStats, Trainer};
 use crate::{AgentError, CheckpointError};
@@ -62,6 +62,9 @@ pub struct TrainOptions {
     pub eval_episodes: usize,
     /// Show a progress bar on stderr.
     pub progress: bool,
+    /// Hidden layers of a fresh MLP (`--hidden`, `--activation`; default 64-64 tanh). A
+    /// resumed or fine-tuned run keeps its checkpoint's network.
+    pub network: MlpSpec,
 }
 
 impl TrainOptions {
@@ -80,6 +83,7 @@ impl TrainOptions {
             checkpoint_every: None,
             eval_episodes: 10,
             progress: false,
+            network: MlpSpec::default(),
         }
     }
 }
@@ -109,6 +113,23 @@ pub fn make_trainer(
     seed: u64,
     flip_reward: bool,
 ) -> Result<Box<dyn Trainer>, AgentError> {
+    make_trainer_with(algo, env, steps, seed, flip_reward, &MlpSpec::default())
+}
+
+/// [`make_trainer`] with MLP hidden layers `network` (vector envs; the pixel network's size
+/// is fixed, and a non-default `network` on pixels is an error). ATLA-PPO's victim takes
+/// `network`, its adversary keeps the default.
+///
+/// # Errors
+/// As [`make_trainer`], or an invalid `network`.
+pub fn make_trainer_with(
+    algo: Algo,
+    env: &str,
+    steps: u64,
+    seed: u64,
+    flip_reward: bool,
+    network: &MlpSpec,
+) -> Result<Box<dyn Trainer>, AgentError> {
     let e = feint_envs::make(env)?;
     let space = e.action_space().clone();
     let arch =
@@ -120,19 +141,26 @@ pub fn make_trainer(
     match algo {
         Algo::Ppo => Ok(Box::new(Ppo::new(
             env,
-            PpoConfig::for_env(arch, &space),
+            PpoConfig {
+                network: network.clone(),
+                ..PpoConfig::for_env(arch, &space)
+            },
             seed,
             steps,
             flip_reward,
         )?)),
         Algo::A2c => {
             let cfg = if arch == Arch::Pixel {
-                crate::a2c::A2cConfig::pixels()
+                crate::a2c::A2cConfig {
+                    network: network.clone(),
+                    ..crate::a2c::A2cConfig::pixels()
+                }
             } else {
                 let continuous = matches!(space, feint_envs::Space::Box(_));
                 crate::a2c::A2cConfig {
                     norm_obs: continuous,
                     norm_reward: continuous,
+                    network: network.clone(),
                     ..Default::default()
                 }
             };
@@ -146,7 +174,10 @@ pub fn make_trainer(
         }
         Algo::Dqn => Ok(Box::new(crate::dqn::Dqn::new(
             env,
-            crate::dqn::DqnConfig::for_env(env, arch),
+            crate::dqn::DqnConfig {
+                network: network.clone(),
+                ..crate::dqn::DqnConfig::for_env(env, arch)
+            },
             seed,
             steps,
             flip_reward,
@@ -160,14 +191,21 @@ pub fn make_trainer(
         }),
         Algo::SaPpo => Ok(Box::new(crate::sappo::sa_ppo(
             env,
-            PpoConfig::for_env(arch, &space),
+            PpoConfig {
+                network: network.clone(),
+                ..PpoConfig::for_env(arch, &space)
+            },
             crate::sappo::SaConfig::for_env(env)?,
             seed,
             steps,
         )?)),
         Algo::AtlaPpo => Ok(Box::new(crate::atla::AtlaPpo::new(
             env,
-            crate::atla::AtlaConfig::for_env(env)?,
+            {
+                let mut cfg = crate::atla::AtlaConfig::for_env(env)?;
+                cfg.victim.network = network.clone();
+                cfg
+            },
             seed,
             steps,
         )?)),
@@ -452,6 +490,14 @@ pub fn train(opts: &TrainOptions) -> Result<TrainSummary, AgentError> {
         });
     }
     let curve_path = opts.out.join(CURVE_FILE);
+    if !opts.network.is_default() && (opts.resume || opts.init_from.is_some()) {
+        return Err(AgentError::Config {
+            field: "network",
+            reason: "a resumed or fine-tuned run keeps its checkpoint's network; drop \
+                     --hidden/--activation"
+                .into(),
+        });
+    }
     let mut trainer = if opts.resume {
         let t = resume_trainer(&opts.out)?;
         check_resume(opts, t.as_ref())?;
@@ -465,12 +511,13 @@ pub fn train(opts: &TrainOptions) -> Result<TrainSummary, AgentError> {
         }
         let t = match &opts.init_from {
             Some(from) => fine_tune_trainer(opts, from)?,
-            None => make_trainer(
+            None => make_trainer_with(
                 opts.algo,
                 &opts.env,
                 opts.steps,
                 opts.seed,
                 opts.flip_reward,
+                &opts.network,
             )?,
         };
         for stale in checkpoint::RESUME_FILES.map(|f| opts.out.join(f)) {

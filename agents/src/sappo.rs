@@ -29,7 +29,7 @@ use crate::checkpoint;
 use crate::input_grad::HeadGrad;
 use crate::net_policy::ActKind;
 use crate::nets::{AcNet, Arch, Head};
-use crate::nn::{Dev, ACT_MAX};
+use crate::nn::Dev;
 use crate::ppo::{Ppo, PpoConfig, Progress, Regulariser};
 use crate::trainer::{stream_rng, Algo, RngState};
 use crate::{AgentError, CheckpointError};
@@ -366,11 +366,12 @@ pub(crate) fn inner_max(
         }
     }
     let scale = 2.0 / n.max(1) as f32;
+    let out_w = net.output_width();
     let mut loss_grad = |h: &[f32]| {
         let mut g = vec![0.0f32; h.len()];
         for r in 0..n {
             for (j, iv) in inv_var.iter().enumerate().take(act_dim) {
-                let k = r * ACT_MAX + j;
+                let k = r * out_w + j;
                 g[k] = scale * (h[k] - mu[k]) * iv;
             }
         }
@@ -403,18 +404,19 @@ pub(crate) fn regulariser(
     act_dim: usize,
     mu: &[f32],
 ) -> Tensor<(), f32, Dev, Tp> {
-    let shape = (n, Const::<ACT_MAX>);
+    let out_w = net.output_width();
+    let shape = (n, out_w);
     let head: Head = net.actor_traced(dev, s_hat, n);
     let log_std = net.log_std().expect("SA-PPO runs Gaussian MLP policies");
-    let mut mask = vec![0.0f32; n * ACT_MAX];
+    let mut mask = vec![0.0f32; n * out_w];
     for r in 0..n {
-        mask[r * ACT_MAX..r * ACT_MAX + act_dim].fill(1.0);
+        mask[r * out_w..r * out_w + act_dim].fill(1.0);
     }
     let inv_std = log_std
         .retaped::<Tp>()
         .negate()
         .exp()
-        .broadcast_like(&shape);
+        .broadcast_like::<(usize, usize), Axis<0>>(&shape);
     let z = (head - dev.tensor_from_vec(mu.to_vec(), shape)) * inv_std;
     (z.square() * dev.tensor_from_vec(mask, shape))
         .sum::<(usize,), Axis<1>>()
@@ -424,17 +426,16 @@ pub(crate) fn regulariser(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nets::Arch;
-    use crate::nn::{flat_params, mlp64, mlp_layers, Layer64, OBS_MAX};
+    use crate::nn::{flat_params, mlp64, mlp_layers, Layer64, MIN_WIDTH};
     use crate::trainer::{IterLog, Trainer};
     use rand::SeedableRng;
 
-    /// `mean_batch Σ_{j<act_dim} ((h − μ)_j)² · inv_var_j` of `ACT_MAX`-wide head rows, in f64.
+    /// `mean_batch Σ_{j<act_dim} ((h − μ)_j)² · inv_var_j` of `MIN_WIDTH`-wide head rows, in f64.
     fn kl2(heads: &[f32], mu: &[f32], inv_var: &[f32], n: usize) -> f64 {
         let mut s = 0.0;
         for b in 0..n {
             for (j, iv) in inv_var.iter().enumerate() {
-                let d = f64::from(heads[b * ACT_MAX + j]) - f64::from(mu[b * ACT_MAX + j]);
+                let d = f64::from(heads[b * MIN_WIDTH + j]) - f64::from(mu[b * MIN_WIDTH + j]);
                 s += d * d * f64::from(*iv);
             }
         }
@@ -443,15 +444,19 @@ mod tests {
 
     fn fresh_net(seed: u64) -> (Dev, AcNet) {
         let dev = Dev::default();
-        let net = AcNet::new(Arch::Mlp, &dev, &mut ChaCha8Rng::seed_from_u64(seed));
+        let net = AcNet::new(
+            &crate::nets::padded_mlp(),
+            &dev,
+            &mut ChaCha8Rng::seed_from_u64(seed),
+        );
         (dev, net)
     }
 
     /// `n` padded rows with standard-normal observations in their first `obs_dim` floats.
     fn rows(n: usize, obs_dim: usize, rng: &mut ChaCha8Rng) -> Vec<f32> {
-        let mut x = vec![0.0f32; n * OBS_MAX];
+        let mut x = vec![0.0f32; n * MIN_WIDTH];
         for r in 0..n {
-            for v in &mut x[r * OBS_MAX..r * OBS_MAX + obs_dim] {
+            for v in &mut x[r * MIN_WIDTH..r * MIN_WIDTH + obs_dim] {
                 *v = rng.sample(StandardNormal);
             }
         }
@@ -462,7 +467,7 @@ mod tests {
     fn corner(x: &[f32], n: usize, obs_dim: usize, eps: f32, rng: &mut ChaCha8Rng) -> Vec<f32> {
         let mut y = x.to_vec();
         for r in 0..n {
-            for v in &mut y[r * OBS_MAX..r * OBS_MAX + obs_dim] {
+            for v in &mut y[r * MIN_WIDTH..r * MIN_WIDTH + obs_dim] {
                 *v += if rng.gen::<bool>() { eps } else { -eps };
             }
         }
@@ -514,7 +519,7 @@ mod tests {
         let AcNet::Mlp(m) = &mut net else {
             unreachable!("an MLP")
         };
-        m.actor.4.weight = m.actor.4.weight.clone() * 100.0;
+        m.actor.layers[2].weight = m.actor.layers[2].weight.clone() * 100.0;
         let (n, obs_dim, act_dim, eps) = (64, 11, 3, 0.075);
         let mut rng = ChaCha8Rng::seed_from_u64(2);
         let x = rows(n, obs_dim, &mut rng);
@@ -529,8 +534,8 @@ mod tests {
         };
         let s_hat = inner_max(&net, &ball, act_dim, &mu, &inv_var, 10, 1e-5, &mut rng);
         for r in 0..n {
-            for k in 0..OBS_MAX {
-                let d = (s_hat[r * OBS_MAX + k] - x[r * OBS_MAX + k]).abs();
+            for k in 0..MIN_WIDTH {
+                let d = (s_hat[r * MIN_WIDTH + k] - x[r * MIN_WIDTH + k]).abs();
                 if k < obs_dim {
                     assert!(
                         d <= eps as f32 * (1.0 + 1e-5),
@@ -562,9 +567,9 @@ mod tests {
         let AcNet::Mlp(m) = &mut net else {
             unreachable!("an MLP")
         };
-        let mut ls = [0.0f32; ACT_MAX];
+        let mut ls = [0.0f32; MIN_WIDTH];
         ls[..act_dim].copy_from_slice(&[-0.3, 0.2]);
-        m.log_std = dev.tensor(ls);
+        m.log_std = dev.tensor_from_vec(ls.to_vec(), (MIN_WIDTH,));
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let x = rows(n, obs_dim, &mut rng);
         let (mu, _) = net.forward(&dev, x.clone(), n);
@@ -576,20 +581,20 @@ mod tests {
             unreachable!("an MLP")
         };
         let got = [
-            g.get(&m.actor.0.weight).as_vec(),
-            g.get(&m.actor.2.weight).as_vec(),
-            g.get(&m.actor.4.weight).as_vec(),
+            g.get(&m.actor.layers[0].weight).as_vec(),
+            g.get(&m.actor.layers[1].weight).as_vec(),
+            g.get(&m.actor.layers[2].weight).as_vec(),
         ];
         let got_ls = g.get(&m.log_std).as_vec();
         let r64 = |layers: &[Layer64], ls: &[f64]| -> f64 {
             let mut s = 0.0;
             for b in 0..n {
-                let row = s_hat[b * OBS_MAX..(b + 1) * OBS_MAX]
+                let row = s_hat[b * MIN_WIDTH..(b + 1) * MIN_WIDTH]
                     .iter()
                     .map(|&v| f64::from(v));
                 let h = mlp64(layers, row.collect());
                 for j in 0..act_dim {
-                    let d = (h[j] - f64::from(mu[b * ACT_MAX + j])) / ls[j].exp();
+                    let d = (h[j] - f64::from(mu[b * MIN_WIDTH + j])) / ls[j].exp();
                     s += d * d;
                 }
             }

@@ -29,30 +29,21 @@
 //! TD loss on the iteration's fresh data before training on it), `charts/episodic_return`.
 
 use crate::attack_support::{collect_victim_rollouts, progress_bar, VictimRollouts};
-use crate::nn::{orthogonal, Dev, Optim, OptimKind, ACT_MAX, HIDDEN, OBS_MAX};
+use crate::nn::{self, Activation, Dense, Dev, Mlp, MlpSpec, Optim, OptimKind, Params, MIN_WIDTH};
 use crate::normalize::ObsNormalizer;
 use crate::trainer::stream_rng;
 use crate::{AgentError, CheckpointError, Policy};
 use dfdx::losses::huber_loss;
-use dfdx::nn::modules::{Linear, Tanh};
 use dfdx::prelude::*;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
-/// Inputs of the critic: the padded normalised state, then the padded action.
-pub const SA_MAX: usize = OBS_MAX + ACT_MAX;
-
-/// `SA_MAX → 64 → tanh → 64 → tanh → 1`, SA-PPO's `ValueDenseNet` on `[s, a]`.
-type QMlp = (
-    Linear<SA_MAX, HIDDEN, f32, Dev>,
-    Tanh,
-    Linear<HIDDEN, HIDDEN, f32, Dev>,
-    Tanh,
-    Linear<HIDDEN, 1, f32, Dev>,
-);
+/// The critic's network, SA-PPO's `ValueDenseNet` on `[s, a]`: 64-64 tanh to one output.
+/// Its input is the normalised state padded to `max(obs_dim, 32)` floats, then the action
+/// padded to `max(act_dim, 32)` (the padding of [`crate::nn::MIN_WIDTH`]).
 type Tp = OwnedTape<f32, Dev>;
-type Rows<const N: usize, T> = Tensor<(usize, Const<N>), f32, Dev, T>;
+type Rows<T> = nn::Rows<T>;
 
 /// The weights file of a saved critic ([`SarsaCritic::save`]).
 pub const CRITIC_WEIGHTS_FILE: &str = "critic.safetensors";
@@ -193,22 +184,19 @@ impl SarsaConfig {
 // ---------------------------------------------------------------------------------------------
 
 /// IBP through a linear layer: centre `W·c + b`, radius `|W|·r`.
-fn linear_ibp<const I: usize, const O: usize>(
-    l: &Linear<I, O, f32, Dev>,
-    c: Rows<I, Tp>,
-    r: Rows<I, Tp>,
-) -> (Rows<O, Tp>, Rows<O, Tp>) {
-    let batch = c.shape().0;
-    let c2 = c.matmul(l.weight.retaped::<Tp>().permute::<Rank2<I, O>, _>())
-        + l.bias.retaped::<Tp>().broadcast_like(&(batch, Const::<O>));
-    let r2 = r.matmul(l.weight.retaped::<Tp>().abs().permute::<Rank2<I, O>, _>());
-    (c2, r2)
+fn linear_ibp(l: &Dense, c: Rows<Tp>, r: Rows<Tp>) -> (Rows<Tp>, Rows<Tp>) {
+    let w_abs = l
+        .weight
+        .retaped::<Tp>()
+        .abs()
+        .permute::<(usize, usize), Axes2<1, 0>>();
+    (l.forward(c), r.matmul(w_abs))
 }
 
-/// IBP through tanh (monotone): `[tanh(c − r), tanh(c + r)]` as centre and radius.
-fn tanh_ibp<const N: usize>(c: Rows<N, Tp>, r: Rows<N, Tp>) -> (Rows<N, Tp>, Rows<N, Tp>) {
-    let lo = (c.retaped::<Tp>() - r.retaped::<Tp>()).tanh();
-    let hi = (c + r).tanh();
+/// IBP through a monotone activation: `[f(c − r), f(c + r)]` as centre and radius.
+fn activation_ibp(f: Activation, c: Rows<Tp>, r: Rows<Tp>) -> (Rows<Tp>, Rows<Tp>) {
+    let lo = f.apply(c.retaped::<Tp>() - r.retaped::<Tp>());
+    let hi = f.apply(c + r);
     let c2 = (hi.retaped::<Tp>() + lo.retaped::<Tp>()) * 0.5;
     let r2 = (hi - lo) * 0.5;
     (c2, r2)
@@ -216,12 +204,15 @@ fn tanh_ibp<const N: usize>(c: Rows<N, Tp>, r: Rows<N, Tp>) -> (Rows<N, Tp>, Row
 
 /// Lower and upper IBP bounds of the critic's output over the box `centre ± radius`, on the
 /// tape (so the penalty trains the weights).
-fn ibp_bounds(net: &QMlp, centre: Rows<SA_MAX, Tp>, radius: Rows<SA_MAX, Tp>) -> [Rows<1, Tp>; 2] {
-    let (c, r) = linear_ibp(&net.0, centre, radius);
-    let (c, r) = tanh_ibp(c, r);
-    let (c, r) = linear_ibp(&net.2, c, r);
-    let (c, r) = tanh_ibp(c, r);
-    let (c, r) = linear_ibp(&net.4, c, r);
+fn ibp_bounds(net: &Mlp, centre: Rows<Tp>, radius: Rows<Tp>) -> [Rows<Tp>; 2] {
+    let (mut c, mut r) = (centre, radius);
+    let last = net.layers.len() - 1;
+    for (k, l) in net.layers.iter().enumerate() {
+        (c, r) = linear_ibp(l, c, r);
+        if k < last {
+            (c, r) = activation_ibp(net.activation, c, r);
+        }
+    }
     [c.retaped::<Tp>() - r.retaped::<Tp>(), c + r]
 }
 
@@ -236,7 +227,7 @@ fn ibp_bounds(net: &QMlp, centre: Rows<SA_MAX, Tp>, radius: Rows<SA_MAX, Tp>) ->
 /// rows, which is how the attack relaxes a categorical victim).
 #[derive(Debug, Clone)]
 pub struct SarsaCritic {
-    net: QMlp,
+    net: Mlp,
     dev: Dev,
     norm: ObsNormalizer,
     obs_dim: usize,
@@ -256,31 +247,17 @@ impl SarsaCritic {
         discrete: bool,
         seed: u64,
     ) -> Result<Self, AgentError> {
-        if obs_dim == 0 || obs_dim > OBS_MAX || act_dim == 0 || act_dim > ACT_MAX {
+        if obs_dim == 0 || act_dim == 0 {
             return Err(AgentError::Unsupported {
                 algo: "robust-sarsa".into(),
                 env: format!("obs {obs_dim}, actions {act_dim}"),
-                reason: format!(
-                    "the critic takes 1..={OBS_MAX} observation and 1..={ACT_MAX} action floats"
-                ),
+                reason: "the critic needs at least one observation and one action float".into(),
             });
         }
         let dev = Dev::default();
         let mut rng = stream_rng(seed, "sarsa/init");
-        let mut net = <QMlp as BuildModule<Dev, f32>>::build(&dev);
-        let s2 = std::f64::consts::SQRT_2;
-        net.0
-            .weight
-            .copy_from(&orthogonal(HIDDEN, SA_MAX, s2, &mut rng));
-        net.0.bias.copy_from(&[0.0; HIDDEN]);
-        net.2
-            .weight
-            .copy_from(&orthogonal(HIDDEN, HIDDEN, s2, &mut rng));
-        net.2.bias.copy_from(&[0.0; HIDDEN]);
-        net.4
-            .weight
-            .copy_from(&orthogonal(1, HIDDEN, 1.0, &mut rng));
-        net.4.bias.copy_from(&[0.0]);
+        let input = obs_dim.max(MIN_WIDTH) + act_dim.max(MIN_WIDTH);
+        let net = Mlp::new(&dev, input, &MlpSpec::default(), 1, 1.0, &mut rng);
         let mut norm = ObsNormalizer::new(obs_dim, false);
         norm.frozen = true;
         Ok(Self {
@@ -396,21 +373,32 @@ impl SarsaCritic {
         Ok(critic)
     }
 
+    /// Floats per network input row.
+    fn width(&self) -> usize {
+        self.net.input()
+    }
+
+    /// Where the action starts in an input row (after the padded state).
+    fn act_offset(&self) -> usize {
+        self.obs_dim.max(MIN_WIDTH)
+    }
+
     /// Padded network inputs `[norm(s), 0…, a, 0…]`.
     fn inputs(&self, obs: &[f32], act: &[f32], batch: usize) -> Vec<f32> {
-        let mut x = vec![0.0f32; batch * SA_MAX];
+        let (w, off) = (self.width(), self.act_offset());
+        let mut x = vec![0.0f32; batch * w];
         for b in 0..batch {
-            let row = &mut x[b * SA_MAX..(b + 1) * SA_MAX];
+            let row = &mut x[b * w..(b + 1) * w];
             row[..self.obs_dim].copy_from_slice(&obs[b * self.obs_dim..(b + 1) * self.obs_dim]);
             self.norm.normalize_into(&mut row[..self.obs_dim]);
-            row[OBS_MAX..OBS_MAX + self.act_dim]
+            row[off..off + self.act_dim]
                 .copy_from_slice(&act[b * self.act_dim..(b + 1) * self.act_dim]);
         }
         x
     }
 
-    fn tensor(&self, x: Vec<f32>, batch: usize) -> Rows<SA_MAX, NoneTape> {
-        self.dev.tensor_from_vec(x, (batch, Const::<SA_MAX>))
+    fn tensor(&self, x: Vec<f32>, batch: usize) -> Rows<NoneTape> {
+        nn::rows(&self.dev, x, batch, self.width())
     }
 
     /// `Q(s, a)` for `batch` rows.
@@ -434,9 +422,10 @@ impl SarsaCritic {
         let qv = q.as_vec();
         let grads = q.sum::<(), _>().backward();
         let gx = grads.get(&x).as_vec();
+        let (w, off) = (self.width(), self.act_offset());
         let mut ga = Vec::with_capacity(batch * self.act_dim);
         for b in 0..batch {
-            ga.extend_from_slice(&gx[b * SA_MAX + OBS_MAX..b * SA_MAX + OBS_MAX + self.act_dim]);
+            ga.extend_from_slice(&gx[b * w + off..b * w + off + self.act_dim]);
         }
         (qv, ga)
     }
@@ -444,11 +433,12 @@ impl SarsaCritic {
     /// Per-element input radii: `eps_obs` on the (normalised) state, `eps_act` on the action,
     /// 0 on the padding.
     fn radii(&self, eps_obs: f32, eps_act: f32, batch: usize) -> Vec<f32> {
-        let mut r = vec![0.0f32; batch * SA_MAX];
+        let (w, off) = (self.width(), self.act_offset());
+        let mut r = vec![0.0f32; batch * w];
         for b in 0..batch {
-            let row = &mut r[b * SA_MAX..(b + 1) * SA_MAX];
+            let row = &mut r[b * w..(b + 1) * w];
             row[..self.obs_dim].fill(eps_obs);
-            row[OBS_MAX..OBS_MAX + self.act_dim].fill(eps_act);
+            row[off..off + self.act_dim].fill(eps_act);
         }
         r
     }

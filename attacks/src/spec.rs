@@ -129,14 +129,6 @@ impl AttackName {
             AttackName::Critic if !(victim.heads().q || victim.heads().value) => {
                 Err("needs a Q or V head, and the victim has neither".into())
             }
-            learned if learned.is_learned() && victim.obs_dim() > feint_agents::nn::OBS_MAX => {
-                Err(format!(
-                    "its learned network takes at most {} observation floats, and the victim's \
-                     observations have {}",
-                    feint_agents::nn::OBS_MAX,
-                    victim.obs_dim()
-                ))
-            }
             _ => Ok(()),
         }
     }

@@ -4,6 +4,7 @@
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
+use feint_agents::nn::{Activation, MlpSpec};
 use feint_agents::run::{self, TrainOptions};
 use feint_agents::{checkpoint, Algo, Policy};
 use feint_attacks::{AttackName, AttackSpec, Norm, OptimizerName};
@@ -58,6 +59,12 @@ enum Command {
         /// Deterministic evaluation episodes at the end.
         #[arg(long, default_value_t = 10)]
         eval_episodes: usize,
+        /// Hidden layer widths of a fresh MLP, input side first (vector envs).
+        #[arg(long, value_name = "W,W,...", default_value = "64,64")]
+        hidden: String,
+        /// Hidden activation of a fresh MLP: tanh or relu.
+        #[arg(long, default_value = "tanh", value_parser = Activation::parse)]
+        activation: Activation,
     },
     /// Evaluate a checkpoint deterministically; the last line is
     /// `return_mean=<x> return_std=<y> episodes=<n>`.
@@ -294,6 +301,8 @@ fn run() -> anyhow::Result<()> {
             force,
             checkpoint_every,
             eval_episodes,
+            hidden,
+            activation,
         } => {
             // Resuming without --seed continues with the run's own seed.
             let seed = match seed {
@@ -309,6 +318,11 @@ fn run() -> anyhow::Result<()> {
                 checkpoint_every,
                 eval_episodes,
                 progress: true,
+                network: MlpSpec {
+                    hidden: MlpSpec::parse_hidden(&hidden)
+                        .map_err(|e| anyhow::anyhow!("--hidden {e}"))?,
+                    activation,
+                },
                 ..TrainOptions::new(&env, algo, steps, seed, out)
             };
             let s = run::train(&opts).with_context(|| format!("training {algo} on {env}"))?;
