@@ -25,8 +25,8 @@ const REGISTER_CHECK_STEPS: usize = 256;
 /// `build` returns the env with any wrappers it needs, in particular a
 /// [`crate::wrappers::TimeLimit`] if its episodes could otherwise run forever (evaluation
 /// plays episodes to their end). The env it builds must report `id` as its [`Env::id`] and
-/// pass [`check_env`] (seed 0, 256 random steps); its observation is what the agents'
-/// networks see, so keep it within their input size (32 floats today).
+/// pass [`check_env`] (seed 0, 256 random steps). Observations and actions of any width
+/// work: the agents' networks are sized from the env's spaces at run time.
 ///
 /// # Errors
 /// [`EnvError::InvalidEnvId`] for an id that is empty, has characters other than ASCII
