@@ -12,6 +12,7 @@ pub mod atla;
 mod attack_support;
 pub mod checkpoint;
 pub mod conv;
+mod dist;
 pub mod dqn;
 mod error;
 pub mod imitation;
