@@ -1482,8 +1482,8 @@ mod tests {
                 }
             }
         }
-        // 3 learned rows × (4 + 4 + 8) columns.
-        assert_eq!(covered, 48);
+        // 3 learned rows × (4 + 4 + 9) columns.
+        assert_eq!(covered, 51);
     }
 
     #[test]
