@@ -4,14 +4,12 @@
 
 use crate::net_policy::ActKind;
 use crate::nets::{Col, Head};
-use crate::nn::Dev;
+use crate::nn::{Dev, Tp};
 use dfdx::prelude::*;
 use feint_envs::{Action, Space};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
-
-type Tp = OwnedTape<f32, Dev>;
 
 /// Log-probabilities of `actions` and entropies under the heads `head` (a taped batch).
 ///

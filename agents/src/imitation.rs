@@ -19,7 +19,7 @@ use crate::attack_support::{collect_victim_rollouts, progress_bar, VictimRollout
 use crate::net_policy::{pad_rows_to, ActKind, Net, NetPolicy};
 use crate::nets::Layout;
 use crate::nets::{AcNet, Arch};
-use crate::nn::{self, ActorCriticNet, Dev, MlpSpec, Optim, OptimKind, Params};
+use crate::nn::{self, ActorCriticNet, Dev, MlpSpec, Optim, OptimKind, Params, Tp};
 use crate::normalize::ObsNormalizer;
 use crate::policy::argmax;
 use crate::trainer::stream_rng;
@@ -143,8 +143,6 @@ fn batch_of(
     let width = net.actor.input();
     (pad_rows_to(norm, &obs, o, rows.len(), width), target)
 }
-
-type Tp = OwnedTape<f32, Dev>;
 
 /// The cloning loss of `net` on padded `obs` / `target` rows (taped).
 fn loss_of(

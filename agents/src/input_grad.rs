@@ -564,12 +564,10 @@ pub(crate) enum TapeFree {
 mod tests {
     use super::*;
     use crate::conv::PixelQNet;
-    use crate::nn::{ActorCriticNet, MlpSpec, QNet};
+    use crate::nn::{ActorCriticNet, MlpSpec, QNet, Tp};
     use dfdx::prelude::*;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
-
-    type Tp = OwnedTape<f32, Dev>;
 
     /// Input rows of `width` floats (in [0, 1] for frames; in [−3, 3], the normaliser's range,
     /// for vectors) and a loss gradient with zeros of both signs among its entries.

@@ -7,14 +7,13 @@
 //! rows of its output width, with and without a tape, and input gradients for the attacks.
 
 use crate::conv::{PixelActorCritic, PixelQNet, PIXEL_ACTIONS, PIXEL_C, PIXEL_HW, PIXEL_IN};
-use crate::nn::{self, ActorCriticNet, Dev, MlpSpec, Optim, Params, QNet, MIN_WIDTH};
+use crate::nn::{self, ActorCriticNet, Dev, MlpSpec, Optim, Params, QNet, Tp, MIN_WIDTH};
 use dfdx::prelude::*;
 use feint_envs::Space;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-type Tp = OwnedTape<f32, Dev>;
 /// A taped batch of head outputs (a row per input, the network's output width).
 pub(crate) type Head = Tensor<(usize, usize), f32, Dev, Tp>;
 /// A taped batch of scalars.

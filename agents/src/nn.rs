@@ -26,7 +26,9 @@
 //! orthonormal columns, or rows, is still orthonormal) and costs a few percent of a 64 × 64
 //! layer's work. Wider envs get exactly their widths; the metadata records both.
 
-use dfdx::prelude::{Axes2, Axis, Const, Cpu, Gradients, NoneTape, RealizeTo, Shape, Tape, Tensor};
+use dfdx::prelude::{
+    Axes2, Axis, Const, Cpu, Gradients, NoneTape, OwnedTape, RealizeTo, Shape, Tape, Tensor,
+};
 use dfdx::shapes::HasShape;
 use dfdx::tensor::TensorFromVec;
 use dfdx::tensor_ops::{BroadcastTo, PermuteTo, TryMatMul};
@@ -44,6 +46,9 @@ pub const HIDDEN: usize = 64;
 
 /// The dfdx device (CPU).
 pub(crate) type Dev = Cpu;
+
+/// The tape every trained tensor carries on [`Dev`].
+pub(crate) type Tp = OwnedTape<f32, Dev>;
 
 /// A batch of rows of a runtime width, with tape `T`.
 pub(crate) type Rows<T = NoneTape> = Tensor<(usize, usize), f32, Dev, T>;

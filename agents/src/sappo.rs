@@ -29,7 +29,7 @@ use crate::checkpoint;
 use crate::input_grad::HeadGrad;
 use crate::net_policy::ActKind;
 use crate::nets::{AcNet, Arch, Head};
-use crate::nn::Dev;
+use crate::nn::{Dev, Tp};
 use crate::ppo::{Ppo, PpoConfig, Progress, Regulariser};
 use crate::trainer::{stream_rng, Algo, RngState};
 use crate::{AgentError, CheckpointError};
@@ -39,8 +39,6 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
-
-type Tp = OwnedTape<f32, Dev>;
 
 /// The regulariser's settings. `Default` is SA_PPO's Hopper SGLD config.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

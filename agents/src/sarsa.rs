@@ -29,7 +29,9 @@
 //! TD loss on the iteration's fresh data before training on it), `charts/episodic_return`.
 
 use crate::attack_support::{collect_victim_rollouts, progress_bar, VictimRollouts};
-use crate::nn::{self, Activation, Dense, Dev, Mlp, MlpSpec, Optim, OptimKind, Params, MIN_WIDTH};
+use crate::nn::{
+    self, Activation, Dense, Dev, Mlp, MlpSpec, Optim, OptimKind, Params, Tp, MIN_WIDTH,
+};
 use crate::normalize::ObsNormalizer;
 use crate::trainer::stream_rng;
 use crate::{AgentError, CheckpointError, Policy};
@@ -42,7 +44,6 @@ use std::path::{Path, PathBuf};
 /// The critic's network, SA-PPO's `ValueDenseNet` on `[s, a]`: 64-64 tanh to one output.
 /// Its input is the normalised state padded to `max(obs_dim, 32)` floats, then the action
 /// padded to `max(act_dim, 32)` (the padding of [`crate::nn::MIN_WIDTH`]).
-type Tp = OwnedTape<f32, Dev>;
 type Rows<T> = nn::Rows<T>;
 
 /// The weights file of a saved critic ([`SarsaCritic::save`]).

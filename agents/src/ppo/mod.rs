@@ -25,7 +25,7 @@ use crate::checkpoint::InitFrom;
 use crate::dist::{logp_entropy, sample_actions};
 use crate::net_policy::{pad_rows_to, unpad, ActKind};
 use crate::nets::{AcNet, Arch};
-use crate::nn::{Dev, MlpSpec, Optim};
+use crate::nn::{Dev, MlpSpec, Optim, Tp};
 use crate::normalize::{ObsNormalizer, RewardScaler};
 use crate::rollout::{EnvPool, RolloutEnv};
 use crate::trainer::{training_reward, Algo, IterLog};
@@ -321,8 +321,6 @@ pub(crate) trait Regulariser: Send {
     fn saved(&self) -> serde_json::Value;
 }
 
-type Tp = OwnedTape<f32, Dev>;
-
 /// One rollout of `num_steps × num_envs` transitions, laid out `[step][env]`.
 struct Rollout {
     /// The network's input rows: normalised, padded, and perturbed where the env perturbs
@@ -463,7 +461,7 @@ impl Ppo {
 
             let raw: Vec<f64> = steps
                 .iter()
-                .map(|s| training_reward(s.reward, self.flip_reward, self.cfg.clip_reward))
+                .map(|s| training_reward(s.reward, self.flip_reward, cfg.clip_reward))
                 .collect();
             let ended: Vec<bool> = steps.iter().map(|s| s.terminated || s.truncated).collect();
             let mut rewards = self.reward_scaler.scale(&raw, &ended);
@@ -472,7 +470,7 @@ impl Ppo {
                 if s.truncated && !s.terminated {
                     let fo = s.final_obs.as_ref().expect("ended step has final_obs");
                     let p = self.prepare(fo, 1);
-                    rewards[i] += self.cfg.gamma * self.values_of(p, 1)[0];
+                    rewards[i] += cfg.gamma * self.values_of(p, 1)[0];
                 }
                 if let Some(ep) = s.episode {
                     log.episodes.push((self.global_step, ep.ret, ep.len));
