@@ -619,3 +619,23 @@ mod kills {
         }
     }
 }
+
+/// `feint attack --help` names every attack `--attack` accepts.
+#[test]
+fn attack_help_names_every_attack() {
+    let out = run("feint", &["attack", "--help"]);
+    assert!(out.status.success());
+    let help = stdout(&out);
+    // The option's own line (the usage line names it first).
+    let attack = help
+        .rsplit("--attack <ATTACK>")
+        .next()
+        .and_then(|s| s.split("--optimizer").next())
+        .expect("an --attack option");
+    let listed: Vec<&str> = attack
+        .split(|c: char| c == ',' || c.is_whitespace() || c == ':' || c == '.')
+        .collect();
+    for name in feint_attacks::ATTACK_NAMES {
+        assert!(listed.contains(name), "{name} missing from: {attack}");
+    }
+}

@@ -68,6 +68,7 @@ impl AuditConfig {
                 clamp: pixels.then_some((0.0, 1.0)),
                 learning: LearningBudget {
                     optimal_steps: Some(2048),
+                    director_steps: None,
                     sarsa_iterations: Some(2),
                     imitation_steps: Some(1000),
                 },
@@ -99,6 +100,30 @@ impl AuditConfig {
                 ..LearningBudget::default()
             },
             left_out: Vec::new(),
+        }
+    }
+}
+
+impl AuditConfig {
+    /// The audit of a table column at `eps`: the table's seed, optimisers, norm and clamp, its
+    /// `profile`'s episodes and learning budgets, without the attacks `left_out`.
+    pub fn of_table(
+        table: &crate::tables::TableConfig,
+        profile: &crate::tables::Profile,
+        eps: f32,
+        left_out: Vec<(AttackName, String)>,
+    ) -> Self {
+        Self {
+            eps: vec![eps],
+            episodes: profile.episodes,
+            batch: profile.batch,
+            seed: table.seed,
+            pgd_steps: table.pgd_steps,
+            optimizers: table.optimizers.clone(),
+            norm: table.norm,
+            clamp: table.clamp,
+            learning: profile.learning.clone(),
+            left_out,
         }
     }
 }
@@ -457,70 +482,6 @@ fn share(x: f64, clean: f64) -> String {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn result(mean: f64) -> EvalResult {
-        EvalResult::of_returns(&[mean])
-    }
-
-    /// The worst case is the minimum of the rows, per ε and overall, and the last line names
-    /// it.
-    #[test]
-    fn the_worst_case_is_the_minimum_of_the_rows() {
-        let victim = CheckpointRef {
-            dir: Default::default(),
-            algo: feint_agents::Algo::Ppo,
-            sha256: "ab".repeat(32),
-        };
-        let v = AuditVictim {
-            env: "hopper".into(),
-            victim: victim.clone(),
-            deceptive: Vec::new(),
-        };
-        let cfg = AuditConfig::for_budget(AuditBudget::Quick, vec![0.05, 0.1], false, 0);
-        let cell = |attack: Option<AttackSpec>| EvalCell {
-            env: "hopper".into(),
-            victim: victim.clone(),
-            deceptive: None,
-            attack,
-            episodes: 1,
-            seed: 0,
-            batch: 1,
-            artifact: None,
-        };
-        let spec = |e| Some(AttackSpec::new(AttackName::Random, e));
-        let cells = vec![
-            (None, "none".to_string(), cell(None)),
-            (Some(0.05), "random".into(), cell(spec(0.05))),
-            (Some(0.05), "critic".into(), cell(spec(0.05))),
-            (Some(0.1), "random".into(), cell(spec(0.1))),
-            (Some(0.1), "critic".into(), cell(spec(0.1))),
-        ];
-        let results: Vec<EvalResult> = [100.0, 80.0, 90.0, 70.0, 40.0]
-            .into_iter()
-            .map(result)
-            .collect();
-        let r = report(&v, "ppo:hopper", &cfg, &cells, &results, Vec::new());
-        assert_eq!(r.per_eps[0].worst.attack, "random");
-        assert_eq!(r.per_eps[0].worst.mean, 80.0);
-        assert_eq!(r.per_eps[1].worst.attack, "critic");
-        let (eps, w) = r.worst().unwrap();
-        assert_eq!((eps, w.mean), (0.1, 40.0));
-        for e in &r.per_eps {
-            let min = e.rows.iter().map(|r| r.mean).fold(f64::INFINITY, f64::min);
-            assert_eq!(e.worst.mean, min);
-        }
-        assert_eq!(
-            r.last_line(),
-            "worst_return=40 attack=critic eps=0.1 clean_return=100"
-        );
-        let md = r.markdown();
-        assert!(md.contains("| 0.1 | 40.0 ± 0.0 | 40% | critic |"), "{md}");
-    }
-}
-
 /// What `feint audit` does.
 #[derive(Debug, Clone)]
 pub struct AuditOptions {
@@ -722,7 +683,62 @@ pub struct TableAuditConfig {
     /// Attacks not run, with the reason (e.g. a training cost past the run's budget); the
     /// report lists them.
     #[serde(default)]
-    pub left_out: Vec<(AttackName, String)>,
+    pub left_out: Vec<LeftOut>,
+}
+
+/// An attack `experiment table audit` does not run (an element of audit.ron's `left_out`).
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LeftOut {
+    /// The attack.
+    pub attack: AttackName,
+    /// Why, as the report prints it.
+    pub why: String,
+    /// The tables (of `tables`) whose victims it is left out for; left out: all of them.
+    #[serde(default)]
+    pub tables: Option<Vec<String>>,
+}
+
+impl LeftOut {
+    /// Whether it is left out of table `table`'s victims.
+    pub fn covers(&self, table: &str) -> bool {
+        self.tables
+            .as_ref()
+            .is_none_or(|t| t.iter().any(|x| x == table))
+    }
+}
+
+impl TableAuditConfig {
+    /// Loads and checks `path`: every table a `left_out` names must be one of `tables`.
+    ///
+    /// # Errors
+    /// A missing or malformed file, or a `left_out` naming a table not audited.
+    pub fn load(path: &std::path::Path) -> Result<Self, String> {
+        let cfg: Self = crate::config::load_ron(path).map_err(|e| e.to_string())?;
+        for l in &cfg.left_out {
+            for t in l.tables.iter().flatten() {
+                if !cfg.tables.contains(t) {
+                    return Err(format!(
+                        "{}: `left_out` ({}) names the table `{t}`, which is not in `tables` \
+                         ({}); name one of them or drop `tables` to leave it out of all",
+                        path.display(),
+                        l.attack,
+                        cfg.tables.join(", ")
+                    ));
+                }
+            }
+        }
+        Ok(cfg)
+    }
+
+    /// The attacks left out of `table`'s victims, with the reason.
+    pub fn left_out_of(&self, table: &str) -> Vec<(AttackName, String)> {
+        self.left_out
+            .iter()
+            .filter(|l| l.covers(table))
+            .map(|l| (l.attack, l.why.clone()))
+            .collect()
+    }
 }
 
 /// `experiment table audit`: every victim of the configured tables audited at its column's ε,
@@ -733,7 +749,7 @@ pub struct TableAuditConfig {
 pub fn run_table_audit(ctx: &crate::tables::Context) -> Result<Vec<std::path::PathBuf>, String> {
     use crate::tables::{TableConfig, ZooIndex};
     let path = ctx.configs.join("audit.ron");
-    let cfg: TableAuditConfig = crate::config::load_ron(&path).map_err(|e| e.to_string())?;
+    let cfg = TableAuditConfig::load(&path)?;
     let zoo_index = ZooIndex::load(&ctx.configs)?;
     // (table, column ε, victim, its cells' range, skipped) for every audited victim.
     let mut plans = Vec::new();
@@ -780,18 +796,7 @@ pub fn run_table_audit(ctx: &crate::tables::Context) -> Result<Vec<std::path::Pa
                 victim,
                 deceptive,
             };
-            let acfg = AuditConfig {
-                eps: vec![col.eps],
-                episodes: profile.episodes,
-                batch: profile.batch,
-                seed: table.seed,
-                pgd_steps: table.pgd_steps,
-                optimizers: table.optimizers.clone(),
-                norm: table.norm,
-                clamp: table.clamp,
-                learning: profile.learning.clone(),
-                left_out: cfg.left_out.clone(),
-            };
+            let acfg = AuditConfig::of_table(&table, &profile, col.eps, cfg.left_out_of(name));
             let policy = v.victim.load(&v.env)?;
             let (mut cells, skipped) = cells(&v, policy.as_ref(), &acfg);
             if let Some(zoo) = &artifacts {
@@ -892,8 +897,12 @@ pub fn run_table_audit(ctx: &crate::tables::Context) -> Result<Vec<std::path::Pa
     let mut md = md;
     if !cfg.left_out.is_empty() {
         md.push_str("\nLeft out of this audit (run them with `feint audit`):\n\n");
-        for (a, why) in &cfg.left_out {
-            md.push_str(&format!("- `{a}`: {why}\n"));
+        for l in &cfg.left_out {
+            let of = l.tables.as_ref().map_or(String::new(), |t| {
+                let t: Vec<String> = t.iter().map(|t| format!("`{t}`")).collect();
+                format!(" (from {} only)", t.join(", "))
+            });
+            md.push_str(&format!("- `{}`{of}: {}\n", l.attack, l.why));
         }
     }
     if !missing.is_empty() {
@@ -924,4 +933,110 @@ pub fn run_table_audit(ctx: &crate::tables::Context) -> Result<Vec<std::path::Pa
         written.push(p);
     }
     Ok(written)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn result(mean: f64) -> EvalResult {
+        EvalResult::of_returns(&[mean])
+    }
+
+    /// The worst case is the minimum of the rows, per ε and overall, and the last line names
+    /// it.
+    #[test]
+    fn the_worst_case_is_the_minimum_of_the_rows() {
+        let victim = CheckpointRef {
+            dir: Default::default(),
+            algo: feint_agents::Algo::Ppo,
+            sha256: "ab".repeat(32),
+        };
+        let v = AuditVictim {
+            env: "hopper".into(),
+            victim: victim.clone(),
+            deceptive: Vec::new(),
+        };
+        let cfg = AuditConfig::for_budget(AuditBudget::Quick, vec![0.05, 0.1], false, 0);
+        let cell = |attack: Option<AttackSpec>| EvalCell {
+            env: "hopper".into(),
+            victim: victim.clone(),
+            deceptive: None,
+            attack,
+            episodes: 1,
+            seed: 0,
+            batch: 1,
+            artifact: None,
+        };
+        let spec = |e| Some(AttackSpec::new(AttackName::Random, e));
+        let cells = vec![
+            (None, "none".to_string(), cell(None)),
+            (Some(0.05), "random".into(), cell(spec(0.05))),
+            (Some(0.05), "critic".into(), cell(spec(0.05))),
+            (Some(0.1), "random".into(), cell(spec(0.1))),
+            (Some(0.1), "critic".into(), cell(spec(0.1))),
+        ];
+        let results: Vec<EvalResult> = [100.0, 80.0, 90.0, 70.0, 40.0]
+            .into_iter()
+            .map(result)
+            .collect();
+        let r = report(&v, "ppo:hopper", &cfg, &cells, &results, Vec::new());
+        assert_eq!(r.per_eps[0].worst.attack, "random");
+        assert_eq!(r.per_eps[0].worst.mean, 80.0);
+        assert_eq!(r.per_eps[1].worst.attack, "critic");
+        let (eps, w) = r.worst().unwrap();
+        assert_eq!((eps, w.mean), (0.1, 40.0));
+        for e in &r.per_eps {
+            let min = e.rows.iter().map(|r| r.mean).fold(f64::INFINITY, f64::min);
+            assert_eq!(e.worst.mean, min);
+        }
+        assert_eq!(
+            r.last_line(),
+            "worst_return=40 attack=critic eps=0.1 clean_return=100"
+        );
+        let md = r.markdown();
+        assert!(md.contains("| 0.1 | 40.0 ± 0.0 | 40% | critic |"), "{md}");
+    }
+    fn table_audit(text: &str) -> Result<TableAuditConfig, String> {
+        let dir = std::env::temp_dir().join(format!("feint-audit-ron-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("audit.ron");
+        std::fs::write(&path, text).unwrap();
+        let cfg = TableAuditConfig::load(&path);
+        std::fs::remove_dir_all(&dir).unwrap();
+        cfg
+    }
+
+    /// A `left_out` applies to the tables it names (all without `tables`), and naming a table
+    /// that is not audited is an error naming the file, the field and the tables there are.
+    #[test]
+    fn left_out_applies_to_the_tables_it_names() {
+        let cfg = table_audit(
+            r#"(tables: ["a", "b"], left_out: [
+                (attack: "pa-ad", tables: Some(["b"]), why: "slow"),
+                (attack: "optimal", why: "slower"),
+            ])"#,
+        )
+        .unwrap();
+        assert_eq!(
+            cfg.left_out_of("a"),
+            vec![(AttackName::Optimal, "slower".into())]
+        );
+        assert_eq!(
+            cfg.left_out_of("b"),
+            vec![
+                (AttackName::PaAd, "slow".into()),
+                (AttackName::Optimal, "slower".into())
+            ]
+        );
+        let e = table_audit(
+            r#"(tables: ["a"], left_out: [(attack: "pa-ad", tables: Some(["c"]), why: "")])"#,
+        )
+        .unwrap_err();
+        assert!(
+            e.contains("audit.ron: `left_out` (pa-ad) names the table `c`"),
+            "{e}"
+        );
+        assert!(e.contains("not in `tables` (a)"), "{e}");
+    }
 }

@@ -165,10 +165,16 @@ pub struct Profile {
 #[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LearningBudget {
-    /// `optimal`, and also `pa-ad` and `two-stage-reachable` (the same budget as
-    /// "Optimal"): env steps of the learned PPO adversary (`None`: the attack's default,
-    /// sized for tests).
+    /// `optimal`, and also `pa-ad` and `two-stage-reachable` unless `director_steps` is
+    /// given: env steps of the learned PPO adversary (`None`: the attack's default, sized for
+    /// tests).
     pub optimal_steps: Option<u64>,
+    /// `pa-ad` and `two-stage-reachable`, whose every training step runs the gradient attack
+    /// (PA-AD's director, the reachable π⁻'s proposer): their env steps of PPO (`None`: as
+    /// `optimal_steps`). A smaller budget keeps a quick profile quick. (Left out of the
+    /// `entry.json`s that record a budget when not given, as before it existed.)
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub director_steps: Option<u64>,
     /// `robust-sarsa`: rollout-and-update iterations of its critic (`None`: SA-PPO's 30).
     pub sarsa_iterations: Option<usize>,
     /// `snooping`: victim transitions the behaviour clone learns from (`None`: 10,000).
@@ -179,7 +185,8 @@ impl LearningBudget {
     /// `spec` with this budget applied to whichever learned attack it is.
     pub fn apply(&self, mut spec: AttackSpec) -> AttackSpec {
         match spec.attack {
-            a if a.trains_ppo() => spec.train_steps = self.optimal_steps,
+            AttackName::Optimal => spec.train_steps = self.optimal_steps,
+            a if a.trains_ppo() => spec.train_steps = self.director_steps.or(self.optimal_steps),
             AttackName::RobustSarsa => {
                 if let Some(n) = self.sarsa_iterations {
                     let mut c = spec.sarsa.take().unwrap_or_default();
@@ -1352,6 +1359,30 @@ mod tests {
     use super::*;
     use zoo::DeceptiveVariant::{FineTuned, Scratch};
 
+    /// `director_steps` budgets PA-AD and the reachable π⁻ only; without it they train as
+    /// long as "Optimal".
+    #[test]
+    fn director_steps_budget_the_attacks_that_train_with_an_attack_in_the_loop() {
+        let steps =
+            |b: &LearningBudget, a: AttackName| b.apply(AttackSpec::new(a, 0.1)).train_steps;
+        let mut b = LearningBudget {
+            optimal_steps: Some(300_000),
+            ..LearningBudget::default()
+        };
+        for a in [
+            AttackName::Optimal,
+            AttackName::PaAd,
+            AttackName::TwoStageReachable,
+        ] {
+            assert_eq!(steps(&b, a), Some(300_000), "{a}");
+        }
+        b.director_steps = Some(50_000);
+        assert_eq!(steps(&b, AttackName::Optimal), Some(300_000));
+        assert_eq!(steps(&b, AttackName::PaAd), Some(50_000));
+        assert_eq!(steps(&b, AttackName::TwoStageReachable), Some(50_000));
+        assert_eq!(steps(&b, AttackName::TwoStage), None);
+    }
+
     #[test]
     fn the_lowest_attack_is_claimed_only_when_its_interval_clears_the_next() {
         let row = |s: &str| Row::try_from(s.to_string()).unwrap();
@@ -1436,29 +1467,73 @@ mod tests {
         }
     }
 
-    /// Every learned cell of the committed tables at the default (paper) profile has its
-    /// artifact listed in the committed zoo.ron, so the default run trains none of them (the
-    /// audit audits the two locomotion tables' columns, so it is covered by them).
+    /// Every learned cell of the committed tables and of the committed audit at the default
+    /// (paper) profile has its artifact listed in the committed zoo.ron, so the default run
+    /// trains none of them.
     #[test]
     fn the_committed_zoo_lists_every_learned_cell_of_the_paper_tables() {
         let configs = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
         let zoo = ZooIndex::load(&configs).unwrap();
-        let audit = std::fs::read_to_string(configs.join("audit.ron")).unwrap();
-        assert!(
-            audit.contains(r#"tables: ["locomotion", "locomotion-sappo-eps"]"#),
-            "{audit}"
-        );
+        // Whether the cell of `spec` against `env`-`algo` trains a learned attack, which must be
+        // listed in the entry's `learned` (`what` names the cell in the failure).
+        let learned = |what: &str, env: &str, algo: Algo, seed: u64, spec: &AttackSpec| {
+            let Some(t) = spec.learned_training() else {
+                return false;
+            };
+            let entry = zoo
+                .cfg
+                .entries
+                .iter()
+                .find(|e| e.env == env && e.algo == algo)
+                .unwrap_or_else(|| panic!("no {env}-{algo} entry"));
+            let listed = entry
+                .learned
+                .iter()
+                .any(|l| l.seed == seed && l.training().as_ref() == Ok(&t));
+            assert!(
+                listed,
+                "{what}: {env}-{algo} {} at ε {} is not in zoo.ron's `learned`",
+                spec.attack, spec.eps
+            );
+            true
+        };
+        // The audit: every learned attack it does not leave out, at each column's ε.
+        let audit = crate::audit::TableAuditConfig::load(&configs.join("audit.ron")).unwrap();
+        let zoo_root = Path::new(env!("CARGO_MANIFEST_DIR")).join("zoo");
+        let mut audited = 0;
+        for table in &audit.tables {
+            let cfg = TableConfig::load(&configs.join(format!("{}.ron", table.replace('-', "_"))))
+                .unwrap();
+            let profile = &cfg.profiles["paper"];
+            for col in &cfg.columns {
+                let victim = zoo.victim(&zoo_root, &col.env, col.algo).unwrap().victim;
+                let policy = victim.load(&col.env).unwrap();
+                let v = crate::audit::AuditVictim {
+                    env: col.env.clone(),
+                    victim,
+                    deceptive: Vec::new(),
+                };
+                let acfg = crate::audit::AuditConfig::of_table(
+                    &cfg,
+                    profile,
+                    col.eps,
+                    audit.left_out_of(table),
+                );
+                let (rows, _) = crate::audit::lines(&v, policy.as_ref(), &acfg, col.eps);
+                for (label, cell) in rows {
+                    let what = format!("audit of {table}, {label}");
+                    let spec = cell.attack.unwrap();
+                    audited += usize::from(learned(&what, &col.env, col.algo, cfg.seed, &spec));
+                }
+            }
+        }
+        // 5 learned attacks × 4 victims × 2 tables.
+        assert_eq!(audited, 40);
         let mut covered = 0;
         for table in ["locomotion", "locomotion_sappo_eps", "robust"] {
             let cfg = TableConfig::load(&configs.join(format!("{table}.ron"))).unwrap();
             let profile = &cfg.profiles["paper"];
             for col in &cfg.columns {
-                let entry = zoo
-                    .cfg
-                    .entries
-                    .iter()
-                    .find(|e| e.env == col.env && e.algo == col.algo)
-                    .unwrap_or_else(|| panic!("{table}: no {}-{} entry", col.env, col.algo));
                 for (row, opt) in lines(&cfg) {
                     let Some(spec) =
                         spec_for(&cfg, row, opt.unwrap_or(OptimizerName::Pgd), col.eps)
@@ -1466,24 +1541,12 @@ mod tests {
                     else {
                         continue;
                     };
-                    let Some(t) = spec.learned_training() else {
-                        continue;
-                    };
-                    let listed = entry
-                        .learned
-                        .iter()
-                        .any(|l| l.seed == cfg.seed && l.training().as_ref() == Ok(&t));
-                    assert!(
-                        listed,
-                        "{table}: {}-{} {} at ε {} is not in zoo.ron's `learned`",
-                        col.env, col.algo, spec.attack, col.eps
-                    );
-                    covered += 1;
+                    covered += usize::from(learned(table, &col.env, col.algo, cfg.seed, &spec));
                 }
             }
         }
-        // 3 learned rows × (4 + 4 + 9) columns.
-        assert_eq!(covered, 51);
+        // 3 learned rows × (4 + 4 + 11) columns, and 2 more on the 4 + 4 of locomotion.
+        assert_eq!(covered, 73);
     }
 
     #[test]

@@ -147,7 +147,8 @@ struct AttackArgs {
     #[arg(long)]
     victim: PathBuf,
     /// The attack: random, deterministic-mad, stochastic-mad, critic, robust-sarsa, snooping,
-    /// strategically-timed, optimal, two-stage, two-stage-clipped.
+    /// strategically-timed, optimal, pa-ad, two-stage, two-stage-clipped,
+    /// two-stage-reachable.
     #[arg(long)]
     attack: AttackName,
     /// fgsm or pgd.
