@@ -102,9 +102,7 @@ impl AuditConfig {
             left_out: Vec::new(),
         }
     }
-}
 
-impl AuditConfig {
     /// The audit of a table column at `eps`: the table's seed, optimisers, norm and clamp, its
     /// `profile`'s episodes and learning budgets, without the attacks `left_out`.
     pub fn of_table(
@@ -756,7 +754,7 @@ pub fn run_table_audit(ctx: &crate::tables::Context) -> Result<Vec<std::path::Pa
     let mut all: AuditCells = Vec::new();
     let mut missing: Vec<String> = Vec::new();
     for name in &cfg.tables {
-        let tpath = ctx.configs.join(format!("{}.ron", name.replace('-', "_")));
+        let tpath = crate::tables::table_config_path(&ctx.configs, name);
         let table = TableConfig::load(&tpath).map_err(|e| e.to_string())?;
         let profile = table
             .profile(&ctx.profile, &tpath)

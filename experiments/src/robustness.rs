@@ -66,7 +66,7 @@ impl RobustnessConfig {
             }
         }
         let dir = path.parent().unwrap_or(Path::new("."));
-        let table_path = dir.join(format!("{}.ron", cfg.table.replace('-', "_")));
+        let table_path = crate::tables::table_config_path(dir, &cfg.table);
         let table = TableConfig::load(&table_path)?;
         if !table.rows.iter().any(|r| r.0.is_none()) {
             return Err(invalid(

@@ -1106,15 +1106,19 @@ pub struct Context {
     pub timings: bool,
 }
 
+/// The config file of table stage `name` under `configs`: stage names use dashes, config
+/// files underscores (`deceptive-budget` → `deceptive_budget.ron`).
+pub fn table_config_path(configs: &Path, name: &str) -> PathBuf {
+    configs.join(format!("{}.ron", name.replace('-', "_")))
+}
+
 /// Runs table `name` (`configs/<name>.ron`) and writes its markdown and CSV files; returns
 /// the paths written.
 ///
 /// # Errors
 /// Config errors, or the first failing cell.
 pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, String> {
-    // Stage names use dashes, config files underscores (`deceptive-budget` →
-    // `deceptive_budget.ron`).
-    let path = ctx.configs.join(format!("{}.ron", name.replace('-', "_")));
+    let path = table_config_path(&ctx.configs, name);
     let cfg = TableConfig::load(&path).map_err(|e| e.to_string())?;
     if !cfg.selection_episodes.is_empty() {
         return Err(format!(
@@ -1502,8 +1506,7 @@ mod tests {
         let zoo_root = Path::new(env!("CARGO_MANIFEST_DIR")).join("zoo");
         let mut audited = 0;
         for table in &audit.tables {
-            let cfg = TableConfig::load(&configs.join(format!("{}.ron", table.replace('-', "_"))))
-                .unwrap();
+            let cfg = TableConfig::load(&table_config_path(&configs, table)).unwrap();
             let profile = &cfg.profiles["paper"];
             for col in &cfg.columns {
                 let victim = zoo.victim(&zoo_root, &col.env, col.algo).unwrap().victim;
