@@ -639,3 +639,72 @@ fn attack_help_names_every_attack() {
         assert!(listed.contains(name), "{name} missing from: {attack}");
     }
 }
+
+/// `feint attack --trained DIR` loads a zoo artifact instead of training: on the committed
+/// hopper victim its reachable π⁻ (trained at ε 0.075) gives the return the table cell does
+/// (50 episodes, seed 0: 44.1, `figures/tables/locomotion_sappo_eps.md`; here 10 of them, all
+/// falls within ≈ 45 steps); a wrong attack, a non-learned one and a
+/// directory without `artifact.json` are errors naming the field and the fix, and a tampered
+/// weight file is caught by its SHA-256.
+#[test]
+fn attack_loads_a_trained_artifact_and_checks_it() {
+    let zoo = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/zoo/hopper-ppo");
+    let victim = zoo.join("victim");
+    let art = zoo.join("attack-two-stage-reachable-eps0.075-pgd10-steps2000000");
+    let (v, a) = (victim.to_str().unwrap(), art.to_str().unwrap());
+    let base = ["attack", "--env", "hopper", "--victim", v, "--eps", "0.075"];
+    let with = |extra: &[&str]| run("feint", &[&base[..], extra].concat());
+
+    let out = with(&[
+        "--attack",
+        "two-stage-reachable",
+        "--trained",
+        a,
+        "--episodes",
+        "10",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let last = stdout(&out).lines().last().unwrap_or("").to_string();
+    let mean: f64 = last
+        .strip_prefix("return_mean=")
+        .and_then(|s| s.split_whitespace().next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no return_mean in {last:?}"));
+    assert!((35.0..55.0).contains(&mean), "{last}");
+
+    fails(
+        &with(&["--attack", "pa-ad", "--trained", a]),
+        1,
+        &[
+            "training.attack",
+            "two-stage-reachable",
+            "--attack two-stage-reachable",
+        ],
+    );
+    fails(
+        &with(&["--attack", "two-stage", "--trained", a]),
+        1,
+        &["--trained", "learns nothing"],
+    );
+    fails(
+        &with(&["--attack", "two-stage-reachable", "--trained", v]),
+        1,
+        &["no artifact.json", "experiment zoo"],
+    );
+
+    let copy = scratch("trained-artifact");
+    for f in ["artifact.json", "meta.json", "weights.safetensors"] {
+        std::fs::copy(art.join(f), copy.join(f)).unwrap();
+    }
+    poison_weights(&copy.join("weights.safetensors"));
+    let c = copy.to_str().unwrap();
+    fails(
+        &with(&["--attack", "two-stage-reachable", "--trained", c]),
+        1,
+        &["weights.safetensors", "SHA-256"],
+    );
+}

@@ -202,18 +202,9 @@ struct Wanted<'a> {
 /// `victim_sha256`, `seed`, `eps`, `budget`, `training`), [`ZooError::Corrupt`] for an
 /// unreadable `artifact.json` or a file whose SHA-256 differs from the one it records.
 fn check(dir: &Path, want: &Wanted<'_>, config: &Path) -> Result<Option<ArtifactMeta>, ZooError> {
-    let path = dir.join(ARTIFACT_FILE);
-    let text = match std::fs::read_to_string(&path) {
-        Ok(t) => t,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-        Err(source) => return Err(ZooError::Io { path, source }),
+    let Some(meta) = read_meta(dir)? else {
+        return Ok(None);
     };
-    let corrupt = |detail: String| ZooError::Corrupt {
-        dir: dir.to_path_buf(),
-        detail,
-    };
-    let meta: ArtifactMeta = serde_json::from_str(&text)
-        .map_err(|e| corrupt(format!("{ARTIFACT_FILE} does not parse: {e}")))?;
     let mismatch = ZooError::mismatch_in(dir, config);
     let json = |t: &LearnedTraining| serde_json::to_string(t).expect("configs serialise");
     let fmt_eps = |e: Option<f32>| e.map_or("none".into(), |e| e.to_string());
@@ -262,6 +253,28 @@ fn check(dir: &Path, want: &Wanted<'_>, config: &Path) -> Result<Option<Artifact
             json(&meta.training),
         ));
     }
+    Ok(Some(meta))
+}
+
+/// The metadata of the artifact in `dir`, `None` when it has no `artifact.json`; every file
+/// the attack needs is checked against the SHA-256 the metadata records.
+///
+/// # Errors
+/// [`ZooError::Corrupt`] naming the directory for an unparsable `artifact.json`, a missing
+/// file or one from another training; [`ZooError::Io`] for an unreadable `artifact.json`.
+pub fn read_meta(dir: &Path) -> Result<Option<ArtifactMeta>, ZooError> {
+    let path = dir.join(ARTIFACT_FILE);
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(source) => return Err(ZooError::Io { path, source }),
+    };
+    let corrupt = |detail: String| ZooError::Corrupt {
+        dir: dir.to_path_buf(),
+        detail,
+    };
+    let meta: ArtifactMeta = serde_json::from_str(&text)
+        .map_err(|e| corrupt(format!("{ARTIFACT_FILE} does not parse: {e}")))?;
     for name in TrainedAttack::files(meta.training.attack) {
         let p = dir.join(name);
         let bytes = std::fs::read(&p).map_err(|e| corrupt(format!("{name}: {e}")))?;

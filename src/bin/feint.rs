@@ -1,6 +1,7 @@
 //! `feint train` / `feint eval` / `feint attack`: train a victim (or a deceptive policy),
 //! evaluate a checkpoint, and evaluate it under an attack. The logic lives in
-//! `feint_agents::run` and `feint_attacks`; this file only parses arguments.
+//! `feint_agents::run` and `feint_attacks`; this file parses arguments and checks a `--trained`
+//! artifact against them.
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
@@ -190,6 +191,13 @@ struct AttackArgs {
     /// their defaults).
     #[arg(long)]
     train_steps: Option<u64>,
+    /// optimal, pa-ad, two-stage-reachable, robust-sarsa, snooping: load the trained attack
+    /// from this artifact directory (`experiment zoo` writes them as
+    /// `experiments/zoo/<victim>/attack-*`) instead of training one. Its env and attack must
+    /// match; at another ε than it trained at, its learned actions are realised in the new
+    /// ball, not retrained.
+    #[arg(long, conflicts_with = "train_steps")]
+    trained: Option<PathBuf>,
 }
 
 /// Loads the policy in `dir`, trained on `env` by whichever algorithm its metadata names.
@@ -245,7 +253,10 @@ fn attack(a: AttackArgs) -> anyhow::Result<()> {
         seed: feint_envs::derive_seed(a.seed, "attack-training", 0),
         progress: true,
     };
-    let mut adversary = feint_attacks::build_trained(&spec, &victim, deceptive, training)?;
+    let mut adversary = match &a.trained {
+        Some(dir) => load_trained(dir, &a, &spec, &victim)?,
+        None => feint_attacks::build_trained(&spec, &victim, deceptive, training)?,
+    };
     let stats = feint_attacks::evaluate_env(
         &a.env,
         a.batch,
@@ -273,6 +284,71 @@ fn attack(a: AttackArgs) -> anyhow::Result<()> {
         stats.attack_us_per_step()
     );
     Ok(())
+}
+
+/// The learned attack `spec` names, loaded from the artifact in `dir` (`--trained`) and checked
+/// against the command line: the attack and env must be the artifact's; a victim other than
+/// the one it trained against (a transfer attack) or another ε is reported on stderr.
+fn load_trained(
+    dir: &Path,
+    a: &AttackArgs,
+    spec: &AttackSpec,
+    victim: &std::sync::Arc<dyn Policy>,
+) -> anyhow::Result<Box<dyn feint_attacks::Adversary>> {
+    use feint_experiments::artifacts;
+    anyhow::ensure!(
+        a.attack.is_learned(),
+        "--trained: `{}` learns nothing; --trained is for optimal, pa-ad, two-stage-reachable, \
+         robust-sarsa and snooping",
+        a.attack
+    );
+    let meta = artifacts::read_meta(dir)?.ok_or_else(|| {
+        anyhow::anyhow!(
+            "--trained {}: no {} there; pass a directory `experiment zoo` trained \
+             (experiments/zoo/<victim>/attack-*)",
+            dir.display(),
+            artifacts::ARTIFACT_FILE
+        )
+    })?;
+    let file = dir.join(artifacts::ARTIFACT_FILE);
+    anyhow::ensure!(
+        meta.training.attack == a.attack,
+        "{}: field `training.attack` is `{}` but --attack is `{}`; pass --attack {}",
+        file.display(),
+        meta.training.attack,
+        a.attack,
+        meta.training.attack
+    );
+    anyhow::ensure!(
+        meta.env == a.env,
+        "{}: field `env` is `{}` but --env is `{}`; attack a victim of `{}` with it",
+        file.display(),
+        meta.env,
+        a.env,
+        meta.env
+    );
+    let algo = checkpoint::read_meta(&a.victim)?.algo;
+    let victim_ref =
+        feint_experiments::cells::CheckpointRef::of(&a.victim, algo).map_err(anyhow::Error::msg)?;
+    if victim_ref.sha256 != meta.victim_sha256 {
+        eprintln!(
+            "note: {} was trained against another victim (victim_sha256 {}); this is a \
+             transfer attack on {}",
+            dir.display(),
+            meta.victim_sha256,
+            a.victim.display()
+        );
+    }
+    if let Some(e) = meta.training.eps.filter(|&e| e != a.eps) {
+        eprintln!(
+            "note: {} was trained at ε {e}; its actions are realised in the ε {} ball",
+            dir.display(),
+            a.eps
+        );
+    }
+    let trained = feint_attacks::TrainedAttack::load(dir, spec, victim.as_ref())
+        .with_context(|| format!("loading the trained attack {}", dir.display()))?;
+    Ok(trained.into_adversary())
 }
 
 fn main() {
