@@ -1548,8 +1548,9 @@ mod tests {
                 }
             }
         }
-        // 3 learned rows × (4 + 4 + 11) columns, and 2 more on the 4 + 4 of locomotion.
-        assert_eq!(covered, 73);
+        // 5 learned rows (Robust Sarsa, Snooping, "Optimal", PA-AD, the reachable π⁻) ×
+        // (4 + 4 + 11) columns.
+        assert_eq!(covered, 95);
     }
 
     #[test]
