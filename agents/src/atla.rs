@@ -17,6 +17,10 @@
 //! - Adversary rollout: the victim samples its action on `s̃` and its normaliser is
 //!   read-only; the adversary stores the clean `s`, its `a`, and the reward `−r`.
 //!
+//! PA-ATLA-PPO ([`crate::pa_atla`]) is this loop with a director for adversary (its action a
+//! direction in the victim's action space, realised by an FGSM actor: [`AtlaConfig::director`])
+//! and SA-PPO's regulariser in the victim's loss ([`AtlaConfig::sa`]).
+//!
 //! Divergences from the reference, all deliberate:
 //! - Both players are our PPO (CleanRL's continuous preset: one Adam over policy and value,
 //!   gradient clip 0.5); the reference has separate policy and value learning rates. The
@@ -31,15 +35,18 @@
 //!   training return peaked near 1.5–2M steps and then fell to a third).
 
 use crate::checkpoint::{self, CheckpointMeta, SaveFile, ADVERSARY_FILE};
+use crate::input_grad::HeadGrad;
 use crate::net_policy::{ActKind, Net};
 use crate::nets::{AcNet, Arch, Layout};
 use crate::nn::{Dev, OptimKind};
 use crate::ppo::{LearnerId, Ppo, PpoConfig, PpoState};
 use crate::rollout::{EnvPool, RolloutEnv};
-use crate::trainer::{Algo, EvalStats, IterLog, Trainer};
+use crate::sappo::{SaConfig, SaSaved, SaState};
+use crate::trainer::{stream_rng, Algo, EvalStats, IterLog, RngState, Trainer};
 use crate::{AgentError, CheckpointError, NetPolicy};
 use feint_envs::{Action, BoxSpace, Space, VecStep};
 use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -54,6 +61,23 @@ pub struct AtlaConfig {
     pub adversary: PpoConfig,
     /// ε, the ℓ∞ radius of the perturbation on the normalised observation.
     pub eps: f64,
+    /// PA-ATLA: the adversary is a director whose directions an FGSM actor realises
+    /// ([`crate::pa_atla`]) instead of a perturbation (`None`: ATLA).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub director: Option<DirectorConfig>,
+    /// PA-ATLA: SA-PPO's regulariser in the victim's loss ([`crate::sappo`]; `None`: plain
+    /// PPO, as ATLA's victim).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sa: Option<SaConfig>,
+}
+
+/// The PA-AD actor of PA-ATLA ([`crate::pa_atla::realise_directions`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DirectorConfig {
+    /// K: the FGSM step starts at `s + δ₀`, `δ₀ ~ U(−ε/K, ε/K)` (the reference's
+    /// `attack_steps`, 10).
+    pub noise_steps: usize,
 }
 
 impl Default for AtlaConfig {
@@ -105,7 +129,18 @@ impl AtlaConfig {
                 ..PpoConfig::default()
             },
             eps,
+            director: None,
+            sa: None,
         })
+    }
+
+    /// The algorithm this config trains: PA-ATLA-PPO with a director, else ATLA-PPO.
+    pub fn algo(&self) -> Algo {
+        if self.director.is_some() {
+            Algo::PaAtlaPpo
+        } else {
+            Algo::AtlaPpo
+        }
     }
 
     /// Checks every field.
@@ -134,6 +169,17 @@ impl AtlaConfig {
                 "must be false: the adversary sees the victim's normalised observation".into(),
             );
         }
+        if let Some(d) = &self.director {
+            if d.noise_steps == 0 {
+                return bad(
+                    "director.noise_steps",
+                    "is 0; must be ≥ 1 (the FGSM start is drawn from U(−ε/K, ε/K))".into(),
+                );
+            }
+        }
+        if let Some(sa) = &self.sa {
+            sa.validate()?;
+        }
         Ok(())
     }
 }
@@ -145,6 +191,9 @@ struct AtlaState {
     config: AtlaConfig,
     victim: PpoState,
     adversary: PpoState,
+    /// PA-ATLA: the actor's generator (its FGSM starts).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    actor_rng: Option<RngState>,
 }
 
 /// The victim's part of the ATLA-PPO run saved in `dir` (what fine-tuning it starts from).
@@ -153,11 +202,13 @@ pub(crate) fn victim_state(dir: &Path, meta: &CheckpointMeta) -> Result<PpoState
     Ok(st.victim)
 }
 
-/// An ATLA-PPO run.
+/// An ATLA-PPO (or PA-ATLA-PPO) run.
 pub struct AtlaPpo {
     cfg: AtlaConfig,
     victim: Ppo,
     adversary: Ppo,
+    /// The actor's generator (PA-ATLA; unused by ATLA).
+    actor_rng: ChaCha8Rng,
 }
 
 /// `row[i] += ε·hardtanh(a[i])` over the observation floats `a` covers.
@@ -175,12 +226,89 @@ fn continuous(a: &Action) -> &[f32] {
     }
 }
 
+/// How the adversary's actions become the observations the victim acts on, in both phases.
+enum Realise<'a> {
+    /// ATLA: each action is the perturbation, `s̃ = s + ε·hardtanh(a)`.
+    Shift { eps: f32 },
+    /// PA-ATLA: each action is a direction in the victim's action space, realised by the FGSM
+    /// actor on the victim's actor head as it is during this rollout.
+    Director {
+        /// Boxed: the head's weights would make every `Shift` as large.
+        actor: Box<HeadGrad>,
+        act_dim: usize,
+        eps: f32,
+        noise_steps: usize,
+        rng: &'a mut ChaCha8Rng,
+    },
+}
+
+impl<'a> Realise<'a> {
+    /// The map of run `cfg` against the victim `victim` (its actor copied: it does not change
+    /// during a rollout), drawing the actor's starts from `rng`.
+    fn of(cfg: &AtlaConfig, victim: &Ppo, rng: &'a mut ChaCha8Rng) -> Self {
+        let eps = cfg.eps as f32;
+        match cfg.director {
+            None => Realise::Shift { eps },
+            Some(d) => Realise::Director {
+                actor: Box::new(HeadGrad::actor_of(&victim.net)),
+                act_dim: action_len(&victim.space),
+                eps,
+                noise_steps: d.noise_steps,
+                rng,
+            },
+        }
+    }
+
+    /// Replaces the first `obs_dim` floats of each prepared row (`width` floats) with what
+    /// the victim is shown for the adversary's action of that row.
+    fn apply(&mut self, rows: &mut [f32], width: usize, obs_dim: usize, actions: &[Action]) {
+        match self {
+            Realise::Shift { eps } => {
+                for (row, a) in rows.chunks_mut(width).zip(actions) {
+                    shift(&mut row[..obs_dim], continuous(a), *eps);
+                }
+            }
+            Realise::Director {
+                actor,
+                act_dim,
+                eps,
+                noise_steps,
+                rng,
+            } => {
+                let dirs: Vec<f32> = actions
+                    .iter()
+                    .flat_map(|a| continuous(a).to_vec())
+                    .collect();
+                crate::pa_atla::realise_directions(
+                    actor,
+                    rows,
+                    width,
+                    obs_dim,
+                    *act_dim,
+                    &dirs,
+                    *eps,
+                    *noise_steps,
+                    rng,
+                );
+            }
+        }
+    }
+}
+
+/// The length of a box action space (the victim's: ATLA's victims act in boxes).
+fn action_len(space: &Space) -> usize {
+    match space {
+        Space::Box(b) => b.len(),
+        Space::Discrete(_) => unreachable!("ATLA's victims act in boxes"),
+    }
+}
+
 /// The victim's rollout: the envs as they are, with the adversary's perturbation of every
 /// observation the victim acts on.
 struct VictimPhase<'a> {
     pool: &'a mut EnvPool,
     adversary: &'a mut Ppo,
-    eps: f32,
+    realise: Realise<'a>,
 }
 
 impl RolloutEnv for VictimPhase<'_> {
@@ -199,24 +327,22 @@ impl RolloutEnv for VictimPhase<'_> {
         let clean: Vec<f32> = rows.chunks(width).flat_map(|r| &r[..d]).copied().collect();
         let input = self.adversary.prepare(&clean, n);
         let acts = self.adversary.act_sampled(input, n);
-        for (row, a) in rows.chunks_mut(width).zip(&acts) {
-            shift(&mut row[..d], continuous(a), self.eps);
-        }
+        self.realise.apply(rows, width, d, &acts);
         Ok(())
     }
 }
 
 /// The adversary's rollout: its observation is the victim's normalised one, its action the
-/// perturbation, and the env steps with the victim's (sampled) action on `s̃`.
+/// perturbation (or direction), and the env steps with the victim's (sampled) action on `s̃`.
 struct AdversaryPhase<'a> {
     pool: &'a mut EnvPool,
     victim: &'a mut Ppo,
-    eps: f32,
+    realise: Realise<'a>,
     obs: Vec<Vec<f32>>,
 }
 
 impl<'a> AdversaryPhase<'a> {
-    fn new(pool: &'a mut EnvPool, victim: &'a mut Ppo, eps: f32) -> Self {
+    fn new(pool: &'a mut EnvPool, victim: &'a mut Ppo, realise: Realise<'a>) -> Self {
         let obs = pool
             .obs
             .iter()
@@ -225,7 +351,7 @@ impl<'a> AdversaryPhase<'a> {
         Self {
             pool,
             victim,
-            eps,
+            realise,
             obs,
         }
     }
@@ -242,9 +368,8 @@ impl RolloutEnv for AdversaryPhase<'_> {
         let n = self.pool.len();
         let mut rows = self.victim.prepare(&self.pool.obs.concat(), n);
         let width = rows.len() / n;
-        for (row, a) in rows.chunks_mut(width).zip(actions) {
-            shift(row, continuous(a), self.eps);
-        }
+        self.realise
+            .apply(&mut rows, width, self.victim.obs_dim, actions);
         let acts = self.victim.act_sampled(rows, n);
         let mut steps = self.pool.step(&acts)?;
         let norm = &self.victim.obs_norm;
@@ -286,9 +411,10 @@ impl AtlaPpo {
         total_steps: u64,
     ) -> Result<Self, AgentError> {
         cfg.validate()?;
+        let algo = cfg.algo();
         let adam = |c: &PpoConfig| OptimKind::Adam { eps: c.adam_eps };
-        let victim = Ppo::new_as(
-            Algo::AtlaPpo,
+        let mut victim = Ppo::new_as(
+            algo,
             adam(&cfg.victim),
             env_id,
             cfg.victim.clone(),
@@ -298,12 +424,17 @@ impl AtlaPpo {
         )?;
         if !matches!(victim.kind, ActKind::Gaussian(_)) || victim.net.arch() != Arch::Mlp {
             return Err(AgentError::Unsupported {
-                algo: Algo::AtlaPpo.to_string(),
+                algo: algo.to_string(),
                 env: env_id.into(),
                 reason: "ATLA's adversary perturbs vector observations of a Gaussian policy \
                          (continuous actions)"
                     .into(),
             });
+        }
+        if let Some(sa) = &cfg.sa {
+            // Its SGLD draws come from the run's own "sa-sgld" stream, as SA-PPO's.
+            let term = SaState::new(sa.clone(), stream_rng(seed, "sa-sgld"));
+            victim = victim.with_regulariser(Box::new(term)).renamed(algo);
         }
         let d = victim.obs_dim;
         let first: Vec<Vec<f32>> = victim
@@ -312,14 +443,20 @@ impl AtlaPpo {
             .iter()
             .map(|o| victim.obs_norm.normalize(o))
             .collect();
+        // ATLA's adversary outputs a perturbation of the observation, PA-ATLA's director a
+        // direction in the victim's action space.
+        let (name, m) = match cfg.director {
+            None => ("atla-adversary", d),
+            Some(_) => ("pa-atla-director", action_len(&victim.space)),
+        };
         let id = LearnerId {
             algo: Algo::Ppo,
-            env_id: &format!("atla-adversary:{env_id}"),
-            seed: feint_envs::derive_seed(seed, "atla-adversary", 0),
+            env_id: &format!("{name}:{env_id}"),
+            seed: feint_envs::derive_seed(seed, name, 0),
             total_steps,
             flip_reward: true,
         };
-        let space = Space::Box(BoxSpace::uniform(-1.0, 1.0, &[d]));
+        let space = Space::Box(BoxSpace::uniform(-1.0, 1.0, &[m]));
         let adversary = Ppo::learner(
             id,
             adam(&cfg.adversary),
@@ -332,6 +469,7 @@ impl AtlaPpo {
             cfg,
             victim,
             adversary,
+            actor_rng: stream_rng(seed, "pa-atla-actor"),
         })
     }
 
@@ -341,24 +479,29 @@ impl AtlaPpo {
     /// A missing or corrupt checkpoint file, naming it, or an env error during replay.
     pub fn resume(dir: &Path) -> Result<Self, AgentError> {
         let (meta, policy) = checkpoint::load(dir)?;
-        if meta.algo != Algo::AtlaPpo {
+        if !matches!(meta.algo, Algo::AtlaPpo | Algo::PaAtlaPpo) {
             return Err(CheckpointError::WrongAlgo {
                 path: dir.to_path_buf(),
-                expected: Algo::AtlaPpo.to_string(),
+                expected: "atla-ppo or pa-atla-ppo".into(),
                 found: meta.algo.to_string(),
             }
             .into());
         }
-        let st: AtlaState =
+        let mut st: AtlaState =
             checkpoint::read_state(dir, &meta, |s: &AtlaState| s.victim.global_step())?;
         let Net::ActorCritic(net) = policy.net else {
             unreachable!("checkpoint::load builds an actor-critic for atla-ppo")
         };
         let (path, _) = checkpoint::read_verified(dir, &meta, ADVERSARY_FILE)?;
         let dev = Dev::default();
-        // The adversary acts on the victim's observation and outputs a perturbation of it.
+        // The adversary acts on the victim's observation and outputs a perturbation of it, or
+        // (PA-ATLA) a direction in its action space.
         let d = meta.obs_dim;
-        let layout = Layout::new(Arch::Mlp, d, d, &st.adversary.config().network);
+        let m = match st.config.director {
+            None => d,
+            Some(_) => action_len(&policy.space),
+        };
+        let layout = Layout::new(Arch::Mlp, d, m, &st.adversary.config().network);
         let mut adv = AcNet::new(
             &layout,
             &dev,
@@ -367,10 +510,45 @@ impl AtlaPpo {
         adv.load(&path)
             .map_err(|detail| CheckpointError::Corrupt { path, detail })?;
         let pool = st.victim.restore_pool()?;
+        let sa = st.victim.sa.take();
+        let mut victim = Ppo::from_state(meta.algo, st.victim, net, policy.dev, pool);
+        match (sa, &st.config.sa) {
+            (Some(saved), Some(_)) => {
+                let saved: SaSaved =
+                    serde_json::from_value(saved).map_err(|e| CheckpointError::Corrupt {
+                        path: dir.join(checkpoint::STATE_FILE),
+                        detail: format!("field `victim.sa`: {e}"),
+                    })?;
+                let term = SaState::restore(saved);
+                victim = victim.with_regulariser(Box::new(term)).renamed(meta.algo);
+            }
+            (None, None) => {}
+            (saved, _) => {
+                return Err(CheckpointError::Corrupt {
+                    path: dir.join(checkpoint::STATE_FILE),
+                    detail: format!(
+                        "field `victim.sa` is {} but `config.sa` is {}: one run's state and \
+                         another's config",
+                        if saved.is_some() { "set" } else { "absent" },
+                        if st.config.sa.is_some() {
+                            "set"
+                        } else {
+                            "absent"
+                        },
+                    ),
+                }
+                .into())
+            }
+        }
+        let actor_rng = match &st.actor_rng {
+            Some(r) => r.rng(),
+            None => stream_rng(meta.seed, "pa-atla-actor"),
+        };
         Ok(Self {
             cfg: st.config,
-            victim: Ppo::from_state(Algo::AtlaPpo, st.victim, net, policy.dev, pool),
+            victim,
             adversary: Ppo::from_state(Algo::Ppo, st.adversary, adv, dev, EnvPool::default()),
+            actor_rng,
         })
     }
 
@@ -382,13 +560,14 @@ impl AtlaPpo {
 
     /// One victim update, then one adversary update.
     fn alternate(&mut self, pool: &mut EnvPool) -> Result<IterLog, AgentError> {
-        let eps = self.cfg.eps as f32;
+        let realise = Realise::of(&self.cfg, &self.victim, &mut self.actor_rng);
         let mut log = self.victim.iterate_on(&mut VictimPhase {
             pool: &mut *pool,
             adversary: &mut self.adversary,
-            eps,
+            realise,
         })?;
-        let mut phase = AdversaryPhase::new(pool, &mut self.victim, eps);
+        let realise = Realise::of(&self.cfg, &self.victim, &mut self.actor_rng);
+        let mut phase = AdversaryPhase::new(pool, &mut self.victim, realise);
         let adv = self.adversary.iterate_on(&mut phase)?;
         for (k, v) in adv.metrics {
             if let Some(name) = adversary_metric(k) {
@@ -431,6 +610,7 @@ impl Trainer for AtlaPpo {
             config: self.cfg.clone(),
             victim: self.victim.state(),
             adversary: self.adversary.state(),
+            actor_rng: self.cfg.director.map(|_| RngState::of(&self.actor_rng)),
         };
         let files = vec![
             SaveFile::net(checkpoint::WEIGHTS_FILE, &victim),
@@ -461,6 +641,24 @@ mod tests {
                 ..ppo
             },
             eps: 0.2,
+            director: None,
+            sa: None,
+        }
+    }
+
+    /// [`small`] as PA-ATLA: a director (K = 10) and the SA regulariser (2 SGLD steps, the
+    /// ramp over the first half of the run, so that it is on from the second iteration).
+    fn small_pa() -> AtlaConfig {
+        AtlaConfig {
+            director: Some(DirectorConfig { noise_steps: 10 }),
+            sa: Some(SaConfig {
+                kappa: 0.3,
+                eps: 0.2,
+                pgd_steps: 2,
+                ramp_frac: 0.5,
+                ..SaConfig::default()
+            }),
+            ..small()
         }
     }
 
@@ -472,10 +670,24 @@ mod tests {
     }
 
     /// One alternation updates both players (victim steps counted once, the adversary's
-    /// rollout on top), and logs the adversary's losses beside the victim's.
+    /// rollout on top), and logs the adversary's losses beside the victim's; for ATLA and
+    /// for PA-ATLA, whose director outputs one float per victim action dimension and whose
+    /// victim logs SA-PPO's regulariser (positive once its ε ramp has started).
     #[test]
     fn an_alternation_step_updates_both_players() {
-        let mut atla = AtlaPpo::new("pendulum", small(), 3, 10 * 128).unwrap();
+        for (cfg, algo, adv_out) in [
+            (small(), Algo::AtlaPpo, 3),
+            (small_pa(), Algo::PaAtlaPpo, 1),
+        ] {
+            alternation_updates_both_players(cfg, algo, adv_out);
+        }
+    }
+
+    fn alternation_updates_both_players(cfg: AtlaConfig, algo: Algo, adv_out: usize) {
+        let pa = cfg.director.is_some();
+        let mut atla = AtlaPpo::new("pendulum", cfg, 3, 10 * 128).unwrap();
+        assert_eq!(atla.victim.algo(), algo);
+        assert_eq!(action_len(&atla.adversary.space), adv_out);
         let (v0, a0) = (weights(&atla.victim), weights(&atla.adversary));
         let log = atla.iterate().unwrap();
         let (v1, a1) = (weights(&atla.victim), weights(&atla.adversary));
@@ -496,6 +708,18 @@ mod tests {
             .metrics
             .iter()
             .any(|(k, v)| *k == "adversary/victim_episodic_return" && *v < 0.0));
+        let sa = log
+            .metrics
+            .iter()
+            .find(|(k, _)| *k == "losses/sa_regulariser");
+        if pa {
+            assert!(
+                sa.is_some_and(|(_, v)| *v > 0.0),
+                "PA-ATLA's victim: {sa:?}"
+            );
+        } else {
+            assert!(sa.is_none(), "ATLA's victim has no regulariser");
+        }
     }
 
     /// The victim sees `s + ε·hardtanh(a)`: every observation float moves by at most ε (and
@@ -513,7 +737,7 @@ mod tests {
             let mut phase = VictimPhase {
                 pool: &mut pool,
                 adversary: &mut atla.adversary,
-                eps: 0.2,
+                realise: Realise::Shift { eps: 0.2 },
             };
             phase.perturb(&mut rows, MIN_WIDTH).unwrap();
             for (k, (x, c)) in rows.iter().zip(&clean).enumerate() {
@@ -533,17 +757,23 @@ mod tests {
     }
 
     /// A run saved after 2 iterations and resumed for 2 more ends where 4 uninterrupted
-    /// iterations do: both players' weights and states, bit for bit.
+    /// iterations do: both players' weights and states (PA-ATLA's: with the regulariser's and
+    /// the actor's generators), bit for bit.
     #[test]
     fn a_resumed_atla_run_equals_an_uninterrupted_one() {
+        resumed_run_equals_an_uninterrupted_one(small(), "atla");
+        resumed_run_equals_an_uninterrupted_one(small_pa(), "pa-atla");
+    }
+
+    fn resumed_run_equals_an_uninterrupted_one(cfg: AtlaConfig, name: &str) {
         let total = 8 * 128;
-        let mut full = AtlaPpo::new("pendulum", small(), 6, total).unwrap();
+        let mut full = AtlaPpo::new("pendulum", cfg.clone(), 6, total).unwrap();
         for _ in 0..4 {
             full.iterate().unwrap();
         }
-        let dir = std::env::temp_dir().join(format!("feint-atla-resume-{}", std::process::id()));
+        let dir = std::env::temp_dir().join(format!("feint-{name}-resume-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
-        let mut first = AtlaPpo::new("pendulum", small(), 6, total).unwrap();
+        let mut first = AtlaPpo::new("pendulum", cfg, 6, total).unwrap();
         for _ in 0..2 {
             first.iterate().unwrap();
         }
@@ -565,6 +795,10 @@ mod tests {
                 serde_json::to_string(&f.state()).unwrap()
             );
         }
+        assert!(
+            resumed.actor_rng == full.actor_rng,
+            "{name}: actor generator"
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

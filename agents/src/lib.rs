@@ -22,6 +22,7 @@ mod net_policy;
 pub mod nets;
 pub mod nn;
 mod normalize;
+pub mod pa_atla;
 mod policy;
 pub mod ppo;
 mod rollout;

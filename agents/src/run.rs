@@ -182,13 +182,15 @@ pub fn make_trainer_with(
             steps,
             flip_reward,
         )?)),
-        Algo::SaPpo | Algo::AtlaPpo if flip_reward => Err(AgentError::Unsupported {
-            algo: algo.to_string(),
-            env: env.into(),
-            reason: "a robust trainer of a deceptive policy (--flip-reward) is not a defence; \
+        Algo::SaPpo | Algo::AtlaPpo | Algo::PaAtlaPpo if flip_reward => {
+            Err(AgentError::Unsupported {
+                algo: algo.to_string(),
+                env: env.into(),
+                reason: "a robust trainer of a deceptive policy (--flip-reward) is not a defence; \
                      train the deceptive policy with ppo"
-                .into(),
-        }),
+                    .into(),
+            })
+        }
         Algo::SaPpo => Ok(Box::new(crate::sappo::sa_ppo(
             env,
             PpoConfig {
@@ -199,10 +201,14 @@ pub fn make_trainer_with(
             seed,
             steps,
         )?)),
-        Algo::AtlaPpo => Ok(Box::new(crate::atla::AtlaPpo::new(
+        Algo::AtlaPpo | Algo::PaAtlaPpo => Ok(Box::new(crate::atla::AtlaPpo::new(
             env,
             {
-                let mut cfg = crate::atla::AtlaConfig::for_env(env)?;
+                let mut cfg = if algo == Algo::AtlaPpo {
+                    crate::atla::AtlaConfig::for_env(env)?
+                } else {
+                    crate::pa_atla::config_for_env(env)?
+                };
                 cfg.victim.network = network.clone();
                 cfg
             },
@@ -282,7 +288,7 @@ pub fn fine_tune(
     };
     let state = if !from.join(checkpoint::STATE_FILE).exists() {
         None
-    } else if meta.algo == Algo::AtlaPpo {
+    } else if matches!(meta.algo, Algo::AtlaPpo | Algo::PaAtlaPpo) {
         Some(crate::atla::victim_state(from, &meta)?)
     } else {
         Some(checkpoint::read_state(from, &meta, |s: &PpoState| {
@@ -299,7 +305,7 @@ pub fn fine_tune(
                     serde_json::from_value::<crate::sappo::SaPpoConfig>(meta.config.clone())
                         .map(|c| c.ppo)
                 }
-                Algo::AtlaPpo => {
+                Algo::AtlaPpo | Algo::PaAtlaPpo => {
                     serde_json::from_value::<crate::atla::AtlaConfig>(meta.config.clone())
                         .map(|c| c.victim)
                 }
@@ -344,7 +350,7 @@ pub fn resume_trainer(dir: &Path) -> Result<Box<dyn Trainer>, AgentError> {
         Algo::Ppo | Algo::A2c => Ok(Box::new(Ppo::resume(dir)?)),
         Algo::SaPpo => Ok(Box::new(crate::sappo::resume(dir)?)),
         Algo::Dqn => Ok(Box::new(crate::dqn::Dqn::resume(dir)?)),
-        Algo::AtlaPpo => Ok(Box::new(crate::atla::AtlaPpo::resume(dir)?)),
+        Algo::AtlaPpo | Algo::PaAtlaPpo => Ok(Box::new(crate::atla::AtlaPpo::resume(dir)?)),
     }
 }
 

@@ -27,13 +27,25 @@ pub enum Algo {
     /// `atla_ppo` in RON configs.
     #[serde(rename = "atla-ppo", alias = "atla_ppo")]
     AtlaPpo,
+    /// PA-ATLA-PPO: SA-PPO trained alternately with a PA-AD adversary, a learned director
+    /// whose directions an FGSM actor realises ([`crate::atla`], [`crate::pa_atla`]).
+    /// `pa_atla_ppo` in RON configs.
+    #[serde(rename = "pa-atla-ppo", alias = "pa_atla_ppo")]
+    PaAtlaPpo,
 }
 
 impl Algo {
     /// Every algorithm, in the order `--help` lists them.
-    pub const ALL: [Algo; 5] = [Algo::Ppo, Algo::A2c, Algo::Dqn, Algo::SaPpo, Algo::AtlaPpo];
+    pub const ALL: [Algo; 6] = [
+        Algo::Ppo,
+        Algo::A2c,
+        Algo::Dqn,
+        Algo::SaPpo,
+        Algo::AtlaPpo,
+        Algo::PaAtlaPpo,
+    ];
 
-    /// The lowercase name (`ppo`, `a2c`, `dqn`, `sa-ppo`, `atla-ppo`).
+    /// The lowercase name (`ppo`, `a2c`, `dqn`, `sa-ppo`, `atla-ppo`, `pa-atla-ppo`).
     pub fn name(self) -> &'static str {
         match self {
             Algo::Ppo => "ppo",
@@ -41,6 +53,7 @@ impl Algo {
             Algo::Dqn => "dqn",
             Algo::SaPpo => "sa-ppo",
             Algo::AtlaPpo => "atla-ppo",
+            Algo::PaAtlaPpo => "pa-atla-ppo",
         }
     }
 
@@ -49,7 +62,7 @@ impl Algo {
     /// has no policy head to fine-tune.
     pub fn fine_tuned_with(self) -> Option<Algo> {
         match self {
-            Algo::Ppo | Algo::SaPpo | Algo::AtlaPpo => Some(Algo::Ppo),
+            Algo::Ppo | Algo::SaPpo | Algo::AtlaPpo | Algo::PaAtlaPpo => Some(Algo::Ppo),
             Algo::A2c => Some(Algo::A2c),
             Algo::Dqn => None,
         }

@@ -27,7 +27,7 @@ enum Command {
         /// Env id (see `feint_envs::env_ids`).
         #[arg(long)]
         env: String,
-        /// Algorithm: ppo, a2c, dqn, sa-ppo or atla-ppo.
+        /// Algorithm: ppo, a2c, dqn, sa-ppo, atla-ppo or pa-atla-ppo.
         #[arg(long)]
         algo: Algo,
         /// Env steps to train for.

@@ -248,6 +248,13 @@ impl Ppo {
         self
     }
 
+    /// The run renamed `algo` (a regulariser names the run after itself; PA-ATLA's victim
+    /// carries SA-PPO's but is PA-ATLA-PPO's).
+    pub(crate) fn renamed(mut self, algo: Algo) -> Self {
+        self.algo = algo;
+        self
+    }
+
     /// The run's seed.
     pub(crate) fn seed(&self) -> u64 {
         self.seed

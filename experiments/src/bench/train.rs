@@ -18,6 +18,10 @@ const CASES: &[(Algo, &str, u64)] = &[
     (Algo::Ppo, "hopper", 8192),
     // 4 iterations: ε_t ramps over 3 of them, so all but the first minibatch run the inner max.
     (Algo::SaPpo, "hopper", 8192),
+    // Victim steps; each iteration also runs the adversary's rollout and update.
+    (Algo::AtlaPpo, "hopper", 8192),
+    // ATLA with the director and its FGSM actor, plus SA-PPO's regulariser (2 SGLD steps).
+    (Algo::PaAtlaPpo, "hopper", 8192),
     (Algo::Ppo, "pong", 4096),
     (Algo::A2c, "pong", 4000),
     (Algo::Dqn, "pong", 4096),
