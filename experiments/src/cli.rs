@@ -617,17 +617,15 @@ fn train_zoo(
             .into());
         }
     }
-    let mut records = Vec::new();
+    // This run's records, by entry; `None` for an entry it skips.
+    let mut ours = Vec::new();
     for entry in &cfg.entries {
         let skip = match &adopted {
             Some(name) => *name != entry.name(),
             None => only.is_some_and(|e| e != entry.env),
         };
         if skip {
-            // Keep the README complete: report entries trained earlier.
-            if let Ok(r) = zoo::read_record(entry, &path, &args.zoo) {
-                records.push(r);
-            }
+            ours.push(None);
             continue;
         }
         let r = zoo::ensure_entry(entry, &path, &args.zoo, cfg.eval_episodes, true)?;
@@ -650,8 +648,17 @@ fn train_zoo(
             r.median_deceptive_seed,
             r.victim.episodes
         );
-        records.push(r);
+        ours.push(Some(r));
     }
+    // Keep the README complete: report the entries this run skipped as their entry.json says
+    // now, not as it said when the run began (another `zoo --env` run may have finished them
+    // meanwhile).
+    let records: Vec<_> = cfg
+        .entries
+        .iter()
+        .zip(ours)
+        .filter_map(|(entry, r)| r.or_else(|| zoo::read_record(entry, &path, &args.zoo).ok()))
+        .collect();
     let readme = args.zoo.join("README.md");
     crate::plot::write_atomic(&readme, &zoo::readme(&records))?;
     eprintln!("wrote {}", readme.display());
