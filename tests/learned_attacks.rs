@@ -11,9 +11,9 @@ use feint::agents::ppo::PpoConfig;
 use feint::agents::sarsa::{self, SarsaConfig, SarsaCritic};
 use feint::agents::Policy;
 use feint::attacks::{
-    evaluate, ActionMap, Adversary, AdversaryEnv, LearnedAdversary, NoAttack, Norm, OptimalAttack,
-    OptimalConfig, Optimizer, PaAdActor, PaAdAttack, ReachableAttack, ReachableTarget, RobustSarsa,
-    RobustSarsaConfig, Snooping, SnoopingConfig, Squash, ThreatModel,
+    evaluate, ActionMap, Adversary, AdversaryEnv, GapKind, LearnedAdversary, NoAttack, Norm,
+    OptimalAttack, OptimalConfig, Optimizer, PaAdActor, PaAdAttack, ReachableAttack,
+    ReachableTarget, RobustSarsa, RobustSarsaConfig, Snooping, SnoopingConfig, Squash, ThreatModel,
 };
 use feint::envs::Env;
 use proptest::prelude::*;
@@ -567,6 +567,23 @@ fn pa_ad_and_reachable_training_changes_the_return_deterministically() {
                 a.mean_return(),
                 b.mean_return()
             );
+            // The reachable π⁻ reports its proposed target, so its cells get a target gap:
+            // the attacked victim is nearer the target than the clean one (PA-AD's director
+            // proposes a direction, not a target).
+            assert!(a.target_gap.is_none(), "{id}: pa-ad has no target");
+            let gap = b.target_gap.as_ref().and_then(|g| g.summary());
+            let gap = gap.unwrap_or_else(|| panic!("{id}: the reachable π⁻ reports no target"));
+            match gap.kind {
+                GapKind::HitRate => assert!(gap.attacked > gap.clean, "{id}: {gap:?}"),
+                GapKind::ActionRms => assert!(gap.attacked < gap.clean, "{id}: {gap:?}"),
+            }
+            let want = if id == "cartpole" {
+                GapKind::HitRate
+            } else {
+                GapKind::ActionRms
+            };
+            assert_eq!(gap.kind, want, "{id}");
+            eprintln!("{id} {}: reachable target gap {gap:?}", opt.name());
             [a.mean_return(), b.mean_return()]
         };
         let first = run();

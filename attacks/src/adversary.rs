@@ -40,10 +40,11 @@ pub trait Adversary: Send {
     fn perturb(&mut self, obs: &[f32], victim: &dyn Policy) -> Result<Perturbation, AttackError>;
     /// The action distribution a targeted attack pulls the victim toward at the clean
     /// observations `obs` (`batch` rows), for the evaluation's target gap
-    /// ([`crate::TargetGap`]): π⁻'s output for the two-stage attacks. `None` (the default)
-    /// for untargeted attacks.
-    fn target(&self, obs: &[f32], batch: usize) -> Option<DistBatch> {
-        let _ = (obs, batch);
+    /// ([`crate::TargetGap`]): π⁻'s output for the two-stage attacks, the proposed target for
+    /// `two-stage-reachable` (which depends on the victim's clean output, hence `victim`).
+    /// `None` (the default) for untargeted attacks.
+    fn target(&self, obs: &[f32], batch: usize, victim: &dyn Policy) -> Option<DistBatch> {
+        let _ = (obs, batch, victim);
         None
     }
     /// Perturbs `rngs.len()` observations at once (flat, row-major, `rngs.len() × obs_dim`),

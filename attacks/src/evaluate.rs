@@ -224,7 +224,7 @@ pub fn evaluate_vectorized(
         stats.attack_seconds += t.elapsed().as_secs_f64();
         let shown_flat: Vec<f32> = shown.iter().flat_map(|p| p.obs.iter().copied()).collect();
         let dist = checked_forward(victim, &shown_flat, active.len())?.dist;
-        if let Some(target) = adversary.target(&obs, active.len()) {
+        if let Some(target) = adversary.target(&obs, active.len(), victim) {
             let clean = checked_forward(victim, &obs, active.len())?.dist;
             stats
                 .target_gap

@@ -290,7 +290,7 @@ impl Adversary for GradientAttack {
     fn name(&self) -> &str {
         self.kind.name()
     }
-    fn target(&self, obs: &[f32], batch: usize) -> Option<DistBatch> {
+    fn target(&self, obs: &[f32], batch: usize, _victim: &dyn Policy) -> Option<DistBatch> {
         match &self.kind {
             AttackKind::TwoStage { deceptive, target } => {
                 let mut dist = deceptive.forward(obs, batch).dist;

@@ -51,6 +51,15 @@ pub trait ActionMap: Clone + Send + Sync + 'static {
         victim: &dyn Policy,
         rngs: &mut [AttackRng],
     ) -> Result<Vec<Vec<f32>>, AttackError>;
+
+    /// The action distribution the shown observations pull the victim toward, for the
+    /// evaluation's target gap ([`crate::TargetGap`]), given the adversary's actions and the
+    /// victim's clean output at the same rows. `None` (the default) for maps without a
+    /// target distribution (`optimal` perturbs directly; PA-AD's director gives a direction).
+    fn target(&self, actions: &[f32], clean: &DistBatch, victim: &dyn Policy) -> Option<DistBatch> {
+        let _ = (actions, clean, victim);
+        None
+    }
 }
 
 /// [`ActionMap::realise`] for maps that run the shared FGSM/PGD: the victim's clean output at
@@ -293,6 +302,14 @@ impl<M: ActionMap> LearnedAdversary<M> {
     pub fn total_steps(&self) -> u64 {
         self.total_steps
     }
+
+    /// The adversary's deterministic (mean) actions at `batch` clean rows `obs`.
+    fn actions(&self, obs: &[f32], batch: usize) -> Vec<f32> {
+        let DistBatch::Gaussian { mean, .. } = self.policy.forward(obs, batch).dist else {
+            unreachable!("the adversary's action space is a box")
+        };
+        mean
+    }
 }
 
 impl<M: ActionMap> Adversary for LearnedAdversary<M> {
@@ -307,6 +324,14 @@ impl<M: ActionMap> Adversary for LearnedAdversary<M> {
     }
     fn perturb(&mut self, obs: &[f32], victim: &dyn Policy) -> Result<Perturbation, AttackError> {
         perturb_as_one_row(self, |a| &mut a.rng, obs, victim)
+    }
+    fn target(&self, obs: &[f32], batch: usize, victim: &dyn Policy) -> Option<DistBatch> {
+        // A wrong observation size is reported by `perturb_batch`, which runs first.
+        if obs.len() != batch * self.policy.obs_dim() || obs.len() != batch * victim.obs_dim() {
+            return None;
+        }
+        let clean = victim.forward(obs, batch).dist;
+        self.map.target(&self.actions(obs, batch), &clean, victim)
     }
     fn perturb_batch(
         &mut self,
@@ -330,9 +355,7 @@ impl<M: ActionMap> Adversary for LearnedAdversary<M> {
                 ),
             });
         }
-        let DistBatch::Gaussian { mean, .. } = self.policy.forward(obs, batch).dist else {
-            unreachable!("the adversary's action space is a box")
-        };
+        let mean = self.actions(obs, batch);
         let shown = self.map.realise(obs, &mean, &self.threat, victim, rngs)?;
         Ok(shown
             .into_iter()

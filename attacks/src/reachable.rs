@@ -92,6 +92,10 @@ impl ActionMap for ReachableTarget {
             ))
         })
     }
+    fn target(&self, actions: &[f32], clean: &DistBatch, victim: &dyn Policy) -> Option<DistBatch> {
+        let space = self.action_space(victim.obs_dim(), victim).ok()?;
+        Some(self.targets(actions, clean, &space))
+    }
 }
 
 /// The trained reachable-target two-stage attack: train it with

@@ -113,8 +113,13 @@ impl Adversary for StrategicallyTimed {
     fn threat_model(&self) -> &ThreatModel {
         self.inner.threat_model()
     }
-    fn target(&self, obs: &[f32], batch: usize) -> Option<feint_agents::DistBatch> {
-        self.inner.target(obs, batch)
+    fn target(
+        &self,
+        obs: &[f32],
+        batch: usize,
+        victim: &dyn Policy,
+    ) -> Option<feint_agents::DistBatch> {
+        self.inner.target(obs, batch, victim)
     }
     fn reset(&mut self, seed: u64) {
         self.rng = rand::SeedableRng::seed_from_u64(seed);
