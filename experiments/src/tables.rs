@@ -1549,8 +1549,8 @@ mod tests {
             }
         }
         // 5 learned rows (Robust Sarsa, Snooping, "Optimal", PA-AD, the reachable π⁻) ×
-        // (4 + 4 + 11) columns.
-        assert_eq!(covered, 95);
+        // (4 + 4 + 13) columns.
+        assert_eq!(covered, 105);
     }
 
     #[test]
