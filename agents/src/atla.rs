@@ -71,7 +71,7 @@ pub struct AtlaConfig {
     pub sa: Option<SaConfig>,
 }
 
-/// The PA-AD actor of PA-ATLA ([`crate::pa_atla::realise_directions`]).
+/// The PA-AD actor of PA-ATLA (its FGSM step: see [`crate::pa_atla`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DirectorConfig {

@@ -7,7 +7,7 @@
 //!   observation to a direction `d` in the victim's action space (one float per action
 //!   dimension), trained by PPO on `−r` like ATLA's adversary.
 //! - An **actor** realises `d` with one FGSM step in the ℓ∞ ball of radius ε around the
-//!   normalised observation `s` ([`realise_directions`]): from `s + δ₀`, `δ₀ ~ U(−ε/K, ε/K)`
+//!   normalised observation `s` (`realise_directions`): from `s + δ₀`, `δ₀ ~ U(−ε/K, ε/K)`
 //!   per float (K = [`crate::atla::DirectorConfig::noise_steps`], the reference's
 //!   `attack_steps`, which only sets this start), `Δμ = μ(s + δ₀) − sg[μ(s)]`, it shows
 //!   `s + ε·sign(∇_{δ₀} [cos(Δμ, d) + ‖Δμ‖₂])` (`δ₀` discarded). That *raises* the alignment,
