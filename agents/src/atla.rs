@@ -41,7 +41,7 @@ use crate::nets::{AcNet, Arch, Layout};
 use crate::nn::{Dev, OptimKind};
 use crate::ppo::{LearnerId, Ppo, PpoConfig, PpoState};
 use crate::rollout::{EnvPool, RolloutEnv};
-use crate::sappo::{SaConfig, SaSaved, SaState};
+use crate::sappo::{SaConfig, SaState};
 use crate::trainer::{stream_rng, Algo, EvalStats, IterLog, RngState, Trainer};
 use crate::{AgentError, CheckpointError, NetPolicy};
 use feint_envs::{Action, BoxSpace, Space, VecStep};
@@ -514,30 +514,22 @@ impl AtlaPpo {
         let mut victim = Ppo::from_state(meta.algo, st.victim, net, policy.dev, pool);
         match (sa, &st.config.sa) {
             (Some(saved), Some(_)) => {
-                let saved: SaSaved =
-                    serde_json::from_value(saved).map_err(|e| CheckpointError::Corrupt {
-                        path: dir.join(checkpoint::STATE_FILE),
-                        detail: format!("field `victim.sa`: {e}"),
-                    })?;
-                let term = SaState::restore(saved);
+                let term = SaState::restore(saved, &dir.join(checkpoint::STATE_FILE), "victim.sa")?;
                 victim = victim.with_regulariser(Box::new(term)).renamed(meta.algo);
             }
             (None, None) => {}
-            (saved, _) => {
+            (saved, config) => {
+                let set = |yes: bool| if yes { "set" } else { "absent" };
                 return Err(CheckpointError::Corrupt {
                     path: dir.join(checkpoint::STATE_FILE),
                     detail: format!(
                         "field `victim.sa` is {} but `config.sa` is {}: one run's state and \
                          another's config",
-                        if saved.is_some() { "set" } else { "absent" },
-                        if st.config.sa.is_some() {
-                            "set"
-                        } else {
-                            "absent"
-                        },
+                        set(saved.is_some()),
+                        set(config.is_some()),
                     ),
                 }
-                .into())
+                .into());
             }
         }
         let actor_rng = match &st.actor_rng {

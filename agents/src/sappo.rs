@@ -206,11 +206,8 @@ pub fn resume(dir: &Path) -> Result<Ppo, AgentError> {
         }
         .into());
     };
-    let saved: SaSaved = serde_json::from_value(saved).map_err(|e| CheckpointError::Corrupt {
-        path: dir.join(state),
-        detail: format!("field `sa`: {e}"),
-    })?;
-    Ok(ppo.with_regulariser(Box::new(SaState::restore(saved))))
+    let term = SaState::restore(saved, &dir.join(state), "sa")?;
+    Ok(ppo.with_regulariser(Box::new(term)))
 }
 
 /// The regulariser inside a run: its config, the SGLD draws' generator, and the radius of
@@ -224,7 +221,7 @@ pub(crate) struct SaState {
 
 /// What `train_state.json` holds of [`SaState`].
 #[derive(Debug, Clone, Serialize, Deserialize)]
-pub(crate) struct SaSaved {
+struct SaSaved {
     config: SaConfig,
     rng: RngState,
 }
@@ -238,8 +235,18 @@ impl SaState {
         }
     }
 
-    pub(crate) fn restore(saved: SaSaved) -> Self {
-        Self::new(saved.config, saved.rng.rng())
+    /// The regulariser as saved in field `field` of the run state `state_file`.
+    pub(crate) fn restore(
+        saved: serde_json::Value,
+        state_file: &Path,
+        field: &str,
+    ) -> Result<Self, CheckpointError> {
+        let saved: SaSaved =
+            serde_json::from_value(saved).map_err(|e| CheckpointError::Corrupt {
+                path: state_file.to_path_buf(),
+                detail: format!("field `{field}`: {e}"),
+            })?;
+        Ok(Self::new(saved.config, saved.rng.rng()))
     }
 
     fn saved_state(&self) -> SaSaved {
