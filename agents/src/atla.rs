@@ -487,11 +487,23 @@ impl AtlaPpo {
             }
             .into());
         }
+        // Before anything acts on them: a hand-edited meta.json could name a discrete action
+        // space or a pixel network, which ATLA's players (boxes, vectors) cannot take.
+        let net = match policy.net {
+            Net::ActorCritic(n) if n.arch() == Arch::Mlp && matches!(policy.space, Space::Box(_)) => n,
+            _ => {
+                return Err(CheckpointError::Incompatible {
+                    path: dir.to_path_buf(),
+                    detail: format!(
+                        "meta.json: {} needs an MLP actor-critic acting in a box; this checkpoint has                          network `{}` and action space {:?} (restore the run's own meta.json)",
+                        meta.algo, meta.network.kind, meta.action_space
+                    ),
+                }
+                .into())
+            }
+        };
         let mut st: AtlaState =
             checkpoint::read_state(dir, &meta, |s: &AtlaState| s.victim.global_step())?;
-        let Net::ActorCritic(net) = policy.net else {
-            unreachable!("checkpoint::load builds an actor-critic for atla-ppo")
-        };
         let (path, _) = checkpoint::read_verified(dir, &meta, ADVERSARY_FILE)?;
         let dev = Dev::default();
         // The adversary acts on the victim's observation and outputs a perturbation of it, or
@@ -746,6 +758,49 @@ mod tests {
             (max - 0.2).abs() < 1e-6,
             "the fresh adversary (std 1) saturates: {max}"
         );
+    }
+
+    /// A checkpoint whose meta.json claims PA-ATLA for a policy acting in a discrete space
+    /// (a cart-pole PPO run, given a PA-ATLA run's state and adversary, unverified) is
+    /// refused with an error naming the mismatch, not a panic on its action space.
+    #[test]
+    fn resume_refuses_a_discrete_checkpoint_relabelled_atla() {
+        let tmp = |name: &str| {
+            let d = std::env::temp_dir().join(format!("feint-{name}-{}", std::process::id()));
+            let _ = std::fs::remove_dir_all(&d);
+            d
+        };
+        let (pa_dir, dir) = (tmp("pa-atla-donor"), tmp("atla-discrete"));
+        let mut pa = AtlaPpo::new("pendulum", small_pa(), 1, 4 * 128).unwrap();
+        pa.iterate().unwrap();
+        pa.save(&pa_dir, None).unwrap();
+        let ppo = Ppo::new("cartpole", PpoConfig::discrete(), 1, 256, false).unwrap();
+        ppo.save(&dir, None).unwrap();
+        for f in [checkpoint::STATE_FILE, ADVERSARY_FILE] {
+            std::fs::copy(pa_dir.join(f), dir.join(f)).unwrap();
+        }
+        let meta_path = dir.join(checkpoint::META_FILE);
+        let mut meta: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&meta_path).unwrap()).unwrap();
+        meta["algo"] = "pa-atla-ppo".into();
+        meta["steps"] = 128.into();
+        let files = meta["files"]
+            .as_object_mut()
+            .expect("meta.json lists its files");
+        files.remove(checkpoint::STATE_FILE);
+        files.remove(ADVERSARY_FILE);
+        std::fs::write(&meta_path, meta.to_string()).unwrap();
+        let err = AtlaPpo::resume(&dir)
+            .err()
+            .expect("a discrete checkpoint resumed as PA-ATLA");
+        let msg = err.to_string();
+        assert!(
+            msg.contains("acting in a box") && msg.contains("Discrete"),
+            "{msg}"
+        );
+        for d in [pa_dir, dir] {
+            let _ = std::fs::remove_dir_all(d);
+        }
     }
 
     /// A run saved after 2 iterations and resumed for 2 more ends where 4 uninterrupted

@@ -5,7 +5,7 @@
 
 use crate::cache::CacheStats;
 use sha2::{Digest, Sha256};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::os::unix::fs::MetadataExt;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
@@ -18,14 +18,19 @@ struct Seen {
     sha256: [u8; 32],
 }
 
-/// The files under a directory, before or after a run.
+/// The files under a directory, before or after a run, and the mark in this process's writes
+/// ([`feint_io::write_mark`]) when it was taken.
 #[derive(Debug, Clone, Default)]
-pub struct Snapshot(BTreeMap<PathBuf, Seen>);
+pub struct Snapshot {
+    files: BTreeMap<PathBuf, Seen>,
+    mark: u64,
+}
 
 impl Snapshot {
     /// Every file under `dir` (recursively; temp files of writes in flight left out). A
     /// missing directory is empty.
     pub fn take(dir: &Path) -> Self {
+        let mark = feint_io::write_mark();
         let mut files = BTreeMap::new();
         let mut stack = vec![dir.to_path_buf()];
         while let Some(d) = stack.pop() {
@@ -52,7 +57,7 @@ impl Snapshot {
                 }
             }
         }
-        Self(files)
+        Self { files, mark }
     }
 }
 
@@ -67,14 +72,18 @@ pub enum Outcome {
     New,
 }
 
-/// The files written between `before` and `after`, with what happened to each.
+/// The files this process wrote between `before` and `after`, with what happened to each. A
+/// file that another process wrote meanwhile (a concurrent `experiment zoo`, say) is not this
+/// run's, even where it changed.
 pub fn written(before: &Snapshot, after: &Snapshot) -> Vec<(PathBuf, Outcome)> {
+    let mine: BTreeSet<PathBuf> = feint_io::written_since(before.mark);
     after
-        .0
+        .files
         .iter()
-        .filter_map(|(p, now)| match before.0.get(p) {
+        .filter(|(p, _)| mine.contains(&feint_io::canonical(p)))
+        .filter_map(|(p, now)| match before.files.get(p) {
             None => Some((p.clone(), Outcome::New)),
-            Some(was) if was == now => None, // not touched
+            Some(was) if was == now => None, // not touched since
             Some(was) if was.sha256 == now.sha256 => Some((p.clone(), Outcome::Identical)),
             Some(_) => Some((p.clone(), Outcome::Changed)),
         })
@@ -126,17 +135,20 @@ mod tests {
     use super::*;
 
     #[test]
-    fn rewrites_are_told_apart_from_untouched_changed_and_new_files() {
+    fn rewrites_are_told_apart_from_untouched_changed_new_and_foreign_files() {
         let d = std::env::temp_dir().join(format!("feint-report-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&d);
         std::fs::create_dir_all(d.join("tables")).unwrap();
-        for f in ["same.md", "tables/changed.csv", "untouched.png"] {
+        for f in ["same.md", "tables/changed.csv", "theirs.png"] {
             feint_io::write_atomic(&d.join(f), b"v1").unwrap();
         }
         let before = Snapshot::take(&d);
         feint_io::write_atomic(&d.join("same.md"), b"v1").unwrap();
         feint_io::write_atomic(&d.join("tables/changed.csv"), b"v2").unwrap();
         feint_io::write_atomic(&d.join("new.svg"), b"v1").unwrap();
+        // Another process's writes, new and over an old file, are not this run's.
+        std::fs::write(d.join("theirs.md"), b"v1").unwrap();
+        std::fs::write(d.join("theirs.png"), b"v2").unwrap();
         let after = Snapshot::take(&d);
         let mut w = written(&before, &after);
         w.sort();

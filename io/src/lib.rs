@@ -12,13 +12,59 @@
 //! This crate sits below every other feint crate so that there is exactly one copy of this
 //! logic.
 
+use std::collections::{BTreeMap, BTreeSet};
 use std::fs::File;
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Mutex;
 
 /// Temp files made by this process so far (part of each unique name).
 static COUNTER: AtomicU64 = AtomicU64::new(0);
+
+/// Every file this process has put in place (canonical paths), each with the number of its
+/// latest write (one count per file put in place), so that a report of what a run wrote
+/// leaves out what other processes wrote into the same directory meanwhile.
+static WRITTEN: Mutex<Written> = Mutex::new(Written {
+    count: 0,
+    last: BTreeMap::new(),
+});
+
+struct Written {
+    count: u64,
+    last: BTreeMap<PathBuf, u64>,
+}
+
+/// The canonical form of `path` if it exists (symlinks and `..` resolved), else `path`.
+pub fn canonical(path: &Path) -> PathBuf {
+    std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf())
+}
+
+/// A mark in this process's writes: [`written_since`] of it lists what comes after.
+pub fn write_mark() -> u64 {
+    WRITTEN.lock().unwrap_or_else(|e| e.into_inner()).count
+}
+
+/// The canonical paths of the files this process put in place through this crate after
+/// `mark` (from [`write_mark`]), whether or not another process replaced them since.
+pub fn written_since(mark: u64) -> BTreeSet<PathBuf> {
+    let w = WRITTEN.lock().unwrap_or_else(|e| e.into_inner());
+    w.last
+        .iter()
+        .filter(|(_, n)| **n > mark)
+        .map(|(p, _)| p.clone())
+        .collect()
+}
+
+/// Records that this process put `paths` in place.
+fn record_written(paths: impl IntoIterator<Item = PathBuf>) {
+    let mut w = WRITTEN.lock().unwrap_or_else(|e| e.into_inner());
+    for p in paths {
+        w.count += 1;
+        let n = w.count;
+        w.last.insert(p, n);
+    }
+}
 
 /// What every temporary file's name contains after its stem (a leftover after a kill has it).
 pub const TEMP_MARKER: &str = ".tmp";
@@ -121,6 +167,7 @@ pub fn commit_all(files: &[(PathBuf, PathBuf)]) -> io::Result<()> {
     for (tmp, path) in files {
         std::fs::rename(tmp, path).map_err(|e| with_path(path, e))?;
     }
+    record_written(files.iter().map(|(_, p)| canonical(p)));
     let mut dirs: Vec<PathBuf> = files.iter().map(|(_, p)| parent_dir(p)).collect();
     dirs.dedup();
     for d in dirs {
@@ -148,7 +195,19 @@ pub fn commit_dir(staged: &Path, dir: &Path) -> io::Result<()> {
         Err(e) if e.kind() != io::ErrorKind::NotFound => return Err(with_path(dir, e)),
         _ => {}
     }
+    let staged_at = canonical(staged);
     std::fs::rename(staged, dir).map_err(|e| with_path(dir, e))?;
+    // The files written into `staged` now live under `dir`.
+    let dir_at = canonical(dir);
+    let moved: Vec<PathBuf> = written_since(0)
+        .iter()
+        .filter_map(|p| {
+            p.strip_prefix(&staged_at)
+                .ok()
+                .map(|rest| dir_at.join(rest))
+        })
+        .collect();
+    record_written(moved);
     if let Ok(d) = File::open(parent_dir(dir)) {
         let _ = d.sync_all();
     }
@@ -279,6 +338,31 @@ mod tests {
         });
         assert_eq!(std::fs::read(&p).unwrap(), payload);
         assert!(leftovers(&d).is_empty());
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    /// The registry holds what this process put in place after a mark, under the final
+    /// names (a staged directory's files under the directory it became), and nothing written
+    /// before the mark or by someone else.
+    #[test]
+    fn the_written_registry_names_final_paths_only() {
+        let d = temp_dir("registry");
+        write_atomic(&d.join("before.md"), b"x").unwrap();
+        let mark = write_mark();
+        write_atomic(&d.join("mine.md"), b"x").unwrap();
+        std::fs::write(d.join("theirs.md"), b"y").unwrap(); // as another process would
+        let staged = d.join(".staged");
+        write_atomic(&staged.join("weights.bin"), b"w").unwrap();
+        commit_dir(&staged, &d.join("attack")).unwrap();
+        let written = written_since(mark);
+        let at = canonical(&d);
+        assert!(
+            !written.contains(&at.join("before.md")),
+            "written before the mark"
+        );
+        assert!(written.contains(&at.join("mine.md")));
+        assert!(written.contains(&at.join("attack/weights.bin")));
+        assert!(!written.contains(&at.join("theirs.md")));
         let _ = std::fs::remove_dir_all(&d);
     }
 }
