@@ -320,3 +320,38 @@ fn fine_tuning_starts_from_the_source_checkpoint() {
     assert!(!root.join("wrong").exists());
     let _ = std::fs::remove_dir_all(&root);
 }
+
+/// `--sa-detach-std` reaches the regulariser's recorded config (and is absent from a default
+/// run's, which reads as before), and is refused, naming the field, for an algorithm without
+/// a regulariser.
+#[test]
+fn sa_detach_std_is_recorded_and_refused_without_a_regulariser() {
+    let meta_config = |detach: bool, name: &str| {
+        let dir = tmp(name);
+        run::train(&TrainOptions {
+            eval_episodes: 0,
+            sa_detach_std: detach,
+            ..TrainOptions::new("hopper", Algo::SaPpo, 2048, 1, &dir)
+        })
+        .unwrap();
+        let meta = checkpoint::read_meta(&dir).unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        meta.config
+    };
+    assert_eq!(meta_config(true, "sa-detach")["sa"]["detach_std"], true);
+    assert!(meta_config(false, "sa-attached")["sa"]
+        .get("detach_std")
+        .is_none());
+    let dir = tmp("ppo-detach");
+    let err = run::train(&TrainOptions {
+        sa_detach_std: true,
+        ..TrainOptions::new("hopper", Algo::Ppo, 2048, 1, &dir)
+    })
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("sa_detach_std") && err.contains("ppo"),
+        "{err}"
+    );
+    assert!(!dir.exists(), "nothing written before the error");
+}

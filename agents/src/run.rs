@@ -65,6 +65,10 @@ pub struct TrainOptions {
     /// Hidden layers of a fresh MLP (`--hidden`, `--activation`; default 64-64 tanh). A
     /// resumed or fine-tuned run keeps its checkpoint's network.
     pub network: MlpSpec,
+    /// SA-PPO and PA-ATLA-PPO: σ detached in the smoothness regulariser
+    /// ([`crate::sappo::SaConfig::detach_std`]; the reference keeps it attached). A resumed
+    /// run keeps its checkpoint's setting.
+    pub sa_detach_std: bool,
 }
 
 impl TrainOptions {
@@ -84,6 +88,7 @@ impl TrainOptions {
             eval_episodes: 10,
             progress: false,
             network: MlpSpec::default(),
+            sa_detach_std: false,
         }
     }
 }
@@ -129,6 +134,20 @@ pub fn make_trainer_with(
     seed: u64,
     flip_reward: bool,
     network: &MlpSpec,
+) -> Result<Box<dyn Trainer>, AgentError> {
+    fresh_trainer(algo, env, steps, seed, flip_reward, network, false)
+}
+
+/// [`make_trainer_with`], with σ detached in SA-PPO's and PA-ATLA-PPO's regulariser when
+/// `sa_detach_std` (callers check that `algo` has one).
+fn fresh_trainer(
+    algo: Algo,
+    env: &str,
+    steps: u64,
+    seed: u64,
+    flip_reward: bool,
+    network: &MlpSpec,
+    sa_detach_std: bool,
 ) -> Result<Box<dyn Trainer>, AgentError> {
     let e = feint_envs::make(env)?;
     let space = e.action_space().clone();
@@ -197,7 +216,10 @@ pub fn make_trainer_with(
                 network: network.clone(),
                 ..PpoConfig::for_env(arch, &space)
             },
-            crate::sappo::SaConfig::for_env(env)?,
+            crate::sappo::SaConfig {
+                detach_std: sa_detach_std,
+                ..crate::sappo::SaConfig::for_env(env)?
+            },
             seed,
             steps,
         )?)),
@@ -210,6 +232,9 @@ pub fn make_trainer_with(
                     crate::pa_atla::config_for_env(env)?
                 };
                 cfg.victim.network = network.clone();
+                if let Some(sa) = &mut cfg.sa {
+                    sa.detach_std = sa_detach_std;
+                }
                 cfg
             },
             seed,
@@ -504,6 +529,24 @@ pub fn train(opts: &TrainOptions) -> Result<TrainSummary, AgentError> {
                 .into(),
         });
     }
+    if opts.sa_detach_std && !matches!(opts.algo, Algo::SaPpo | Algo::PaAtlaPpo) {
+        return Err(AgentError::Config {
+            field: "sa_detach_std",
+            reason: format!(
+                "is set, but {} has no smoothness regulariser (sa-ppo and pa-atla-ppo have \
+                 one); drop --sa-detach-std",
+                opts.algo
+            ),
+        });
+    }
+    if opts.sa_detach_std && (opts.resume || opts.init_from.is_some()) {
+        return Err(AgentError::Config {
+            field: "sa_detach_std",
+            reason: "is set, but a resumed run keeps its checkpoint's regulariser and a \
+                     fine-tuned one has none; drop --sa-detach-std"
+                .into(),
+        });
+    }
     let mut trainer = if opts.resume {
         let t = resume_trainer(&opts.out)?;
         check_resume(opts, t.as_ref())?;
@@ -517,13 +560,14 @@ pub fn train(opts: &TrainOptions) -> Result<TrainSummary, AgentError> {
         }
         let t = match &opts.init_from {
             Some(from) => fine_tune_trainer(opts, from)?,
-            None => make_trainer_with(
+            None => fresh_trainer(
                 opts.algo,
                 &opts.env,
                 opts.steps,
                 opts.seed,
                 opts.flip_reward,
                 &opts.network,
+                opts.sa_detach_std,
             )?,
         };
         for stale in checkpoint::RESUME_FILES.map(|f| opts.out.join(f)) {

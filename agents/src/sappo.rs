@@ -55,6 +55,12 @@ pub struct SaConfig {
     pub ramp_frac: f64,
     /// SGLD's noise temperature `b` (reference: 1e-5, negligible: effectively sign-PGD).
     pub sgld_b: f64,
+    /// Treat σ in `R` as a constant (`robust_ppo_detach_stdev = true`): `R` then moves the
+    /// means only. Off, as the reference runs, `R` is lowered by raising log_std too, and the
+    /// regulariser buys part of its smoothness with a wider policy (`feint train
+    /// --sa-detach-std`; absent from saved configs when off, so they read as before).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub detach_std: bool,
 }
 
 impl Default for SaConfig {
@@ -65,6 +71,7 @@ impl Default for SaConfig {
             pgd_steps: 10,
             ramp_frac: 0.75,
             sgld_b: 1e-5,
+            detach_std: false,
         }
     }
 }
@@ -304,7 +311,7 @@ impl Regulariser for SaState {
             self.cfg.sgld_b,
             &mut self.rng,
         );
-        let r = regulariser(dev, net, s_hat, n, act_dim, mu);
+        let r = regulariser(dev, net, s_hat, n, act_dim, mu, self.cfg.detach_std);
         let value = f64::from(r.array());
         Some((r * self.cfg.kappa as f32, value))
     }
@@ -399,8 +406,8 @@ pub(crate) fn inner_max(
 }
 
 /// `R = mean_batch Σ_{j<act_dim} ((μ(ŝ)_j − μ_j) / σ_j)²` on a fresh tape: `s_hat` is a
-/// constant (`sg[ŝ]`), so are the clean means `mu`; the actor's weights and log_std carry
-/// gradients.
+/// constant (`sg[ŝ]`), so are the clean means `mu`; the actor's weights carry gradients, and
+/// log_std too unless `detach_std` (then σ is `sg[σ]`).
 pub(crate) fn regulariser(
     dev: &Dev,
     net: &AcNet,
@@ -408,6 +415,7 @@ pub(crate) fn regulariser(
     n: usize,
     act_dim: usize,
     mu: &[f32],
+    detach_std: bool,
 ) -> Tensor<(), f32, Dev, Tp> {
     let out_w = net.output_width();
     let shape = (n, out_w);
@@ -417,8 +425,14 @@ pub(crate) fn regulariser(
     for r in 0..n {
         mask[r * out_w..r * out_w + act_dim].fill(1.0);
     }
+    let log_std = if detach_std {
+        // A copy off every tape: the same values, no gradient.
+        dev.tensor_from_vec(log_std.as_vec(), (log_std.shape().0,))
+            .retaped::<Tp>()
+    } else {
+        log_std.retaped::<Tp>()
+    };
     let inv_std = log_std
-        .retaped::<Tp>()
         .negate()
         .exp()
         .broadcast_like::<(usize, usize), Axis<0>>(&shape);
@@ -563,6 +577,42 @@ mod tests {
         assert!(found > 50.0 * start, "{found} vs {start}");
     }
 
+    /// With `detach_std`, R has the same value and the same gradient on the actor's weights,
+    /// and none on log_std (`robust_ppo_detach_stdev = true`): it moves the means only.
+    #[test]
+    fn a_detached_sigma_takes_no_gradient_from_the_regulariser() {
+        let (dev, mut net) = fresh_net(5);
+        let (n, obs_dim, act_dim) = (6, 4, 2);
+        let AcNet::Mlp(m) = &mut net else {
+            unreachable!("an MLP")
+        };
+        let mut ls = [0.0f32; MIN_WIDTH];
+        ls[..act_dim].copy_from_slice(&[-0.4, 0.1]);
+        m.log_std = dev.tensor_from_vec(ls.to_vec(), (MIN_WIDTH,));
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let x = rows(n, obs_dim, &mut rng);
+        let (mu, _) = net.forward(&dev, x.clone(), n);
+        let s_hat = corner(&x, n, obs_dim, 0.3, &mut rng);
+        let AcNet::Mlp(m) = &net else {
+            unreachable!("an MLP")
+        };
+        let grads = |detach: bool| {
+            let r = regulariser(&dev, &net, s_hat.clone(), n, act_dim, &mu, detach);
+            let value = r.array();
+            // `+ 0·Σ log_std` puts log_std on the tape either way, so its gradient is R's.
+            let g = (r + m.log_std.retaped::<Tp>().sum::<(), _>() * 0.0).backward();
+            let w = g.get(&m.actor.layers[0].weight).as_vec();
+            (value, w, g.get(&m.log_std).as_vec())
+        };
+        let (v_free, w_free, ls_free) = grads(false);
+        let (v_det, w_det, ls_det) = grads(true);
+        assert!(v_free > 1e-6, "R = {v_free}: off the clean state");
+        assert_eq!(v_det, v_free);
+        assert_eq!(w_det, w_free);
+        assert!(ls_free[..act_dim].iter().all(|&g| g < 0.0), "{ls_free:?}");
+        assert!(ls_det.iter().all(|&g| g == 0.0), "{ls_det:?}");
+    }
+
     /// R's gradient reaches the actor's weights and log_std, and equals central finite
     /// differences of an f64 reimplementation of R (σ not detached: ∂R/∂log_std < 0).
     #[test]
@@ -579,7 +629,7 @@ mod tests {
         let x = rows(n, obs_dim, &mut rng);
         let (mu, _) = net.forward(&dev, x.clone(), n);
         let s_hat = corner(&x, n, obs_dim, 0.3, &mut rng);
-        let r = regulariser(&dev, &net, s_hat.clone(), n, act_dim, &mu);
+        let r = regulariser(&dev, &net, s_hat.clone(), n, act_dim, &mu, false);
         let value = f64::from(r.array());
         let g = r.backward();
         let AcNet::Mlp(m) = &net else {

@@ -66,6 +66,10 @@ enum Command {
         /// Hidden activation of a fresh MLP: tanh or relu.
         #[arg(long, default_value = "tanh", value_parser = Activation::parse)]
         activation: Activation,
+        /// sa-ppo and pa-atla-ppo: treat σ as a constant in the smoothness regulariser, so
+        /// that it moves the means only (the reference lets it raise log_std too).
+        #[arg(long)]
+        sa_detach_std: bool,
     },
     /// Evaluate a checkpoint deterministically; the last line is
     /// `return_mean=<x> return_std=<y> episodes=<n>`.
@@ -380,6 +384,7 @@ fn run() -> anyhow::Result<()> {
             eval_episodes,
             hidden,
             activation,
+            sa_detach_std,
         } => {
             // Resuming without --seed continues with the run's own seed.
             let seed = match seed {
@@ -400,6 +405,7 @@ fn run() -> anyhow::Result<()> {
                         .map_err(|e| anyhow::anyhow!("--hidden {e}"))?,
                     activation,
                 },
+                sa_detach_std,
                 ..TrainOptions::new(&env, algo, steps, seed, out)
             };
             let s = run::train(&opts).with_context(|| format!("training {algo} on {env}"))?;
