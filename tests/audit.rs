@@ -100,3 +100,45 @@ fn audit_reports_the_minimum_of_every_applicable_attack() {
     assert!(e.contains("--eps"), "{e}");
     let _ = std::fs::remove_dir_all(&root);
 }
+
+/// A defended victim is audited like a vanilla one: its π⁻ is fine-tuned with PPO (SA-PPO's
+/// victim is a PPO policy trained with a regulariser), not refused as an SA-PPO fine-tune.
+#[test]
+fn an_sa_ppo_victim_is_audited_with_a_ppo_fine_tuned_deceptive_policy() {
+    let root = scratch("sa-ppo");
+    let victim = root.join("victim");
+    run::train(&TrainOptions {
+        eval_episodes: 0,
+        ..TrainOptions::new("hopper", Algo::SaPpo, 2048, 1, &victim)
+    })
+    .unwrap();
+    let opts = AuditOptions {
+        victim,
+        env: "hopper".into(),
+        eps: Some(vec![0.075]),
+        budget: AuditBudget::Smoke,
+        deceptive: Vec::new(),
+        fine_tune_steps: 1024,
+        out: root.join("audit"),
+        cache: root.join("cache"),
+        seed: 0,
+        threads: 2,
+        force: false,
+    };
+    let (report, _) = audit_checkpoint(&opts).unwrap();
+    let ft = feint_agents::checkpoint::read_meta(&root.join("audit/deceptive-ft1024-s0")).unwrap();
+    assert_eq!((ft.algo, ft.steps), (Algo::Ppo, 1024));
+    assert!(
+        report.per_eps[0]
+            .rows
+            .iter()
+            .any(|r| r.attack == "two-stage/pgd10 (π⁻ fine-tuned 1024)"),
+        "{:?}",
+        report.per_eps[0]
+            .rows
+            .iter()
+            .map(|r| &r.attack)
+            .collect::<Vec<_>>()
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}

@@ -528,7 +528,7 @@ pub fn default_eps(pixels: bool) -> Vec<f32> {
 pub fn audit_checkpoint(
     opts: &AuditOptions,
 ) -> Result<(AuditReport, Vec<std::path::PathBuf>), String> {
-    use feint_agents::{checkpoint, Algo};
+    use feint_agents::checkpoint;
     let env = feint_envs::make(&opts.env).map_err(|e| e.to_string())?;
     let pixels = env.observation_space().shape.len() > 1;
     let meta = checkpoint::read_meta(&opts.victim).map_err(|e| e.to_string())?;
@@ -559,7 +559,13 @@ pub fn audit_checkpoint(
         }
     }
     let cfg = AuditConfig::for_budget(opts.budget, eps, pixels, opts.seed);
-    if opts.fine_tune_steps > 0 && meta.algo != Algo::Dqn {
+    // π⁻ fine-tuned from the victim: PPO from any PPO-family victim (SA-PPO's and ATLA's are
+    // PPO victims with a different training), A2C from A2C; DQN has no policy head to tune.
+    let fine_tune_algo = meta
+        .algo
+        .fine_tuned_with()
+        .filter(|_| opts.fine_tune_steps > 0);
+    if let Some(ft_algo) = fine_tune_algo {
         let dir = opts.out.join(format!(
             "deceptive-ft{}-s{}",
             opts.fine_tune_steps, opts.seed
@@ -574,7 +580,7 @@ pub fn audit_checkpoint(
         if !done {
             let mut t = feint_agents::run::TrainOptions::new(
                 &opts.env,
-                meta.algo,
+                ft_algo,
                 opts.fine_tune_steps,
                 opts.seed,
                 &dir,
@@ -595,7 +601,7 @@ pub fn audit_checkpoint(
             0,
             (
                 format!("fine-tuned {}", opts.fine_tune_steps),
-                CheckpointRef::of(&dir, meta.algo)?,
+                CheckpointRef::of(&dir, ft_algo)?,
             ),
         );
     }

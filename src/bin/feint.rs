@@ -122,7 +122,8 @@ struct AuditArgs {
     #[arg(long)]
     deceptive: Vec<PathBuf>,
     /// Env steps of fine-tuning the victim on −r into a π⁻ (the paper's stage 1 from the
-    /// victim); 0 for none. PPO and A2C victims only.
+    /// victim); 0 for none. Fine-tuned with PPO from PPO, SA-PPO, ATLA-PPO and PA-ATLA-PPO
+    /// victims, with A2C from A2C ones; none from DQN victims.
     #[arg(long, default_value_t = 100_000)]
     fine_tune_steps: u64,
     /// Output directory.
