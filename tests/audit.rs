@@ -13,6 +13,23 @@ fn scratch(name: &str) -> PathBuf {
     d
 }
 
+/// A smoke audit of `victim` on `env` at `eps`, with a 1024-step fine-tuned π⁻, into `root`.
+fn smoke_audit(victim: PathBuf, env: &str, eps: &[f32], root: &std::path::Path) -> AuditOptions {
+    AuditOptions {
+        victim,
+        env: env.into(),
+        eps: Some(eps.to_vec()),
+        budget: AuditBudget::Smoke,
+        deceptive: Vec::new(),
+        fine_tune_steps: 1024,
+        out: root.join("audit"),
+        cache: root.join("cache"),
+        seed: 0,
+        threads: 2,
+        force: false,
+    }
+}
+
 #[test]
 fn audit_reports_the_minimum_of_every_applicable_attack() {
     let root = scratch("pendulum");
@@ -26,19 +43,7 @@ fn audit_reports_the_minimum_of_every_applicable_attack() {
         out
     };
     let victim = train("victim", 1);
-    let opts = AuditOptions {
-        victim: victim.clone(),
-        env: "pendulum".into(),
-        eps: Some(vec![0.05, 0.2]),
-        budget: AuditBudget::Smoke,
-        deceptive: Vec::new(),
-        fine_tune_steps: 1024,
-        out: root.join("audit"),
-        cache: root.join("cache"),
-        seed: 0,
-        threads: 2,
-        force: false,
-    };
+    let opts = smoke_audit(victim.clone(), "pendulum", &[0.05, 0.2], &root);
     let (report, written) = audit_checkpoint(&opts).unwrap();
     assert_eq!(written.len(), 4, "{written:?}");
     assert!(written.iter().all(|p| p.exists()));
@@ -112,19 +117,7 @@ fn an_sa_ppo_victim_is_audited_with_a_ppo_fine_tuned_deceptive_policy() {
         ..TrainOptions::new("hopper", Algo::SaPpo, 2048, 1, &victim)
     })
     .unwrap();
-    let opts = AuditOptions {
-        victim,
-        env: "hopper".into(),
-        eps: Some(vec![0.075]),
-        budget: AuditBudget::Smoke,
-        deceptive: Vec::new(),
-        fine_tune_steps: 1024,
-        out: root.join("audit"),
-        cache: root.join("cache"),
-        seed: 0,
-        threads: 2,
-        force: false,
-    };
+    let opts = smoke_audit(victim, "hopper", &[0.075], &root);
     let (report, _) = audit_checkpoint(&opts).unwrap();
     let ft = feint_agents::checkpoint::read_meta(&root.join("audit/deceptive-ft1024-s0")).unwrap();
     assert_eq!((ft.algo, ft.steps), (Algo::Ppo, 1024));

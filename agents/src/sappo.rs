@@ -577,22 +577,36 @@ mod tests {
         assert!(found > 50.0 * start, "{found} vs {start}");
     }
 
-    /// With `detach_std`, R has the same value and the same gradient on the actor's weights,
-    /// and none on log_std (`robust_ppo_detach_stdev = true`): it moves the means only.
-    #[test]
-    fn a_detached_sigma_takes_no_gradient_from_the_regulariser() {
-        let (dev, mut net) = fresh_net(5);
-        let (n, obs_dim, act_dim) = (6, 4, 2);
+    /// A fresh net (`net_seed`) with log_std `log_std` on its first outputs, `n` random rows
+    /// (`rng_seed`), their clean means and a corner of the ε = 0.3 ball around them: a point
+    /// where R is off zero.
+    fn off_clean_point(
+        net_seed: u64,
+        rng_seed: u64,
+        n: usize,
+        obs_dim: usize,
+        log_std: &[f32],
+    ) -> (Dev, AcNet, Vec<f32>, Vec<f32>) {
+        let (dev, mut net) = fresh_net(net_seed);
         let AcNet::Mlp(m) = &mut net else {
             unreachable!("an MLP")
         };
         let mut ls = [0.0f32; MIN_WIDTH];
-        ls[..act_dim].copy_from_slice(&[-0.4, 0.1]);
+        ls[..log_std.len()].copy_from_slice(log_std);
         m.log_std = dev.tensor_from_vec(ls.to_vec(), (MIN_WIDTH,));
-        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let mut rng = ChaCha8Rng::seed_from_u64(rng_seed);
         let x = rows(n, obs_dim, &mut rng);
         let (mu, _) = net.forward(&dev, x.clone(), n);
         let s_hat = corner(&x, n, obs_dim, 0.3, &mut rng);
+        (dev, net, mu, s_hat)
+    }
+
+    /// With `detach_std`, R has the same value and the same gradient on the actor's weights,
+    /// and none on log_std (`robust_ppo_detach_stdev = true`): it moves the means only.
+    #[test]
+    fn a_detached_sigma_takes_no_gradient_from_the_regulariser() {
+        let (n, obs_dim, act_dim) = (6, 4, 2);
+        let (dev, net, mu, s_hat) = off_clean_point(5, 6, n, obs_dim, &[-0.4, 0.1]);
         let AcNet::Mlp(m) = &net else {
             unreachable!("an MLP")
         };
@@ -617,18 +631,8 @@ mod tests {
     /// differences of an f64 reimplementation of R (σ not detached: ∂R/∂log_std < 0).
     #[test]
     fn the_regulariser_gradient_matches_f64_finite_differences() {
-        let (dev, mut net) = fresh_net(3);
         let (n, obs_dim, act_dim) = (8, 5, 2);
-        let AcNet::Mlp(m) = &mut net else {
-            unreachable!("an MLP")
-        };
-        let mut ls = [0.0f32; MIN_WIDTH];
-        ls[..act_dim].copy_from_slice(&[-0.3, 0.2]);
-        m.log_std = dev.tensor_from_vec(ls.to_vec(), (MIN_WIDTH,));
-        let mut rng = ChaCha8Rng::seed_from_u64(4);
-        let x = rows(n, obs_dim, &mut rng);
-        let (mu, _) = net.forward(&dev, x.clone(), n);
-        let s_hat = corner(&x, n, obs_dim, 0.3, &mut rng);
+        let (dev, net, mu, s_hat) = off_clean_point(3, 4, n, obs_dim, &[-0.3, 0.2]);
         let r = regulariser(&dev, &net, s_hat.clone(), n, act_dim, &mu, false);
         let value = f64::from(r.array());
         let g = r.backward();
