@@ -29,8 +29,30 @@ pub fn error_report(e: &(dyn std::error::Error + 'static)) -> String {
     out
 }
 
-/// Tunes glibc's allocator for the pixel networks' large, short-lived tensors; the binaries
-/// call it first thing. By default glibc serves every block above 128 KiB with a fresh
+/// What every binary does first, before any other thread exists: [`tune_allocator`] and
+/// [`pin_matmul_threads`]. Neither changes a computed number.
+pub fn init_process() {
+    tune_allocator();
+    pin_matmul_threads();
+}
+
+/// Runs dfdx's and the attacks' matrix products on the calling thread (rayon's pool of one),
+/// unless `RAYON_NUM_THREADS` is set. `gemm` splits a product above 48·48·256 multiply-adds
+/// (a pixel conv on a few frames) across rayon's pool, and at our sizes the hand-off costs
+/// more than it saves: the arcade table's quick profile on 2 cells in parallel took 1:10.3
+/// wall, 9.0 s system time and 3.5M context switches with the default pool, 1:02.6, 0.1 s and
+/// 3.5k with this (identical outputs); `bench train pong`, one cell alone, is no slower
+/// (DQN 893 against 820 steps/s). Parallelism comes from independent cells
+/// (`experiment --threads`) instead. `gemm` splits over output blocks, never over the
+/// reduction, so the bits are the same either way.
+pub fn pin_matmul_threads() {
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+    }
+}
+
+/// Tunes glibc's allocator for the pixel networks' large, short-lived tensors (see
+/// [`init_process`]). By default glibc serves every block above 128 KiB with a fresh
 /// `mmap` and returns freed heap to the kernel, so each minibatch pays page faults on
 /// memory it just freed (`feint train --algo ppo --env pong`, 16k steps: 9.6 of 24.2 CPU
 /// seconds were system time, which perf puts in the kernel's page-fault path; 0.1 s with

@@ -691,6 +691,36 @@ mod tests {
         }
     }
 
+    /// The pixel net's input gradient has the same bits whether `gemm` splits its products
+    /// across a pool of four threads or runs them on one (what the binaries pin, see
+    /// `feint::pin_matmul_threads`): at batch 8 conv1's products are far above gemm's
+    /// threading threshold, so the four-thread run does split them.
+    #[test]
+    fn matmul_thread_count_does_not_change_bits() {
+        let dev = Dev::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let net = AcNet::Pixel(PixelActorCritic::new(&dev, &mut rng));
+        let ours = AcGrad::of(&net);
+        let batch = 8;
+        let (x, gh, gv) = inputs(batch, PIXEL_IN, PIXEL_ACTIONS, 10);
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .expect("a rayon pool");
+            pool.install(|| {
+                assert_eq!(rayon::current_num_threads(), threads);
+                ours.input_gradient(&x, batch, &mut |_, _| (gh.clone(), gv.clone()))
+            })
+        };
+        let (one, four) = (run(1), run(4));
+        assert!(batch * GEOM1.positions() * GEOM1.patch() * crate::conv::CONV1_F > 48 * 48 * 256);
+        assert_eq!(bits(&one.0), bits(&four.0), "heads");
+        assert_eq!(bits(&one.1), bits(&four.1), "values");
+        assert_eq!(bits(&one.2), bits(&four.2), "input gradient");
+        assert!(one.2.iter().any(|g| *g != 0.0));
+    }
+
     /// Q heads (MLP and pixel) and an actor head alone, off the tape, equal dfdx's taped path
     /// and untaped forward bit for bit.
     #[test]

@@ -15,7 +15,7 @@ struct Args {
 }
 
 fn main() {
-    feint::tune_allocator();
+    feint::init_process();
     let args = Args::parse();
     if let Err(e) = feint_experiments::bench::run(&args.suite, args.filter.as_deref()) {
         eprintln!("error: {e}");

@@ -5,7 +5,7 @@
 use clap::Parser;
 
 fn main() {
-    feint::tune_allocator();
+    feint::init_process();
     let args = feint_experiments::cli::Args::parse();
     if let Err(e) = feint_experiments::cli::run(&args) {
         eprintln!("error: {}", feint::error_report(e.as_ref()));

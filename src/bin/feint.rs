@@ -357,7 +357,7 @@ fn load_trained(
 }
 
 fn main() {
-    feint::tune_allocator();
+    feint::init_process();
     // Errors are messages for the user (file, field, fix), never backtraces.
     if let Err(e) = run() {
         eprintln!("error: {}", feint::error_report(e.as_ref()));
@@ -366,10 +366,6 @@ fn main() {
 }
 
 fn run() -> anyhow::Result<()> {
-    // One thread for dfdx's matmuls: runs are then comparable with the one-thread references.
-    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        std::env::set_var("RAYON_NUM_THREADS", "1");
-    }
     match Cli::parse().command {
         Command::Train {
             env,

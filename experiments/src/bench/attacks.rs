@@ -77,9 +77,6 @@ fn token_budget(spec: &mut AttackSpec) {
 /// Returns how many cases matched `filter` (all of them without one).
 pub fn bench_attacks(filter: Option<&str>) -> usize {
     let mut matched = 0;
-    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        std::env::set_var("RAYON_NUM_THREADS", "1");
-    }
     for &(env, eps, norm, clamp) in ENVS {
         let victim = fresh_policy(env, 1).map(Arc::<dyn Policy>::from);
         for (name, attack) in ATTACK_NAMES.iter().zip(AttackName::ALL) {

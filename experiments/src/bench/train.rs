@@ -53,10 +53,6 @@ fn trainer(algo: Algo, env: &str, steps: u64) -> Result<(Box<dyn Trainer>, u64),
 /// Returns how many cases matched `filter` (all of them without one).
 pub fn bench_train(filter: Option<&str>) -> usize {
     let mut matched = 0;
-    // dfdx's matmuls use rayon: pin them to one thread before its pool starts.
-    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        std::env::set_var("RAYON_NUM_THREADS", "1");
-    }
     let ids = feint_envs::env_ids();
     for &(algo, env, steps) in CASES {
         let name = format!("{algo}-{env}");
