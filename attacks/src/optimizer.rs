@@ -181,6 +181,11 @@ fn finite<T: Copy + Into<f64>>(
     step: usize,
     values: &[T],
 ) -> Result<(), AttackError> {
+    // A branch-free pass first (it vectorises; a frame's gradient is 9,216 floats), the
+    // search for the culprit only when there is one.
+    if values.iter().fold(true, |ok, &v| ok & v.into().is_finite()) {
+        return Ok(());
+    }
     match values.iter().position(|&v| !v.into().is_finite()) {
         Some(row) => Err(AttackError::NonFinite { what, step, row }),
         None => Ok(()),
@@ -218,7 +223,8 @@ pub fn optimize_batch(
     }
     let n = clean.len() / batch;
     let r = threat.radius(n);
-    let scale: Vec<f32> = threat.scale.clone().unwrap_or_else(|| vec![1.0; n]);
+    // `None`: unit scale, whose multiplications are exact and skipped.
+    let scale: Option<&[f32]> = threat.scale.as_deref();
     let (k, h) = match search.optimizer {
         Optimizer::Fgsm => (1, r),
         Optimizer::Pgd { steps } => (steps.max(1), PGD_STEP_FACTOR * r / steps.max(1) as f32),
@@ -230,8 +236,9 @@ pub fn optimize_batch(
         for (i, rng) in rngs.iter_mut().enumerate() {
             let z = random_start(threat.norm, n, h, langevin.is_some(), rng);
             let row = &mut x[i * n..(i + 1) * n];
-            for j in 0..n {
-                row[j] += z[j] * scale[j];
+            match scale {
+                Some(s) => (0..n).for_each(|j| row[j] += z[j] * s[j]),
+                None => (0..n).for_each(|j| row[j] += z[j]),
             }
             threat.project(&clean[i * n..(i + 1) * n], row);
         }
@@ -272,19 +279,20 @@ pub fn optimize_batch(
         let noise = langevin.map(|c| c * (2.0 * h).sqrt() / (step + 2) as f32);
         for (i, rng) in rngs.iter_mut().enumerate() {
             // Gradient in scaled coordinates, then a descent step mapped back.
-            let mut gz: Vec<f32> = g[i * n..(i + 1) * n]
-                .iter()
-                .zip(&scale)
-                .map(|(g, s)| g * s)
-                .collect();
+            let grad_row = &g[i * n..(i + 1) * n];
+            let mut gz: Vec<f32> = match scale {
+                Some(s) => grad_row.iter().zip(s).map(|(g, s)| g * s).collect(),
+                None => grad_row.to_vec(),
+            };
             if let Some(sd) = noise {
                 gz.iter_mut()
                     .for_each(|v| *v += sd * rng.sample::<f32, _>(StandardNormal));
             }
             step_direction(threat.norm, &mut gz);
             let row = &mut x[i * n..(i + 1) * n];
-            for j in 0..n {
-                row[j] -= h * gz[j] * scale[j];
+            match scale {
+                Some(s) => (0..n).for_each(|j| row[j] -= h * gz[j] * s[j]),
+                None => (0..n).for_each(|j| row[j] -= h * gz[j]),
             }
             threat.project(&clean[i * n..(i + 1) * n], row);
         }

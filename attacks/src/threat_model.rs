@@ -140,12 +140,20 @@ impl ThreatModel {
             "ThreatModel::distance: length mismatch"
         );
         self.check_len(x.len());
-        let z = clean
-            .iter()
-            .zip(x)
-            .enumerate()
-            .map(|(i, (c, v))| (v - c) / self.scale_of(i));
-        match self.norm {
+        // Unscaled, `(v − c) / 1` is `v − c` exactly: skip the per-element division there
+        // (the pixel balls), which the serial ℓ2 sum would otherwise wait on.
+        match &self.scale {
+            None => Self::norm_of(self.norm, clean.iter().zip(x).map(|(c, v)| v - c)),
+            Some(s) => Self::norm_of(
+                self.norm,
+                clean.iter().zip(x).zip(s).map(|((c, v), s)| (v - c) / s),
+            ),
+        }
+    }
+
+    /// The ℓ∞ or ℓ2 norm of `z`, summed in order (the bits every committed result has).
+    fn norm_of(norm: Norm, z: impl Iterator<Item = f32>) -> f32 {
+        match norm {
             Norm::Linf => z.fold(0.0, |m, d| m.max(d.abs())),
             Norm::L2 => z.map(|d| d * d).sum::<f32>().sqrt(),
         }
