@@ -1549,8 +1549,8 @@ mod tests {
             }
         }
         // 5 learned rows (Robust Sarsa, Snooping, "Optimal", PA-AD, the reachable π⁻) ×
-        // (4 + 4 + 15) columns.
-        assert_eq!(covered, 115);
+        // (4 + 4 + 16) columns.
+        assert_eq!(covered, 120);
     }
 
     #[test]
