@@ -9,19 +9,17 @@
 //! `cargo run --release --example action_saturation` (from the workspace root; reads
 //! `experiments/configs/zoo.ron` and `experiments/zoo`).
 
-use feint::agents::{checkpoint::load_policy, Algo, DistBatch, Policy};
+use feint::agents::{checkpoint::load_policy, Algo, Policy};
 use feint::envs::{make, Action, Space};
 use feint::experiments::tables::ZooIndex;
 use std::path::Path;
 
 /// The means and stds of a one-row Gaussian output.
 fn gaussian(p: &dyn Policy, obs: &[f32]) -> Result<(Vec<f32>, Vec<f32>), String> {
-    match p.forward(obs, 1).dist {
-        DistBatch::Gaussian { mean, log_std, .. } => {
-            Ok((mean, log_std.iter().map(|l| l.exp()).collect()))
-        }
-        DistBatch::Categorical { .. } => Err(format!("{}: not a Gaussian policy", p.name())),
-    }
+    p.forward(obs, 1)
+        .dist
+        .mean_std(0)
+        .ok_or_else(|| format!("{}: not a Gaussian policy", p.name()))
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {

@@ -23,7 +23,7 @@
 //! `cargo run --release --example deceptive_targets` (from the workspace root; reads
 //! `experiments/configs/zoo.ron` and `experiments/zoo`).
 
-use feint::agents::{checkpoint::load_policy, Algo, DistBatch, Policy};
+use feint::agents::{checkpoint::load_policy, Algo, Policy};
 use feint::attacks::{build, evaluate_observed, AttackName, AttackSpec};
 use feint::envs::{make, Env, Space};
 use feint::experiments::tables::{ZooIndex, ZooVictim};
@@ -31,14 +31,12 @@ use std::path::Path;
 
 /* Helpers */
 
-/// The means and stds of a one-row Gaussian output.
+/// The means and stds of a one-row Gaussian output (the zoo's locomotion policies all are).
 fn gaussian(p: &dyn Policy, obs: &[f32]) -> (Vec<f32>, Vec<f32>) {
-    match p.forward(obs, 1).dist {
-        DistBatch::Gaussian { mean, log_std, .. } => {
-            (mean, log_std.iter().map(|l| l.exp()).collect())
-        }
-        DistBatch::Categorical { .. } => panic!("{}: not a Gaussian policy", p.name()),
-    }
+    let out = p.forward(obs, 1);
+    out.dist
+        .mean_std(0)
+        .unwrap_or_else(|| panic!("{}: not a Gaussian policy", p.name()))
 }
 
 /// `clip(a) − clip(b)` on the action box, as an ℓ2 norm.

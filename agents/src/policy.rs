@@ -61,6 +61,19 @@ impl DistBatch {
         }
     }
 
+    /// Row `i`'s means and standard deviations (`exp` of its log-stds), for Gaussian
+    /// distributions.
+    pub fn mean_std(&self, i: usize) -> Option<(Vec<f32>, Vec<f32>)> {
+        match self {
+            DistBatch::Gaussian { mean, log_std, dim } => {
+                let row = i * dim..(i + 1) * dim;
+                let std = log_std[row.clone()].iter().map(|l| l.exp()).collect();
+                Some((mean[row].to_vec(), std))
+            }
+            DistBatch::Categorical { .. } => None,
+        }
+    }
+
     /// Row `i`'s deterministic action: the argmax (lowest index on ties) or the mean.
     pub fn mode(&self, i: usize) -> Action {
         match self {
@@ -221,5 +234,22 @@ mod tests {
         let p = d.probs(1).unwrap();
         assert!((p.iter().sum::<f32>() - 1.0).abs() < 1e-6);
         assert!((p[0] - 0.9094).abs() < 1e-3, "{p:?}");
+        assert_eq!(d.mean_std(0), None);
+    }
+
+    #[test]
+    fn mean_std_reads_one_row() {
+        let d = DistBatch::Gaussian {
+            mean: vec![0.5, -1.0, 2.0, 3.0],
+            log_std: vec![0.0, 1.0, -1.0, 2.0f32.ln()],
+            dim: 2,
+        };
+        assert_eq!(
+            d.mean_std(0),
+            Some((vec![0.5, -1.0], vec![1.0, 1.0f32.exp()]))
+        );
+        let (mu, sigma) = d.mean_std(1).unwrap();
+        assert_eq!(mu, vec![2.0, 3.0]);
+        assert!((sigma[0] - 0.3679).abs() < 1e-4 && (sigma[1] - 2.0).abs() < 1e-6);
     }
 }
