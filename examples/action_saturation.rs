@@ -23,6 +23,7 @@ fn gaussian(p: &dyn Policy, obs: &[f32]) -> Result<(Vec<f32>, Vec<f32>), String>
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    feint::init_process();
     let episodes: u64 = match std::env::args().nth(1) {
         Some(a) => a
             .parse()

@@ -10,6 +10,7 @@ use std::path::Path;
 const FRAMES: [usize; 8] = [5, 60, 120, 180, 240, 300, 360, 420];
 
 fn main() -> std::io::Result<()> {
+    feint::init_process();
     let out = Path::new(env!("CARGO_MANIFEST_DIR")).join("figures");
     std::fs::create_dir_all(&out)?;
     for &id in IDS {

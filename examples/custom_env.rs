@@ -189,6 +189,7 @@ pub fn run(steps: u64, episodes: usize) -> anyhow::Result<Vec<Row>> {
 }
 
 fn main() -> anyhow::Result<()> {
+    feint::init_process();
     let steps = match std::env::args().nth(1) {
         Some(s) => s.parse().context("STEPS must be a whole number")?,
         None => 40_960,

@@ -103,6 +103,7 @@ struct Tally {
 /* Main */
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    feint::init_process();
     let episodes: usize = match std::env::args().nth(1) {
         Some(a) => a
             .parse()

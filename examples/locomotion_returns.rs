@@ -48,6 +48,7 @@ fn episode(env: &mut dyn Env, seed: u64, random: bool) -> (f64, usize) {
 /* Main */
 
 fn main() {
+    feint::init_process();
     for id in IDS {
         let mut env = make(id).expect("registered");
         for random in [true, false] {

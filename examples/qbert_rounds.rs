@@ -72,6 +72,7 @@ fn report(name: &str, eps: &[Episode]) {
 }
 
 fn main() -> Result<(), String> {
+    feint::init_process();
     let mut args = std::env::args().skip(1);
     let mut episodes = 10;
     let mut dirs = Vec::new();
