@@ -17,7 +17,7 @@ use std::sync::Mutex;
 /// A unit of work: its cache kind, config, and a short label for progress lines.
 pub trait Cell: Serialize + Sync {
     /// The result type stored in the cache.
-    type Output: Serialize + DeserializeOwned + Send;
+    type Output: Serialize + DeserializeOwned + Send + Sync;
     /// Cache namespace (e.g. `"eval"`).
     fn kind(&self) -> &'static str;
     /// One-line description, e.g. `hopper ppo two-stage pgd10 ε=0.075`.
@@ -224,54 +224,32 @@ fn run_all<C: Cell>(
         }
         None => (0..cells.len()).collect(),
     };
-    let next = AtomicUsize::new(0);
     // Each cell's result and whether it came from the cache.
     type Slot<O> = Option<(O, bool)>;
     let results: Mutex<Vec<Slot<C::Output>>> = Mutex::new((0..cells.len()).map(|_| None).collect());
-    let failure: Mutex<Option<String>> = Mutex::new(None);
-    let worker = || loop {
-        if failure.lock().expect("no poisoned lock").is_some() {
-            return;
-        }
-        let Some(&i) = order.get(next.fetch_add(1, Ordering::SeqCst)) else {
-            return;
-        };
+    let outcome = run_parallel(opts.threads, &order, |i| {
         let cell = &cells[i];
-        let r = cache
+        let (out, cached) = cache
             .get_or_compute::<_, _, Failure>(
                 cell.kind(),
                 cell,
                 |why| say(format!("cache: recomputing {} ({why})", cell.label())),
                 || cell.compute().map_err(Failure),
             )
-            .map_err(|f| f.0);
-        match r {
-            Ok((out, cached)) => {
-                let line = format!(
-                    "{}{}: {}",
-                    if cached { "[cached] " } else { "" },
-                    cell.label(),
-                    cell.summary(&out)
-                );
-                say(line);
-                bar.inc(1);
-                results.lock().expect("no poisoned lock")[i] = Some((out, cached));
-            }
-            Err(e) => {
-                let mut f = failure.lock().expect("no poisoned lock");
-                f.get_or_insert(format!("{}: {e}", cell.label()));
-            }
-        }
-    };
-    std::thread::scope(|s| {
-        for _ in 0..opts.threads.max(1) {
-            s.spawn(worker);
-        }
+            .map_err(|f| format!("{}: {}", cell.label(), f.0))?;
+        let line = format!(
+            "{}{}: {}",
+            if cached { "[cached] " } else { "" },
+            cell.label(),
+            cell.summary(&out)
+        );
+        say(line);
+        bar.inc(1);
+        results.lock().expect("no poisoned lock")[i] = Some((out, cached));
+        Ok(())
     });
     bar.finish_and_clear();
-    if let Some(e) = failure.into_inner().expect("no poisoned lock") {
-        return Err(e);
-    }
+    outcome?;
     let results: Vec<(C::Output, bool)> = results
         .into_inner()
         .expect("no poisoned lock")
@@ -282,8 +260,40 @@ fn run_all<C: Cell>(
     Ok(results.into_iter().map(|(out, _)| out).collect())
 }
 
+/// Runs `job(i)` for every index of `order`, in that order, on `threads` workers (at least
+/// one), each taking the next index when it is free. After the first error no new job
+/// starts, and that error is returned once the running ones finish.
+fn run_parallel(
+    threads: usize,
+    order: &[usize],
+    job: impl Fn(usize) -> Result<(), String> + Sync,
+) -> Result<(), String> {
+    let next = AtomicUsize::new(0);
+    let failure: Mutex<Option<String>> = Mutex::new(None);
+    let worker = || loop {
+        if failure.lock().expect("no poisoned lock").is_some() {
+            return;
+        }
+        let Some(&i) = order.get(next.fetch_add(1, Ordering::SeqCst)) else {
+            return;
+        };
+        if let Err(e) = job(i) {
+            failure.lock().expect("no poisoned lock").get_or_insert(e);
+        }
+    };
+    std::thread::scope(|s| {
+        for _ in 0..threads.max(1) {
+            s.spawn(worker);
+        }
+    });
+    match failure.into_inner().expect("no poisoned lock") {
+        Some(e) => Err(e),
+        None => Ok(()),
+    }
+}
+
 /// `--verify N`: recomputes `N` of the cells that came from the cache (chosen with a seed
-/// derived from the stage's title, so a rerun checks the same ones) and requires their
+/// derived from the stage's title, so a rerun checks the same ones), on the run's workers, and requires their
 /// reproducible part ([`Cell::reproducible`]) to equal the cached entry's — catching an entry
 /// edited by hand (checksum and all) or a result that is not a pure function of its config.
 fn verify_cached<C: Cell>(
@@ -301,7 +311,8 @@ fn verify_cached<C: Cell>(
     }
     let seed = feint_envs::derive_seed(0, &format!("verify {}", opts.title), 0);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    for &i in cached.choose_multiple(&mut rng, n) {
+    let chosen: Vec<usize> = cached.choose_multiple(&mut rng, n).copied().collect();
+    run_parallel(opts.threads, &chosen, |i| {
         let cell = &cells[i];
         let fresh = cell
             .compute()
@@ -320,8 +331,8 @@ fn verify_cached<C: Cell>(
             .verified
             .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         eprintln!("[verified] {}: identical to the cache", cell.label());
-    }
-    Ok(())
+        Ok(())
+    })
 }
 
 #[cfg(test)]
