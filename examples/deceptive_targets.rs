@@ -33,8 +33,8 @@ use std::path::Path;
 
 /// The means and stds of a one-row Gaussian output (the zoo's locomotion policies all are).
 fn gaussian(p: &dyn Policy, obs: &[f32]) -> (Vec<f32>, Vec<f32>) {
-    let out = p.forward(obs, 1);
-    out.dist
+    p.forward(obs, 1)
+        .dist
         .mean_std(0)
         .unwrap_or_else(|| panic!("{}: not a Gaussian policy", p.name()))
 }

@@ -293,9 +293,10 @@ fn run_parallel(
 }
 
 /// `--verify N`: recomputes `N` of the cells that came from the cache (chosen with a seed
-/// derived from the stage's title, so a rerun checks the same ones), on the run's workers, and requires their
-/// reproducible part ([`Cell::reproducible`]) to equal the cached entry's — catching an entry
-/// edited by hand (checksum and all) or a result that is not a pure function of its config.
+/// derived from the stage's title, so a rerun checks the same ones) on the run's workers,
+/// and requires their reproducible part ([`Cell::reproducible`]) to equal the cached
+/// entry's — catching an entry edited by hand (checksum and all) or a result that is not a
+/// pure function of its config.
 fn verify_cached<C: Cell>(
     cells: &[C],
     results: &[(C::Output, bool)],

@@ -1,6 +1,7 @@
 //! The benchmark suite behind `cargo run --release --bin bench -- <suite>`: one line per
 //! measurement, `key=value` pairs, so results can be grepped and compared with the reference
-//! figures in `SPEC.md`. Timings are wall-clock on one thread.
+//! figures in `SPEC.md`. Timings are wall-clock on one thread (the `bench` binary's
+//! `feint::init_process` keeps the matrix products on the calling thread).
 
 mod attacks;
 mod envs;
