@@ -706,3 +706,85 @@ fn saved_and_loaded_learned_attacks_perturb_bit_for_bit_as_trained() {
     assert!(e.contains(&wrong.display().to_string()), "{e}");
     let _ = std::fs::remove_dir_all(&root);
 }
+
+/// The PPO adversaries on frames: PA-AD's director and the reachable π⁻ against the zoo's
+/// Pong A2C victim (categorical, conv net) train with the pixel preset and a Gaussian head on
+/// the conv torso (one PPO iteration, 8 × 128 steps), save as a `…-gaussian` pixel checkpoint,
+/// load back bit for bit, and every shown frame stays in the ℓ2 ball of radius ε·√n and in
+/// `[0, 1]` while some frames change.
+#[test]
+fn pixel_adversaries_train_save_load_and_stay_in_the_ball() {
+    use feint::agents::{checkpoint, Algo};
+    use feint::attacks::{AttackName, AttackRng, AttackSpec, OptimizerName};
+    use feint::attacks::{TrainedAttack, Training};
+    let zoo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/zoo");
+    let victim: Arc<dyn Policy> =
+        checkpoint::load_policy(&zoo.join("pong-a2c/victim"), "pong", Algo::A2c)
+            .unwrap()
+            .into();
+    let n = victim.obs_dim();
+    assert_eq!(n, 4 * 48 * 48);
+    // Frames of a real game: the first 8 observations of a random Pong episode.
+    let mut env = feint::envs::make("pong").unwrap();
+    let mut frames = env.reset(4);
+    let mut rng = AttackRng::seed_from_u64(4);
+    while frames.len() < 8 * n {
+        let a = feint::envs::Action::Discrete(rng.gen_range(0..6));
+        frames.extend(env.step(&a).unwrap().obs);
+    }
+    let root = std::env::temp_dir().join(format!("feint-pixel-adversaries-{}", std::process::id()));
+    let eps = 0.008f32;
+    for attack in [AttackName::PaAd, AttackName::TwoStageReachable] {
+        let mut spec = AttackSpec::new(attack, eps);
+        spec.optimizer = OptimizerName::Fgsm;
+        spec.norm = Norm::L2;
+        spec.clamp = Some((0.0, 1.0));
+        spec.train_steps = Some(1024);
+        let training = Training {
+            env_id: "pong",
+            seed: 2,
+            progress: false,
+        };
+        let trained = TrainedAttack::train(&spec, &victim, training).unwrap();
+        let dir = root.join(attack.as_str());
+        trained.save(&dir, "pong", 2).unwrap();
+        let kind = checkpoint::read_meta(&dir).unwrap().network.kind;
+        assert_eq!(
+            kind, "actor-critic-cnn-c8s4x16-c4s2x32-fc256-gaussian",
+            "{attack}"
+        );
+        let loaded = TrainedAttack::load(&dir, &spec, victim.as_ref()).unwrap();
+        let (mut a, mut b) = (trained.into_adversary(), loaded.into_adversary());
+        let rngs = || (0..8).map(AttackRng::seed_from_u64).collect::<Vec<_>>();
+        let pa = a
+            .perturb_batch(&frames, &mut rngs(), victim.as_ref())
+            .unwrap();
+        let pb = b
+            .perturb_batch(&frames, &mut rngs(), victim.as_ref())
+            .unwrap();
+        let radius = eps * (n as f32).sqrt();
+        let mut changed = 0;
+        for ((p, q), clean) in pa.iter().zip(&pb).zip(frames.chunks(n)) {
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&p.obs), bits(&q.obs), "{attack}: loaded ≠ trained");
+            let dist = p
+                .obs
+                .iter()
+                .zip(clean)
+                .map(|(x, c)| (x - c) * (x - c))
+                .sum::<f32>();
+            assert!(
+                dist.sqrt() <= radius * 1.0001,
+                "{attack}: {} > {radius}",
+                dist.sqrt()
+            );
+            assert!(
+                p.obs.iter().all(|x| (0.0..=1.0).contains(x)),
+                "{attack}: left [0, 1]"
+            );
+            changed += usize::from(p.obs != clean);
+        }
+        assert!(changed >= 4, "{attack}: only {changed} of 8 frames changed");
+    }
+    let _ = std::fs::remove_dir_all(&root);
+}

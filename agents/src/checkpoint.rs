@@ -110,12 +110,13 @@ fn mlp_kind(algo: Algo) -> &'static str {
     }
 }
 
-/// The kind name of a pixel network: the conv stack spelt out.
-fn pixel_kind(algo: Algo) -> &'static str {
-    if algo == Algo::Dqn {
-        "q-cnn-c8s4x16-c4s2x32-fc256"
-    } else {
-        "actor-critic-cnn-c8s4x16-c4s2x32-fc256"
+/// The kind name of a pixel network: the conv stack spelt out, and `-gaussian` for an
+/// actor-critic with a Gaussian head.
+fn pixel_kind(algo: Algo, gaussian: bool) -> &'static str {
+    match (algo == Algo::Dqn, gaussian) {
+        (true, _) => "q-cnn-c8s4x16-c4s2x32-fc256",
+        (false, false) => "actor-critic-cnn-c8s4x16-c4s2x32-fc256",
+        (false, true) => "actor-critic-cnn-c8s4x16-c4s2x32-fc256-gaussian",
     }
 }
 
@@ -134,8 +135,8 @@ impl NetworkMeta {
                 input: *input,
                 output: *output,
             },
-            Layout::Pixel => Self {
-                kind: pixel_kind(algo).into(),
+            Layout::Pixel { gaussian } => Self {
+                kind: pixel_kind(algo, *gaussian).into(),
                 hidden: vec![CONV1_F, CONV2_F, PIXEL_FEAT],
                 activation: "relu".into(),
                 input: PIXEL_IN,
@@ -166,13 +167,24 @@ impl NetworkMeta {
                 output: self.output,
             });
         }
-        if *self == Self::of(algo, &Layout::Pixel) {
-            return Ok(Layout::Pixel);
+        let heads: &[bool] = if algo == Algo::Dqn {
+            &[false]
+        } else {
+            &[false, true]
+        };
+        for &gaussian in heads {
+            let pixel = Layout::Pixel { gaussian };
+            if *self == Self::of(algo, &pixel) {
+                return Ok(pixel);
+            }
         }
         Err(format!(
-            "network {self:?}: this build has `{}` MLPs (any widths) and the pixel network {:?}",
+            "network {self:?}: this build has `{}` MLPs (any widths) and the pixel networks {:?}",
             mlp_kind(algo),
-            Self::of(algo, &Layout::Pixel)
+            heads
+                .iter()
+                .map(|&gaussian| Self::of(algo, &Layout::Pixel { gaussian }).kind)
+                .collect::<Vec<_>>()
         ))
     }
 }
@@ -587,7 +599,7 @@ pub fn read_meta(dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
         )));
     }
     let layout = meta.network.layout(meta.algo).map_err(bad)?;
-    if layout == Layout::Pixel && meta.obs_dim != PIXEL_IN {
+    if matches!(layout, Layout::Pixel { .. }) && meta.obs_dim != PIXEL_IN {
         return Err(bad(format!(
             "a pixel network takes {PIXEL_IN} floats but obs_dim is {}",
             meta.obs_dim

@@ -19,7 +19,7 @@
 //! the second conv reads an HWC image. `Geom` knows both: in CHW a patch is `c · k` runs of
 //! `k` floats, in HWC `k` runs of `k · c` floats.
 
-use crate::nn::{orthogonal, Dev, Param, ParamName, Params};
+use crate::nn::{orthogonal, top, Dev, Param, ParamName, Params};
 use dfdx::nn::modules::Linear;
 use dfdx::prelude::{BuildModule, Module, ReshapeTo, SplitTape, Tensor};
 use dfdx::shapes::{Const, Dtype, HasShape};
@@ -288,18 +288,24 @@ pub(crate) fn init_linear<const I: usize, const O: usize>(
 /// Outputs of the pixel heads: the first `n` are used (Atari's 18 actions fit).
 pub const PIXEL_ACTIONS: usize = 32;
 
-/// Actor-critic on pixels: one torso, a categorical head (`PIXEL_ACTIONS` logits, the first
-/// `n` used) and a value head.
+/// Actor-critic on pixels: one torso, an actor head (`PIXEL_ACTIONS` outputs, the first `n`
+/// used) and a value head. The actor's outputs are logits, or, with a log-std row, the means
+/// of a Gaussian over continuous actions (a learned adversary on frames: PA-AD's director,
+/// the reachable π⁻).
 #[derive(Debug, Clone)]
 pub struct PixelActorCritic {
     pub(crate) torso: PixelTorso,
     pub(crate) actor: Linear<PIXEL_FEAT, PIXEL_ACTIONS, f32, Dev>,
     pub(crate) critic: Linear<PIXEL_FEAT, 1, f32, Dev>,
+    /// The Gaussian head's state-independent log-std, `PIXEL_ACTIONS` long (`None`:
+    /// categorical).
+    pub(crate) log_std: Option<Tensor<(usize,), f32, Dev>>,
 }
 
 impl PixelActorCritic {
-    /// CleanRL's Atari init: torso gain √2, actor 0.01, critic 1.
-    pub(crate) fn new(dev: &Dev, rng: &mut ChaCha8Rng) -> Self {
+    /// CleanRL's Atari init: torso gain √2, actor 0.01, critic 1; a Gaussian head's log-std
+    /// starts at 0 (CleanRL's continuous `actor_logstd`).
+    pub(crate) fn new(dev: &Dev, gaussian: bool, rng: &mut ChaCha8Rng) -> Self {
         let torso = PixelTorso::new(dev, rng);
         let mut actor = BuildModule::build(dev);
         let mut critic = BuildModule::build(dev);
@@ -309,6 +315,8 @@ impl PixelActorCritic {
             torso,
             actor,
             critic,
+            log_std: gaussian
+                .then(|| dev.tensor_from_vec(vec![0.0f32; PIXEL_ACTIONS], (PIXEL_ACTIONS,))),
         }
     }
 }
@@ -381,12 +389,18 @@ impl Params for PixelActorCritic {
         let mut out = self.torso.params();
         out.extend(linear_params("actor", &self.actor));
         out.extend(linear_params("critic", &self.critic));
+        if let Some(l) = &self.log_std {
+            out.push((top("log_std"), l));
+        }
         out
     }
     fn params_mut(&mut self) -> Vec<(ParamName, &mut dyn Param)> {
         let mut out = self.torso.params_mut();
         out.extend(linear_params_mut("actor", &mut self.actor));
         out.extend(linear_params_mut("critic", &mut self.critic));
+        if let Some(l) = &mut self.log_std {
+            out.push((top("log_std"), l));
+        }
         out
     }
 }

@@ -657,7 +657,7 @@ mod tests {
         let nets = [
             AcNet::Mlp(ActorCriticNet::padded(&dev, &mut rng)),
             AcNet::Mlp(ActorCriticNet::new(&dev, 100, &wide, 7, &mut rng)),
-            AcNet::Pixel(PixelActorCritic::new(&dev, &mut rng)),
+            AcNet::Pixel(PixelActorCritic::new(&dev, false, &mut rng)),
         ];
         for net in &nets {
             let (width, out) = (net.input_width(), net.output_width());
@@ -699,7 +699,7 @@ mod tests {
     fn matmul_thread_count_does_not_change_bits() {
         let dev = Dev::default();
         let mut rng = ChaCha8Rng::seed_from_u64(9);
-        let net = AcNet::Pixel(PixelActorCritic::new(&dev, &mut rng));
+        let net = AcNet::Pixel(PixelActorCritic::new(&dev, false, &mut rng));
         let ours = AcGrad::of(&net);
         let batch = 8;
         let (x, gh, gv) = inputs(batch, PIXEL_IN, PIXEL_ACTIONS, 10);

@@ -226,7 +226,7 @@ impl NetPolicy {
                     Net::ActorCritic(ac) => ac.log_std(),
                     Net::Q(_) => None,
                 }
-                .expect("gaussian policies are MLP actor-critics")
+                .expect("gaussian policies are actor-critics with a log-std row")
                 .as_vec();
                 let log_std = (0..batch).flat_map(|_| ls[..dim].iter().copied()).collect();
                 DistBatch::Gaussian {
@@ -516,7 +516,7 @@ mod tests {
         let dev = Dev::default();
         let mut rng = ChaCha8Rng::seed_from_u64(21);
         let nets = [
-            Net::ActorCritic(AcNet::Pixel(PixelActorCritic::new(&dev, &mut rng))),
+            Net::ActorCritic(AcNet::Pixel(PixelActorCritic::new(&dev, false, &mut rng))),
             Net::Q(QFn::Pixel(PixelQNet::new(&dev, &mut rng))),
         ];
         for net in nets {
@@ -612,6 +612,7 @@ mod tests {
             ObsNormalizer::new(PIXEL_IN, false),
             Net::ActorCritic(AcNet::Pixel(PixelActorCritic::new(
                 &dev,
+                false,
                 &mut ChaCha8Rng::seed_from_u64(3),
             ))),
             dev,

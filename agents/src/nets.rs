@@ -45,6 +45,16 @@ impl Arch {
         }
     }
 
+    /// The architecture for env `id`'s observations (builds the env once to read its
+    /// observation shape).
+    ///
+    /// # Errors
+    /// An unknown env id, or observations no network takes, as a reason.
+    pub fn of_env(id: &str) -> Result<Self, String> {
+        let env = feint_envs::make(id).map_err(|e| e.to_string())?;
+        Self::for_obs(&env.observation_space().shape)
+    }
+
     /// Whether running observation normalisation applies (never to pixels: they are already
     /// in `[0, 1]`, and the attacks' ε is in pixel units).
     pub fn normalises(self) -> bool {
@@ -65,13 +75,18 @@ pub enum Layout {
         output: usize,
     },
     /// The conv torso and [`PIXEL_ACTIONS`]-wide heads.
-    Pixel,
+    Pixel {
+        /// A Gaussian head (means and a state-independent log-std, for continuous actions,
+        /// e.g. a learned adversary on frames) instead of the categorical one.
+        gaussian: bool,
+    },
 }
 
 impl Layout {
     /// A new network of family `arch` for `obs_dim`-float observations and `outputs` head
     /// outputs: an MLP with hidden layers `spec` takes those widths, each at least
-    /// [`MIN_WIDTH`] (see [`crate::nn`]).
+    /// [`MIN_WIDTH`] (see [`crate::nn`]); a pixel network gets the categorical head
+    /// ([`Layout::for_env`] picks the Gaussian one for continuous actions).
     pub fn new(arch: Arch, obs_dim: usize, outputs: usize, spec: &MlpSpec) -> Self {
         match arch {
             Arch::Mlp => Layout::Mlp {
@@ -79,12 +94,13 @@ impl Layout {
                 spec: spec.clone(),
                 output: outputs.max(MIN_WIDTH),
             },
-            Arch::Pixel => Layout::Pixel,
+            Arch::Pixel => Layout::Pixel { gaussian: false },
         }
     }
 
     /// The network a new run trains for observations of `obs_shape` and actions in `space`:
-    /// an MLP of hidden layers `spec` ([`Layout::new`]), or the pixel network.
+    /// an MLP of hidden layers `spec` ([`Layout::new`]), or the pixel network with a Gaussian
+    /// head for continuous actions and a categorical one for discrete actions.
     ///
     /// # Errors
     /// Why no network fits (for [`crate::AgentError::Unsupported`]).
@@ -98,12 +114,6 @@ impl Layout {
             return Err("an action space with no actions".into());
         }
         if arch == Arch::Pixel {
-            if matches!(space, Space::Box(_)) {
-                return Err(
-                    "the pixel network has a categorical head only (continuous actions on pixels)"
-                        .into(),
-                );
-            }
             if outputs > PIXEL_ACTIONS {
                 return Err(format!(
                     "the pixel network has {PIXEL_ACTIONS} action outputs; the env has {outputs}"
@@ -115,7 +125,14 @@ impl Layout {
                     .into());
             }
         }
-        Ok(Layout::new(arch, obs_shape.iter().product(), outputs, spec))
+        Ok(
+            match Layout::new(arch, obs_shape.iter().product(), outputs, spec) {
+                Layout::Pixel { .. } => Layout::Pixel {
+                    gaussian: matches!(space, Space::Box(_)),
+                },
+                mlp => mlp,
+            },
+        )
     }
 
     /// The layout of MLP `m` (an actor-critic's is its actor's: the critic shares input and
@@ -132,7 +149,7 @@ impl Layout {
     pub fn arch(&self) -> Arch {
         match self {
             Layout::Mlp { .. } => Arch::Mlp,
-            Layout::Pixel => Arch::Pixel,
+            Layout::Pixel { .. } => Arch::Pixel,
         }
     }
 
@@ -140,7 +157,7 @@ impl Layout {
     pub fn input_width(&self) -> usize {
         match self {
             Layout::Mlp { input, .. } => *input,
-            Layout::Pixel => PIXEL_IN,
+            Layout::Pixel { .. } => PIXEL_IN,
         }
     }
 
@@ -148,7 +165,7 @@ impl Layout {
     pub fn output_width(&self) -> usize {
         match self {
             Layout::Mlp { output, .. } => *output,
-            Layout::Pixel => PIXEL_ACTIONS,
+            Layout::Pixel { .. } => PIXEL_ACTIONS,
         }
     }
 }
@@ -171,7 +188,7 @@ fn pixel_rows(dev: &Dev, x: Vec<f32>, batch: usize) -> Tensor<(usize, Const<PIXE
 pub(crate) enum AcNet {
     /// Separate actor and critic MLPs with a log-std row.
     Mlp(ActorCriticNet),
-    /// Shared conv torso, categorical and value heads.
+    /// Shared conv torso, categorical (or Gaussian) and value heads.
     Pixel(PixelActorCritic),
 }
 
@@ -184,7 +201,7 @@ impl AcNet {
                 spec,
                 output,
             } => AcNet::Mlp(ActorCriticNet::new(dev, *input, spec, *output, rng)),
-            Layout::Pixel => AcNet::Pixel(PixelActorCritic::new(dev, rng)),
+            Layout::Pixel { gaussian } => AcNet::Pixel(PixelActorCritic::new(dev, *gaussian, rng)),
         }
     }
 
@@ -192,7 +209,9 @@ impl AcNet {
     pub(crate) fn layout(&self) -> Layout {
         match self {
             AcNet::Mlp(n) => Layout::of_mlp(&n.actor),
-            AcNet::Pixel(_) => Layout::Pixel,
+            AcNet::Pixel(n) => Layout::Pixel {
+                gaussian: n.log_std.is_some(),
+            },
         }
     }
 
@@ -220,11 +239,12 @@ impl AcNet {
         }
     }
 
-    /// The state-independent log-std (Gaussian MLP policies only), output-width long.
+    /// The state-independent log-std (Gaussian heads; every MLP has one, used or not),
+    /// output-width long.
     pub(crate) fn log_std(&self) -> Option<&Tensor<(usize,), f32, Dev>> {
         match self {
             AcNet::Mlp(n) => Some(&n.log_std),
-            AcNet::Pixel(_) => None,
+            AcNet::Pixel(n) => n.log_std.as_ref(),
         }
     }
 
@@ -357,7 +377,7 @@ impl QFn {
                 spec,
                 output,
             } => QFn::Mlp(QNet::new(dev, *input, spec, *output, rng)),
-            Layout::Pixel => QFn::Pixel(PixelQNet::new(dev, rng)),
+            Layout::Pixel { .. } => QFn::Pixel(PixelQNet::new(dev, rng)),
         }
     }
 
@@ -365,7 +385,7 @@ impl QFn {
     pub(crate) fn layout(&self) -> Layout {
         match self {
             QFn::Mlp(n) => Layout::of_mlp(&n.q),
-            QFn::Pixel(_) => Layout::Pixel,
+            QFn::Pixel(_) => Layout::Pixel { gaussian: false },
         }
     }
 
@@ -473,6 +493,58 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use std::time::Instant;
 
+    /// Frames with continuous actions get the pixel network with a Gaussian head (a log-std
+    /// row of zeros, saved and named in the metadata as `…-gaussian`), discrete actions the
+    /// categorical one; a Q-network has no Gaussian kind; more actions than the heads have
+    /// are refused.
+    #[test]
+    fn pixel_layouts_follow_the_action_space_and_round_trip_through_metadata() {
+        use crate::checkpoint::NetworkMeta;
+        use crate::Algo;
+        use feint_envs::BoxSpace;
+        let frames = [PIXEL_C, PIXEL_HW, PIXEL_HW];
+        let spec = MlpSpec::default();
+        let boxed = Space::Box(BoxSpace::uniform(-3.0, 3.0, &[5]));
+        let gaussian = Layout::for_env(&frames, &boxed, &spec).unwrap();
+        assert_eq!(gaussian, Layout::Pixel { gaussian: true });
+        let categorical = Layout::for_env(&frames, &Space::Discrete(6), &spec).unwrap();
+        assert_eq!(categorical, Layout::Pixel { gaussian: false });
+        let dev = Dev::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let net = AcNet::new(&gaussian, &dev, &mut rng);
+        assert_eq!(net.layout(), gaussian);
+        assert_eq!(net.log_std().unwrap().as_vec(), vec![0.0; PIXEL_ACTIONS]);
+        assert!(AcNet::new(&categorical, &dev, &mut rng).log_std().is_none());
+        let names: Vec<String> = net
+            .net()
+            .params()
+            .iter()
+            .map(|(n, _)| n.to_string())
+            .collect();
+        assert_eq!(
+            names.last().map(String::as_str),
+            Some("log_std"),
+            "{names:?}"
+        );
+        for (algo, layout) in [(Algo::Ppo, &gaussian), (Algo::A2c, &categorical)] {
+            let meta = NetworkMeta::of(algo, layout);
+            assert_eq!(
+                meta.kind.ends_with("-gaussian"),
+                *layout == gaussian,
+                "{}",
+                meta.kind
+            );
+            assert_eq!(meta.layout(algo).as_ref(), Ok(layout));
+        }
+        let e = NetworkMeta::of(Algo::Ppo, &gaussian)
+            .layout(Algo::Dqn)
+            .unwrap_err();
+        assert!(e.contains("q-cnn"), "{e}");
+        let wide = Space::Box(BoxSpace::uniform(-1.0, 1.0, &[PIXEL_ACTIONS + 1]));
+        let e = Layout::for_env(&frames, &wide, &spec).unwrap_err();
+        assert!(e.contains("32 action outputs"), "{e}");
+    }
+
     /// Speed of the pixel network on one thread (release: `cargo test --release -p
     /// feint-agents pixel_net_speed -- --ignored --nocapture`): train steps at batch 32,
     /// single-frame forwards, batch-32 input gradients. A measurement, not a test.
@@ -482,7 +554,11 @@ mod tests {
         std::env::set_var("RAYON_NUM_THREADS", "1");
         let dev = Dev::default();
         let mut rng = ChaCha8Rng::seed_from_u64(0);
-        let mut net = AcNet::new(&crate::nets::Layout::Pixel, &dev, &mut rng);
+        let mut net = AcNet::new(
+            &crate::nets::Layout::Pixel { gaussian: false },
+            &dev,
+            &mut rng,
+        );
         let b = 32;
         let x: Vec<f32> = (0..b * PIXEL_IN).map(|_| rng.gen_range(0.0..1.0)).collect();
         let mut opt = Optim::new(OptimKind::Adam { eps: 1e-5 }, 1e-4);

@@ -421,7 +421,7 @@ impl Params for Mlp {
 }
 
 /// The name of a top-level tensor such as `log_std`.
-const fn top(field: &'static str) -> ParamName {
+pub(crate) const fn top(field: &'static str) -> ParamName {
     ParamName {
         module: "",
         index: None,

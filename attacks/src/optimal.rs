@@ -12,6 +12,7 @@
 //! trainer clips sampled actions into the env's box and `check_env` needs finite bounds.
 
 use crate::{ActionMap, AdversaryEnv, AttackError, AttackRng, LearnedAdversary, ThreatModel};
+use feint_agents::nets::Arch;
 use feint_agents::ppo::PpoConfig;
 use feint_agents::Policy;
 use feint_envs::{BoxSpace, Env};
@@ -99,6 +100,22 @@ impl Default for OptimalConfig {
         Self {
             ppo: PpoConfig::default(),
             total_steps: 20_480,
+        }
+    }
+}
+
+impl OptimalConfig {
+    /// The default for an adversary whose observations take network family `arch`: CleanRL's
+    /// continuous PPO on vectors; on frames the pixel preset ([`PpoConfig::pixels`], CleanRL
+    /// `ppo_atari.py`: no normalisation, rewards clipped to their sign, entropy 0.01 as PA-AD's
+    /// Atari director), its actor a Gaussian head on the conv torso.
+    pub fn for_arch(arch: Arch) -> Self {
+        Self {
+            ppo: match arch {
+                Arch::Mlp => PpoConfig::default(),
+                Arch::Pixel => PpoConfig::pixels(),
+            },
+            ..Self::default()
         }
     }
 }

@@ -18,6 +18,7 @@ use crate::{
     Optimizer, Random, StrategicallyTimed, ThreatModel, TrainedAttack, SA_PPO_SGLD_NOISE,
 };
 use feint_agents::imitation::ImitationConfig;
+use feint_agents::nets::Arch;
 use feint_agents::sarsa::SarsaConfig;
 use feint_agents::Policy;
 use serde::{Deserialize, Serialize};
@@ -589,8 +590,10 @@ impl LearnedTraining {
 }
 
 impl AttackSpec {
-    /// What this spec's training depends on (`None` for attacks that train nothing).
-    pub fn learned_training(&self) -> Option<LearnedTraining> {
+    /// What this spec's training depends on, for an env whose observations take network family
+    /// `arch` ([`feint_agents::nets::Arch::of_env`]; the PPO adversaries' config depends on it),
+    /// `None` for attacks that train nothing.
+    pub fn learned_training(&self, arch: Arch) -> Option<LearnedTraining> {
         let mut t = LearnedTraining {
             attack: self.attack,
             sarsa: None,
@@ -607,7 +610,7 @@ impl AttackSpec {
                 t.imitation = Some(self.imitation.clone().unwrap_or_default());
             }
             ppo if ppo.trains_ppo() => {
-                t.ppo = Some(self.optimal_config());
+                t.ppo = Some(self.optimal_config(arch));
                 (t.eps, t.norm, t.clamp) = (Some(self.eps), Some(self.norm), self.clamp);
                 if ppo != AttackName::Optimal {
                     t.optimizer = Some(self.optimizer());
@@ -618,9 +621,10 @@ impl AttackSpec {
         Some(t)
     }
 
-    /// The PPO adversaries' config: the default with this spec's step budget.
-    pub(crate) fn optimal_config(&self) -> OptimalConfig {
-        let mut cfg = OptimalConfig::default();
+    /// The PPO adversaries' config on observations of family `arch`: the default
+    /// ([`OptimalConfig::for_arch`]) with this spec's step budget.
+    pub(crate) fn optimal_config(&self, arch: Arch) -> OptimalConfig {
+        let mut cfg = OptimalConfig::for_arch(arch);
         if let Some(n) = self.train_steps {
             cfg.total_steps = n;
         }

@@ -20,6 +20,7 @@ use crate::{
     Snooping, SnoopingConfig, Squash, ThreatModel, Training,
 };
 use feint_agents::checkpoint;
+use feint_agents::nets::Arch;
 use feint_agents::sarsa::{SarsaCritic, CRITIC_META_FILE, CRITIC_WEIGHTS_FILE};
 use feint_agents::CheckpointError;
 use feint_agents::{imitation, Policy};
@@ -61,11 +62,15 @@ impl TrainedAttack {
             seed,
             progress,
         } = training;
+        let arch = Arch::of_env(env_id).map_err(|detail| AttackError::Unsupported {
+            attack: spec.attack.to_string(),
+            detail,
+        })?;
         let ppo = PpoTraining {
             env_id,
             victim,
             threat: &threat,
-            cfg: &spec.optimal_config(),
+            cfg: &spec.optimal_config(arch),
             seed,
             progress,
         };

@@ -25,6 +25,7 @@
 use crate::cells::{attack_training_seed, ArtifactRef, CheckpointRef};
 use crate::tables::LearningBudget;
 use crate::zoo::{ZooEntry, ZooError};
+use feint_agents::nets::Arch;
 use feint_agents::Policy;
 use feint_attacks::{
     AttackName, AttackSpec, LearnedTraining, Norm, OptimizerName, TrainedAttack, Training,
@@ -72,6 +73,10 @@ pub struct LearnedSpec {
     /// The PPO adversaries: the ball's norm (default ℓ∞).
     #[serde(default)]
     pub norm: Norm,
+    /// The PPO adversaries: the observation clamp of the tables they serve (the arcade's
+    /// `Some((0.0, 1.0))`; default none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clamp: Option<(f32, f32)>,
     /// The seed of the table cells it serves (default 0, every committed table's).
     #[serde(default)]
     pub seed: u64,
@@ -85,18 +90,20 @@ impl LearnedSpec {
         s.optimizer = self.optimizer;
         s.steps = self.pgd_steps;
         s.norm = self.norm;
+        s.clamp = self.clamp;
         self.learning.apply(s)
     }
 
-    /// What its training depends on besides victim, env and seed.
+    /// What its training on env `env` depends on besides victim, env and seed (the PPO
+    /// adversaries' config follows the env's network family).
     ///
     /// # Errors
-    /// As [`LearnedSpec::validate`].
-    pub fn training(&self) -> Result<LearnedTraining, String> {
+    /// As [`LearnedSpec::validate`], or an unknown env.
+    pub fn training(&self, env: &str) -> Result<LearnedTraining, String> {
         self.validate()?;
         Ok(self
             .attack_spec()
-            .learned_training()
+            .learned_training(Arch::of_env(env)?)
             .expect("validate checked the attack is learned"))
     }
 
@@ -128,9 +135,9 @@ impl LearnedSpec {
             }
             _ => {}
         }
-        self.attack_spec()
-            .validate()
-            .map_err(|e| format!("{e} (from `learning`, `optimizer`, `pgd_steps` or `eps`)"))
+        self.attack_spec().validate().map_err(|e| {
+            format!("{e} (from `learning`, `optimizer`, `pgd_steps`, `eps` or `clamp`)")
+        })
     }
 }
 
@@ -300,7 +307,7 @@ pub fn artifact_dir(
 ) -> Result<PathBuf, String> {
     Ok(entry
         .dir(root)
-        .join(artifact_name(&learned.training()?, learned.seed)))
+        .join(artifact_name(&learned.training(&entry.env)?, learned.seed)))
 }
 
 /// Whether the artifact of `learned` is trained and matches the victim as it is now (false
@@ -319,7 +326,9 @@ pub fn is_done(
     let Ok(victim) = CheckpointRef::of(&vdir, entry.algo) else {
         return Ok(false);
     };
-    let training = learned.training().map_err(|e| invalid(config, entry, &e))?;
+    let training = learned
+        .training(&entry.env)
+        .map_err(|e| invalid(config, entry, &e))?;
     let dir = entry.dir(root).join(artifact_name(&training, learned.seed));
     let want = Wanted {
         env: &entry.env,
@@ -350,7 +359,9 @@ pub fn ensure(
     config: &Path,
     progress: bool,
 ) -> Result<ArtifactMeta, ZooError> {
-    let training = learned.training().map_err(|e| invalid(config, entry, &e))?;
+    let training = learned
+        .training(&entry.env)
+        .map_err(|e| invalid(config, entry, &e))?;
     let vdir = entry.victim_dir(root);
     let victim_ref = CheckpointRef::of(&vdir, entry.algo).map_err(|_| ZooError::Missing {
         dir: vdir.clone(),
@@ -441,7 +452,12 @@ pub fn for_cell(
     seed: u64,
     config: &Path,
 ) -> Result<Option<ArtifactRef>, ZooError> {
-    let Some(training) = spec.learned_training() else {
+    let arch = Arch::of_env(env).map_err(|detail| ZooError::BadLearned {
+        config: config.to_path_buf(),
+        entry: format!("{env}-{}", victim.algo),
+        detail,
+    })?;
+    let Some(training) = spec.learned_training(arch) else {
         return Ok(None);
     };
     let dir = entry_dir.join(artifact_name(&training, seed));
@@ -507,7 +523,7 @@ mod tests {
     fn names_say_attack_eps_and_budget() {
         let t = |ron: &str| {
             let s = spec(ron);
-            artifact_name(&s.training().unwrap(), s.seed)
+            artifact_name(&s.training("hopper").unwrap(), s.seed)
         };
         assert_eq!(
             t(r#"(attack: "optimal", eps: Some(0.075), learning: (optimal_steps: Some(2000000)))"#),
@@ -550,7 +566,10 @@ mod tests {
             spec(r#"(attack: "optimal", eps: Some(0.075), learning: (optimal_steps: Some(2048)))"#);
         let mut cell = AttackSpec::new(AttackName::Optimal, 0.075);
         cell.train_steps = Some(2048);
-        assert_eq!(cell.learned_training().unwrap(), s.training().unwrap());
+        assert_eq!(
+            cell.learned_training(Arch::Mlp).unwrap(),
+            s.training("hopper").unwrap()
+        );
         // The critic's training does not depend on ε or the optimiser.
         let rs = spec(r#"(attack: "robust-sarsa", learning: (sarsa_iterations: Some(2)))"#);
         let mut cell = LearningBudget {
@@ -559,6 +578,9 @@ mod tests {
         }
         .apply(AttackSpec::new(AttackName::RobustSarsa, 0.15));
         cell.optimizer = OptimizerName::Fgsm;
-        assert_eq!(cell.learned_training().unwrap(), rs.training().unwrap());
+        assert_eq!(
+            cell.learned_training(Arch::Mlp).unwrap(),
+            rs.training("hopper").unwrap()
+        );
     }
 }

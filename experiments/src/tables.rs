@@ -10,6 +10,7 @@ use crate::cells::{CheckpointRef, EvalCell, EvalResult};
 use crate::config::{load_ron, ConfigError};
 use crate::plot::{csv_table, markdown_table, mean_std};
 use crate::zoo::{self, ZooConfig};
+use feint_agents::nets::Arch;
 use feint_agents::Algo;
 use feint_attacks::{AttackName, AttackSpec, Norm, OptimizerName, ATTACK_NAMES};
 use serde::{Deserialize, Serialize};
@@ -372,7 +373,9 @@ pub fn use_artifacts(cells: &mut [EvalCell], zoo: &ZooArtifacts) -> Result<(), S
         )
         .map_err(|e| e.to_string())?;
         if found.is_none() {
-            if let Some(t) = spec.learned_training() {
+            // `for_cell` read the env's network family already, so this cannot fail.
+            let arch = Arch::of_env(&cell.env).map_err(|e| format!("env `{}`: {e}", cell.env))?;
+            if let Some(t) = spec.learned_training(arch) {
                 eprintln!(
                     "note: {} trains its attack in the cell: no zoo artifact {}; to train it \
                      once, add {} to the `learned` of the `{}` entry of {}",
@@ -407,13 +410,20 @@ fn learned_spec_text(spec: &AttackSpec, t: &feint_attacks::LearnedTraining, seed
         ),
         _ => String::new(),
     };
+    let norm = match t.norm {
+        Some(Norm::L2) => ", norm: l2".to_string(),
+        _ => String::new(),
+    };
+    let clamp = t
+        .clamp
+        .map_or(String::new(), |c| format!(", clamp: Some({c:?})"));
     let seed = if seed == 0 {
         String::new()
     } else {
         format!(", seed: {seed}")
     };
     format!(
-        "`(attack: \"{}\"{eps}, learning: ({field}: Some({})){opt}{seed})`",
+        "`(attack: \"{}\"{eps}, learning: ({field}: Some({})){opt}{norm}{clamp}{seed})`",
         spec.attack,
         t.budget()
     )
@@ -1481,7 +1491,7 @@ mod tests {
         // Whether the cell of `spec` against `env`-`algo` trains a learned attack, which must be
         // listed in the entry's `learned` (`what` names the cell in the failure).
         let learned = |what: &str, env: &str, algo: Algo, seed: u64, spec: &AttackSpec| {
-            let Some(t) = spec.learned_training() else {
+            let Some(t) = spec.learned_training(Arch::of_env(env).unwrap()) else {
                 return false;
             };
             let entry = zoo
@@ -1493,7 +1503,7 @@ mod tests {
             let listed = entry
                 .learned
                 .iter()
-                .any(|l| l.seed == seed && l.training().as_ref() == Ok(&t));
+                .any(|l| l.seed == seed && l.training(env).as_ref() == Ok(&t));
             assert!(
                 listed,
                 "{what}: {env}-{algo} {} at ε {} is not in zoo.ron's `learned`",
@@ -1533,7 +1543,7 @@ mod tests {
         // 5 learned attacks × 4 victims × 2 tables.
         assert_eq!(audited, 40);
         let mut covered = 0;
-        for table in ["locomotion", "locomotion_sappo_eps", "robust"] {
+        for table in ["locomotion", "locomotion_sappo_eps", "robust", "arcade"] {
             let cfg = TableConfig::load(&configs.join(format!("{table}.ron"))).unwrap();
             let profile = &cfg.profiles["paper"];
             for col in &cfg.columns {
@@ -1549,8 +1559,9 @@ mod tests {
             }
         }
         // 5 learned rows (Robust Sarsa, Snooping, "Optimal", PA-AD, the reachable π⁻) ×
-        // (4 + 4 + 16) columns.
-        assert_eq!(covered, 120);
+        // (4 + 4 + 16) columns; on the arcade, 2 learned rows (PA-AD, the reachable π⁻) × FGSM
+        // and PGD × 12 columns.
+        assert_eq!(covered, 120 + 48);
     }
 
     #[test]
