@@ -267,9 +267,10 @@ impl TorsoGrad {
     }
 }
 
-/// `tanh` in place, as dfdx's `Tanh`.
+/// `tanh` in place, as dfdx's `Tanh` computes it (`f32::tanh`, glibc's `tanhf`), bit for bit
+/// ([`crate::tanhf`]).
 fn tanh(x: &mut [f32]) {
-    x.iter_mut().for_each(|v| *v = v.tanh());
+    crate::tanhf::tanh_in_place(x);
 }
 
 /// Tanh's backward given its output, as dfdx's (`df` from the output): `0 + (1 − y²) · g`.

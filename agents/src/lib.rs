@@ -30,6 +30,7 @@ pub mod run;
 pub mod sappo;
 pub mod sarsa;
 pub mod tabular;
+mod tanhf;
 mod trainer;
 
 pub use attack_support::{collect_victim_rollouts, train_ppo_on, VictimRollouts};
