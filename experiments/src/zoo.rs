@@ -1285,13 +1285,24 @@ fn learned_cell(r: &EntryRecord) -> String {
         .iter()
         .map(|l| {
             let eps = l.eps.map_or(String::new(), |e| format!(" ε {e}"));
+            // The optimiser inside PA-AD's and the reachable π⁻'s training, as the artifact's
+            // name spells it (`…-fgsm-…`, `…-pgd10-…`; see `artifacts::artifact_name`).
+            let name = l.dir.rsplit('/').next().unwrap_or_default();
+            let optimizer = name
+                .split('-')
+                .find(|t| {
+                    *t == "fgsm"
+                        || t.strip_prefix("pgd")
+                            .is_some_and(|n| n.parse::<u32>().is_ok())
+                })
+                .map_or(String::new(), |o| format!(" {o}"));
             let unit = if l.attack == feint_attacks::AttackName::RobustSarsa {
                 "iterations"
             } else {
                 "steps"
             };
             format!(
-                "{}{eps}, {} {unit}: {:.1}",
+                "{}{eps}{optimizer}, {} {unit}: {:.1}",
                 l.attack,
                 l.budget,
                 l.train_wall_secs / 60.0
