@@ -452,6 +452,10 @@ pub fn for_cell(
     seed: u64,
     config: &Path,
 ) -> Result<Option<ArtifactRef>, ZooError> {
+    // Building the env to read its network family is worth it only for a learned attack.
+    if !spec.attack.is_learned() {
+        return Ok(None);
+    }
     let arch = Arch::of_env(env).map_err(|detail| ZooError::BadLearned {
         config: config.to_path_buf(),
         entry: format!("{env}-{}", victim.algo),

@@ -372,7 +372,7 @@ pub fn use_artifacts(cells: &mut [EvalCell], zoo: &ZooArtifacts) -> Result<(), S
             &zoo.config,
         )
         .map_err(|e| e.to_string())?;
-        if found.is_none() {
+        if found.is_none() && spec.attack.is_learned() {
             // `for_cell` read the env's network family already, so this cannot fail.
             let arch = Arch::of_env(&cell.env).map_err(|e| format!("env `{}`: {e}", cell.env))?;
             if let Some(t) = spec.learned_training(arch) {
