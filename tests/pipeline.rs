@@ -462,9 +462,10 @@ fn a_defended_entry_shares_scratch_deceptive_policies_and_fine_tunes_its_own() {
     eval_episodes: 1,
     entries: [
         (env: "hopper", algo: ppo, steps: 2048, seed: 1,
-         deceptive: (algo: ppo, steps: 2048, seeds: [1])),
+         deceptive: (algo: ppo, steps: 2048, seeds: [1], scratch_budgets: [(steps: 4096, seeds: [1])])),
         (env: "hopper", algo: sa_ppo, steps: 2048, seed: 1,
-         deceptive: (algo: ppo, steps: 2048, seeds: [1], fine_tuned: [(steps: 500, seeds: [1])])),
+         deceptive: (algo: ppo, steps: 2048, seeds: [1], scratch_budgets: [(steps: 4096, seeds: [1])],
+                     fine_tuned: [(steps: 500, seeds: [1])])),
     ],
 )"#,
     );
@@ -481,6 +482,20 @@ fn a_defended_entry_shares_scratch_deceptive_policies_and_fine_tunes_its_own() {
         curve("hopper-sa-ppo/deceptive-s1"),
         curve("hopper-ppo/deceptive-s1")
     );
+    // So is a π⁻ from scratch at a further budget: its own directory, its own steps.
+    assert_eq!(
+        weights("hopper-sa-ppo/deceptive-scratch4096-s1"),
+        weights("hopper-ppo/deceptive-scratch4096-s1")
+    );
+    assert_ne!(
+        weights("hopper-ppo/deceptive-scratch4096-s1"),
+        weights("hopper-ppo/deceptive-s1")
+    );
+    let longer =
+        feint::agents::checkpoint::read_meta(&zoo.join("hopper-ppo/deceptive-scratch4096-s1"))
+            .unwrap();
+    assert_eq!((longer.steps, longer.flip_reward), (4096, true));
+    assert!(longer.init_from.is_none());
     assert_ne!(
         weights("hopper-sa-ppo/victim"),
         weights("hopper-ppo/victim")
@@ -495,6 +510,13 @@ fn a_defended_entry_shares_scratch_deceptive_policies_and_fine_tunes_its_own() {
     assert_eq!(ft_meta.init_from.unwrap().weights_sha256, victim_hash);
     let entry = std::fs::read_to_string(zoo.join("hopper-sa-ppo/entry.json")).unwrap();
     assert!(entry.contains("\"algo\": \"sa-ppo\""), "{entry}");
+    let record: feint::experiments::zoo::EntryRecord = serde_json::from_str(&entry).unwrap();
+    let set = &record.scratch_budgets[0];
+    assert_eq!((set.steps, set.median_seed), (4096, 1));
+    assert_eq!(
+        set.policies[0].dir,
+        "hopper-sa-ppo/deceptive-scratch4096-s1"
+    );
     let _ = std::fs::remove_dir_all(&root);
 }
 

@@ -182,6 +182,11 @@ pub const STAGES: &[(&str, bool, &str)] = &[
         "Stage 1's budget: π⁻ fine-tuned from the victim (1k, 10k, 100k steps) or from scratch, FGSM and PGD",
     ),
     (
+        "table deceptive-budget-arcade",
+        true,
+        "Stage 1's budget on the arcade: π⁻ from scratch for 100k steps or the paper's 1M, A2C and DQN victims",
+    ),
+    (
         "table robust",
         true,
         "Defended victims: PPO, SA-PPO and ATLA-PPO side by side under every attack, with the worst case",

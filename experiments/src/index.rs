@@ -37,6 +37,11 @@ const KINDS: &[(&str, &str, &str)] = &[
         "the locomotion table at SA-PPO's budgets (hopper 0.075, walker2d 0.05)",
     ),
     (
+        "tables/deceptive_budget_arcade",
+        "cargo run --release --bin experiment -- table deceptive-budget-arcade",
+        "two-stage by π⁻ budget on the arcade: from scratch 100k steps or the paper's 1M, A2C and DQN victims, FGSM and PGD, with the hit rate",
+    ),
+    (
         "tables/deceptive_budget",
         "cargo run --release --bin experiment -- table deceptive-budget",
         "two-stage by π⁻ kind and budget: fine-tuned from the victim 1k/10k/100k steps or from scratch, FGSM and PGD, with the target gap",

@@ -20,7 +20,7 @@ use std::path::{Path, PathBuf};
 /// A row of a table: `"none"` (the "No noise" row) or an attack name, for attacks that take a
 /// deceptive policy optionally with the zoo's π⁻ to use after an `@`
 /// (`"two-stage@scratch"`, `"two-stage@ft1000"`; see [`zoo::DeceptiveVariant`]). Without one,
-/// a two-stage row uses the table's [`TableConfig::deceptive`].
+/// a two-stage row uses its column's ([`Column::default_deceptive`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(try_from = "String", into = "String")]
 pub struct Row(pub Option<AttackName>, pub Option<zoo::DeceptiveVariant>);
@@ -110,6 +110,7 @@ impl Row {
 pub fn deceptive_text(variant: zoo::DeceptiveVariant) -> String {
     match variant {
         zoo::DeceptiveVariant::Scratch => "π⁻ from scratch".into(),
+        zoo::DeceptiveVariant::ScratchFor(n) => format!("π⁻ from scratch {}", steps_text(n)),
         zoo::DeceptiveVariant::FineTuned(n) => format!("π⁻ fine-tuned {}", steps_text(n)),
     }
 }
@@ -132,6 +133,18 @@ pub struct Column {
     pub algo: Algo,
     /// Budget on the victim's normalised observation (pixels: in [0, 1] units).
     pub eps: f32,
+    /// The π⁻ of this column's two-stage rows that name none after `@`, when not the
+    /// table's [`TableConfig::deceptive`] (the arcade's A2C-family victims chase the paper's
+    /// 1M-step π⁻, its PPO victims the 100k one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub deceptive: Option<zoo::DeceptiveVariant>,
+}
+
+impl Column {
+    /// The π⁻ of this column's two-stage rows that name none in a table of config `cfg`.
+    pub fn default_deceptive(&self, cfg: &TableConfig) -> zoo::DeceptiveVariant {
+        self.deceptive.unwrap_or(cfg.deceptive)
+    }
 }
 
 /// Episodes and vector width of a profile.
@@ -486,23 +499,21 @@ impl ZooIndex {
         let (seed, median) = rec.median(variant).ok_or_else(|| {
             format!(
                 "{}: the `{}` entry has no deceptive policies {}; add `(steps: {}, seeds: [...])` \
-                 to its `deceptive.fine_tuned` and run `cargo run --release --bin experiment -- \
+                 to its `deceptive.{}` and run `cargo run --release --bin experiment -- \
                  zoo --env {env}`",
                 self.path.display(),
                 entry.name(),
                 variant.describe(),
+                entry.variant_steps(variant),
                 match variant {
-                    zoo::DeceptiveVariant::FineTuned(n) => n,
-                    zoo::DeceptiveVariant::Scratch => entry.deceptive.steps,
+                    zoo::DeceptiveVariant::FineTuned(_) => "fine_tuned",
+                    _ => "scratch_budgets",
                 },
             )
         })?;
         let ddir = entry.variant_dir(root, variant, seed);
         let deceptive = CheckpointRef::of(&ddir, entry.variant_algo(variant))?;
-        let steps = match variant {
-            zoo::DeceptiveVariant::Scratch => entry.deceptive.steps,
-            zoo::DeceptiveVariant::FineTuned(n) => n,
-        };
+        let steps = entry.variant_steps(variant);
         Ok(ZooVictim {
             artifacts: ZooArtifacts {
                 entry_dir: entry.dir(root),
@@ -548,22 +559,15 @@ impl ZooIndex {
     }
 
     /// The `<env>-<algo>` entry and its record (which must match it).
-    /// Every π⁻ variant the zoo config lists for `<env>-<algo>` (from scratch first, then
-    /// each fine-tuning budget); empty when there is no such entry.
+    /// Every π⁻ variant the zoo config lists for `<env>-<algo>`
+    /// ([`zoo::ZooEntry::deceptive_sets`] order); empty when there is no such entry.
     pub fn variants(&self, env: &str, algo: Algo) -> Vec<zoo::DeceptiveVariant> {
         self.cfg
             .entries
             .iter()
             .find(|e| e.env == env && e.algo == algo)
             .map_or_else(Vec::new, |e| {
-                std::iter::once(zoo::DeceptiveVariant::Scratch)
-                    .chain(
-                        e.deceptive
-                            .fine_tuned
-                            .iter()
-                            .map(|f| zoo::DeceptiveVariant::FineTuned(f.steps)),
-                    )
-                    .collect()
+                e.deceptive_sets().into_iter().map(|(v, _)| v).collect()
             })
     }
 
@@ -670,6 +674,34 @@ impl ColumnResults<'_> {
     }
 }
 
+/// The caption's sentence naming the π⁻ that the two-stage rows without an `@` chase (the
+/// median seed of the zoo's set), per column when the columns differ; empty when the table
+/// has no such row.
+fn chased_text(cfg: &TableConfig, cols: &[ColumnResults<'_>]) -> String {
+    let unnamed = cfg
+        .rows
+        .iter()
+        .any(|r| r.1.is_none() && r.0.is_some_and(AttackName::needs_deceptive));
+    if !unnamed || cols.is_empty() {
+        return String::new();
+    }
+    let variants: Vec<zoo::DeceptiveVariant> = cols
+        .iter()
+        .map(|c| c.column.default_deceptive(cfg))
+        .collect();
+    let which = if variants.iter().all(|v| *v == variants[0]) {
+        variants[0].describe()
+    } else {
+        column_labels(cols)
+            .iter()
+            .zip(&variants)
+            .map(|(label, v)| format!("{label}: {}", v.describe()))
+            .collect::<Vec<_>>()
+            .join("; ")
+    };
+    format!(" The two-stage rows that name no π⁻ chase the zoo's median π⁻ {which}.")
+}
+
 /// Markdown and CSV of one table (one algorithm's columns).
 pub fn render(
     cfg: &TableConfig,
@@ -759,7 +791,7 @@ pub fn render(
     };
     let mut md = format!(
         "## {}\n\nMean ± std of the victim's return {over}, \
-         deterministic victim, {} {}; PGD uses {} steps. {LOWEST_TEXT}\n\n{}",
+         deterministic victim, {} {}; PGD uses {} steps.{} {LOWEST_TEXT}\n\n{}",
         cfg.title,
         ball_text(cfg.norm),
         // Pixel victims do not normalise: their ball is in pixel units, clamped to the frame.
@@ -768,6 +800,7 @@ pub fn render(
             |(lo, hi)| format!("in pixel units on the observed frames, clamped to [{lo}, {hi}]")
         ),
         cfg.pgd_steps,
+        chased_text(cfg, cols),
         markdown_table(&headers, &rows)
     );
     let missing: Vec<String> = cols
@@ -1034,15 +1067,14 @@ pub fn column_cells(
     zv: &BTreeMap<zoo::DeceptiveVariant, ZooVictim>,
     profile: &Profile,
 ) -> Result<Vec<EvalCell>, String> {
-    let default = &zv[&cfg.deceptive];
+    let variant = col.default_deceptive(cfg);
+    let default = &zv[&variant];
     let mut cells: Vec<EvalCell> = lines(cfg)
         .into_iter()
         .map(|(row, opt)| {
             let spec = spec_for(cfg, row, opt.unwrap_or(OptimizerName::Pgd), col.eps)
                 .map(|s| profile.learning.apply(s));
-            let deceptive = row
-                .deceptive(cfg.deceptive)
-                .map(|v| zv[&v].deceptive.clone());
+            let deceptive = row.deceptive(variant).map(|v| zv[&v].deceptive.clone());
             EvalCell {
                 env: col.env.clone(),
                 victim: default.victim.clone(),
@@ -1070,8 +1102,9 @@ pub fn column_victims(
     zoo_index: &ZooIndex,
     root: &Path,
 ) -> Result<BTreeMap<zoo::DeceptiveVariant, ZooVictim>, String> {
-    let mut variants = vec![cfg.deceptive];
-    variants.extend(cfg.rows.iter().filter_map(|r| r.deceptive(cfg.deceptive)));
+    let default = col.default_deceptive(cfg);
+    let mut variants = vec![default];
+    variants.extend(cfg.rows.iter().filter_map(|r| r.deceptive(default)));
     let mut out = BTreeMap::new();
     for v in variants {
         if let std::collections::btree_map::Entry::Vacant(slot) = out.entry(v) {
@@ -1159,7 +1192,7 @@ pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, S
                     cells.extend(again);
                 }
                 cells.splice(first..first, base);
-                let training = zv[&cfg.deceptive].deceptive_training;
+                let training = zv[&col.default_deceptive(&cfg)].deceptive_training;
                 spans.push(Ok((first..cells.len(), training)));
             }
             Err(e) => {
@@ -1457,6 +1490,10 @@ mod tests {
             row("two-stage@ft100000").unwrap().label(),
             "Two-stage (ours), π⁻ fine-tuned 100k steps"
         );
+        assert_eq!(
+            row("two-stage@scratch1000000").unwrap().label(),
+            "Two-stage (ours), π⁻ from scratch 1M steps"
+        );
         // The table's default applies to two-stage rows without `@`, and to nothing else.
         assert_eq!(
             row("two-stage").unwrap().deceptive(FineTuned(1000)),
@@ -1479,6 +1516,49 @@ mod tests {
                 "{bad}: {e}"
             );
         }
+    }
+
+    /// The caption names the π⁻ the unnamed two-stage rows chase: the committed arcade
+    /// table's A2C and DQN columns the paper's 1M-step π⁻, its PPO columns the zoo's default.
+    #[test]
+    fn captions_name_the_deceptive_policy_of_each_column() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/arcade.ron");
+        let cfg = TableConfig::load(&path).unwrap();
+        let results = |algo: Algo| -> Vec<ColumnResults<'_>> {
+            cfg.columns
+                .iter()
+                .filter(|c| c.algo == algo)
+                .map(|column| ColumnResults {
+                    column,
+                    results: Err("not run".into()),
+                    deceptive_training: None,
+                    seed_means: Vec::new(),
+                })
+                .collect()
+        };
+        assert_eq!(
+            chased_text(&cfg, &results(Algo::A2c)),
+            " The two-stage rows that name no π⁻ chase the zoo's median π⁻ trained from \
+             scratch for 1000000 steps."
+        );
+        assert_eq!(
+            chased_text(&cfg, &results(Algo::Ppo)),
+            " The two-stage rows that name no π⁻ chase the zoo's median π⁻ trained from scratch."
+        );
+        let mut mixed = results(Algo::Dqn);
+        mixed.extend(results(Algo::Ppo));
+        let text = chased_text(&cfg, &mixed);
+        assert!(
+            text.contains("pong dqn: trained from scratch for 1000000 steps; ")
+                && text.contains("pong ppo: trained from scratch;"),
+            "{text}"
+        );
+        // A table whose two-stage rows all name their π⁻ says nothing.
+        let named = TableConfig {
+            rows: vec![Row::try_from("two-stage@scratch".to_string()).unwrap()],
+            ..cfg.clone()
+        };
+        assert_eq!(chased_text(&named, &results(Algo::A2c)), "");
     }
 
     /// Every learned cell of the committed tables and of the committed audit at the default

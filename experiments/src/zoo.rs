@@ -7,6 +7,8 @@
 //! experiments/zoo/hopper-ppo/
 //!   victim/                 checkpoint (weights.safetensors, meta.json, curve.csv, curve.png)
 //!   deceptive-s<seed>/      one stage-1 policy per seed, trained on −r
+//!   deceptive-scratch<steps>-s<seed>/  the same at a further budget (`scratch_budgets`)
+//!   deceptive-ft<steps>-s<seed>/       the victim fine-tuned on −r (`fine_tuned`)
 //!   attack-<name>-…/        a learned attack trained against the victim ([`crate::artifacts`])
 //!   entry.json              config, evaluations, the median deceptive seed, wall times
 //! ```
@@ -61,25 +63,31 @@ pub struct DeceptiveSpec {
     pub steps: u64,
     /// One policy per seed.
     pub seeds: Vec<u64>,
-    /// Deceptive policies fine-tuned from the victim on −r, one set per budget: the paper's
-    /// stage 1 as its code runs it (`feint train --init-from VICTIM --flip-reward`).
+    /// Further budgets of π⁻ trained from scratch (same algorithm), one set per budget: the
+    /// arcade's paper-budget π⁻ (1M steps) beside the tables' 100k ones.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub fine_tuned: Vec<FineTuneSpec>,
+    pub scratch_budgets: Vec<BudgetSpec>,
+    /// Deceptive policies fine-tuned from the victim on −r, one set per budget: the paper's
+    /// stage 1 as its code runs it (`feint train --init-from VICTIM --flip-reward`). A budget
+    /// below one rollout is one update on exactly that many steps
+    /// ([`feint_agents::run::fine_tune`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub fine_tuned: Vec<BudgetSpec>,
 }
 
-/// One budget of fine-tuned deceptive policies.
+/// One budget of deceptive policies beside the entry's default set.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct FineTuneSpec {
-    /// Env steps of fine-tuning per seed (below one rollout: one update on exactly this many
-    /// steps, [`feint_agents::run::fine_tune`]).
+pub struct BudgetSpec {
+    /// Env steps of training per seed.
     pub steps: u64,
     /// One policy per seed.
     pub seeds: Vec<u64>,
 }
 
-/// Which deceptive policy π⁻ of a zoo entry an attack uses: the one trained from scratch
-/// (`scratch`) or the one fine-tuned from the victim for `steps` env steps (`ft<steps>`).
+/// Which deceptive policy π⁻ of a zoo entry an attack uses: the one trained from scratch at
+/// the entry's budget (`scratch`), at a further budget (`scratch<steps>`), or the one
+/// fine-tuned from the victim for `steps` env steps (`ft<steps>`).
 #[derive(
     Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Default, Serialize, Deserialize,
 )]
@@ -88,6 +96,9 @@ pub enum DeceptiveVariant {
     /// Trained from scratch on −r ([`DeceptiveSpec::steps`]).
     #[default]
     Scratch,
+    /// Trained from scratch on −r for this many env steps
+    /// ([`DeceptiveSpec::scratch_budgets`]).
+    ScratchFor(u64),
     /// Fine-tuned from the victim for this many env steps ([`DeceptiveSpec::fine_tuned`]).
     FineTuned(u64),
 }
@@ -98,14 +109,20 @@ impl std::str::FromStr for DeceptiveVariant {
         if s == "scratch" {
             return Ok(Self::Scratch);
         }
-        s.strip_prefix("ft")
-            .and_then(|n| n.parse::<u64>().ok())
-            .filter(|&n| n > 0)
-            .map(Self::FineTuned)
+        let steps = |prefix: &str| {
+            s.strip_prefix(prefix)
+                .and_then(|n| n.parse::<u64>().ok())
+                .filter(|&n| n > 0)
+        };
+        steps("scratch")
+            .map(Self::ScratchFor)
+            .or_else(|| steps("ft").map(Self::FineTuned))
             .ok_or_else(|| {
                 format!(
-                    "unknown deceptive policy `{s}`; valid: scratch (trained from scratch) or \
-                     ft<steps> (fine-tuned from the victim for <steps> env steps, e.g. ft1000)"
+                    "unknown deceptive policy `{s}`; valid: scratch (trained from scratch at \
+                     the zoo entry's budget), scratch<steps> (from scratch for <steps> env \
+                     steps, e.g. scratch1000000) or ft<steps> (fine-tuned from the victim for \
+                     <steps> env steps, e.g. ft1000)"
                 )
             })
     }
@@ -115,6 +132,7 @@ impl std::fmt::Display for DeceptiveVariant {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Self::Scratch => f.write_str("scratch"),
+            Self::ScratchFor(n) => write!(f, "scratch{n}"),
             Self::FineTuned(n) => write!(f, "ft{n}"),
         }
     }
@@ -139,6 +157,7 @@ impl DeceptiveVariant {
     pub fn describe(self) -> String {
         match self {
             Self::Scratch => "trained from scratch".into(),
+            Self::ScratchFor(n) => format!("trained from scratch for {n} steps"),
             Self::FineTuned(n) => format!("fine-tuned from the victim for {n} steps"),
         }
     }
@@ -183,9 +202,12 @@ pub struct EntryRecord {
     pub deceptive: Vec<PolicyRecord>,
     /// Seed of the median deceptive policy (by its own return), the one attacks use.
     pub median_deceptive_seed: u64,
+    /// The deceptive policies of the further from-scratch budgets, in config order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub scratch_budgets: Vec<BudgetRecord>,
     /// The fine-tuned deceptive policies, one set per budget in config order.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub fine_tuned: Vec<FineTunedRecord>,
+    pub fine_tuned: Vec<BudgetRecord>,
     /// A uniformly random policy's return on the env, for scale.
     pub random: PolicyRecord,
     /// An arcade game's scripted player on the same episodes, the bar the victims are
@@ -214,10 +236,11 @@ pub struct LearnedRecord {
     pub train_wall_secs: f64,
 }
 
-/// The fine-tuned deceptive policies of one budget, as recorded in `entry.json`.
+/// The deceptive policies of one further budget (from scratch or fine-tuned), as recorded in
+/// `entry.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct FineTunedRecord {
-    /// Env steps of fine-tuning.
+pub struct BudgetRecord {
+    /// Env steps of training.
     pub steps: u64,
     /// One per seed, in seed order.
     pub policies: Vec<PolicyRecord>,
@@ -231,6 +254,10 @@ impl EntryRecord {
     pub fn median(&self, variant: DeceptiveVariant) -> Option<(u64, Option<&PolicyRecord>)> {
         let (seed, records) = match variant {
             DeceptiveVariant::Scratch => (self.median_deceptive_seed, &self.deceptive),
+            DeceptiveVariant::ScratchFor(n) => {
+                let set = self.scratch_budgets.iter().find(|f| f.steps == n)?;
+                (set.median_seed, &set.policies)
+            }
             DeceptiveVariant::FineTuned(n) => {
                 let set = self.fine_tuned.iter().find(|f| f.steps == n)?;
                 (set.median_seed, &set.policies)
@@ -383,40 +410,57 @@ impl ZooEntry {
         self.dir(root).join(format!("deceptive-s{seed}"))
     }
     /// The deceptive policy of `variant` and `seed`: `deceptive-s<seed>` from scratch,
+    /// `deceptive-scratch<steps>-s<seed>` from scratch at a further budget,
     /// `deceptive-ft<steps>-s<seed>` fine-tuned.
     pub fn variant_dir(&self, root: &Path, variant: DeceptiveVariant, seed: u64) -> PathBuf {
         match variant {
             DeceptiveVariant::Scratch => self.deceptive_dir(root, seed),
-            DeceptiveVariant::FineTuned(n) => {
-                self.dir(root).join(format!("deceptive-ft{n}-s{seed}"))
-            }
+            v => self.dir(root).join(format!("deceptive-{v}-s{seed}")),
         }
     }
     /// The algorithm of `variant`'s policies: the configured one from scratch, the victim's
     /// when fine-tuned from it.
     pub fn variant_algo(&self, variant: DeceptiveVariant) -> Algo {
         match variant {
-            DeceptiveVariant::Scratch => self.deceptive.algo,
+            DeceptiveVariant::Scratch | DeceptiveVariant::ScratchFor(_) => self.deceptive.algo,
             DeceptiveVariant::FineTuned(_) => self.fine_tune_algo(),
+        }
+    }
+    /// Env steps of `variant`'s policies.
+    pub fn variant_steps(&self, variant: DeceptiveVariant) -> u64 {
+        match variant {
+            DeceptiveVariant::Scratch => self.deceptive.steps,
+            DeceptiveVariant::ScratchFor(n) | DeceptiveVariant::FineTuned(n) => n,
         }
     }
     /// The algorithm of the π⁻ fine-tuned from this victim (PPO for the defences).
     fn fine_tune_algo(&self) -> Algo {
         self.algo.fine_tuned_with().unwrap_or(self.algo)
     }
-    /// Every deceptive policy directory of the entry, from scratch first.
+    /// Every set of deceptive policies the entry lists, with its seeds: from scratch at the
+    /// entry's budget first, then each further from-scratch budget, then each fine-tuning
+    /// budget, in config order.
+    pub fn deceptive_sets(&self) -> Vec<(DeceptiveVariant, &[u64])> {
+        let d = &self.deceptive;
+        std::iter::once((DeceptiveVariant::Scratch, d.seeds.as_slice()))
+            .chain(
+                d.scratch_budgets
+                    .iter()
+                    .map(|b| (DeceptiveVariant::ScratchFor(b.steps), b.seeds.as_slice())),
+            )
+            .chain(
+                d.fine_tuned
+                    .iter()
+                    .map(|b| (DeceptiveVariant::FineTuned(b.steps), b.seeds.as_slice())),
+            )
+            .collect()
+    }
+    /// Every deceptive policy directory of the entry, in [`ZooEntry::deceptive_sets`] order.
     pub fn all_deceptive_dirs(&self, root: &Path) -> Vec<PathBuf> {
-        let mut dirs: Vec<PathBuf> = self
-            .deceptive
-            .seeds
-            .iter()
-            .map(|&s| self.deceptive_dir(root, s))
-            .collect();
-        for ft in &self.deceptive.fine_tuned {
-            let v = DeceptiveVariant::FineTuned(ft.steps);
-            dirs.extend(ft.seeds.iter().map(|&s| self.variant_dir(root, v, s)));
-        }
-        dirs
+        self.deceptive_sets()
+            .into_iter()
+            .flat_map(|(v, seeds)| seeds.iter().map(move |&s| self.variant_dir(root, v, s)))
+            .collect()
     }
 }
 
@@ -452,26 +496,22 @@ impl ZooEntry {
             init_from: None,
         }
     }
-    /// The training config of the deceptive policy of `seed` (flipped reward).
-    fn deceptive_spec(&self, seed: u64) -> CheckpointSpec<'_> {
+    /// The training config of the deceptive policy of `variant` and `seed` (flipped reward;
+    /// a fine-tuned one starts from the victim).
+    fn deceptive_spec(
+        &self,
+        root: &Path,
+        variant: DeceptiveVariant,
+        seed: u64,
+    ) -> CheckpointSpec<'_> {
         CheckpointSpec {
             env: &self.env,
-            algo: self.deceptive.algo,
-            steps: self.deceptive.steps,
+            algo: self.variant_algo(variant),
+            steps: self.variant_steps(variant),
             seed,
             flip: true,
-            init_from: None,
-        }
-    }
-    /// The training config of the π⁻ of `seed` fine-tuned from the victim for `steps`.
-    fn fine_tune_spec(&self, root: &Path, steps: u64, seed: u64) -> CheckpointSpec<'_> {
-        CheckpointSpec {
-            env: &self.env,
-            algo: self.fine_tune_algo(),
-            steps,
-            seed,
-            flip: true,
-            init_from: Some(self.victim_dir(root)),
+            init_from: matches!(variant, DeceptiveVariant::FineTuned(_))
+                .then(|| self.victim_dir(root)),
         }
     }
 }
@@ -589,23 +629,14 @@ pub fn trainings<'a>(entries: &'a [ZooEntry], root: &Path) -> Vec<ZooTraining<'a
             dir: e.victim_dir(root),
             unit: Unit::Checkpoint(e.victim_spec()),
         });
-        for &seed in &e.deceptive.seeds {
-            out.push(ZooTraining {
-                id: format!("{}/deceptive-s{seed}", e.name()),
-                cost: e.deceptive.steps as f64 * factor,
-                dir: e.deceptive_dir(root, seed),
-                unit: Unit::Checkpoint(e.deceptive_spec(seed)),
-            });
-        }
-        for ft in &e.deceptive.fine_tuned {
-            let v = DeceptiveVariant::FineTuned(ft.steps);
-            for &seed in &ft.seeds {
+        for (v, seeds) in e.deceptive_sets() {
+            for &seed in seeds {
                 let dir = e.variant_dir(root, v, seed);
                 out.push(ZooTraining {
                     id: format!("{}/{}", e.name(), dir_name(&dir)),
-                    cost: ft.steps as f64 * factor,
+                    cost: e.variant_steps(v) as f64 * factor,
                     dir,
-                    unit: Unit::Checkpoint(e.fine_tune_spec(root, ft.steps, seed)),
+                    unit: Unit::Checkpoint(e.deceptive_spec(root, v, seed)),
                 });
             }
         }
@@ -1062,12 +1093,13 @@ pub fn ensure_entry(
 ) -> Result<EntryRecord, ZooError> {
     match read_record(entry, config, root) {
         Ok(_) | Err(ZooError::Missing { .. }) => {}
-        // Budgets of fine-tuned π⁻ added to (or dropped from) the config are trained (or
-        // left out) below; every checkpoint is still checked against its own spec.
+        // Budgets of π⁻ added to (or dropped from) the config are trained (or left out)
+        // below; every checkpoint is still checked against its own spec.
         Err(ZooError::Mismatch { .. })
             if read_config_of_record(entry, root).is_some_and(|c| {
                 let strip = |e: &ZooEntry| {
                     let mut e = without_learned(e);
+                    e.deceptive.scratch_budgets.clear();
                     e.deceptive.fine_tuned.clear();
                     e
                 };
@@ -1102,39 +1134,30 @@ pub fn ensure_entry(
             crate::curves::train_wall_secs(&curve),
         )
     };
-    let deceptive = entry
-        .deceptive
-        .seeds
-        .iter()
-        .map(|&seed| {
-            deceptive_record(
-                entry.deceptive_dir(root, seed),
-                entry.deceptive_spec(seed),
-                entry.deceptive.algo,
-            )
-        })
-        .collect::<Result<Vec<_>, _>>()?;
-    let median_deceptive_seed = median_seed(&deceptive);
-    let mut fine_tuned = Vec::new();
-    for ft in &entry.deceptive.fine_tuned {
-        let v = DeceptiveVariant::FineTuned(ft.steps);
-        let policies = ft
-            .seeds
+    let (mut deceptive, mut scratch_budgets, mut fine_tuned) = (Vec::new(), Vec::new(), Vec::new());
+    for (v, seeds) in entry.deceptive_sets() {
+        let policies = seeds
             .iter()
             .map(|&seed| {
                 deceptive_record(
                     entry.variant_dir(root, v, seed),
-                    entry.fine_tune_spec(root, ft.steps, seed),
-                    entry.fine_tune_algo(),
+                    entry.deceptive_spec(root, v, seed),
+                    entry.variant_algo(v),
                 )
             })
             .collect::<Result<Vec<_>, _>>()?;
-        fine_tuned.push(FineTunedRecord {
-            steps: ft.steps,
+        let set = BudgetRecord {
+            steps: entry.variant_steps(v),
             median_seed: median_seed(&policies),
             policies,
-        });
+        };
+        match v {
+            DeceptiveVariant::Scratch => deceptive = set.policies,
+            DeceptiveVariant::ScratchFor(_) => scratch_budgets.push(set),
+            DeceptiveVariant::FineTuned(_) => fine_tuned.push(set),
+        }
     }
+    let median_deceptive_seed = median_seed(&deceptive);
     let mut learned = Vec::new();
     for spec in &entry.learned {
         let meta = crate::artifacts::ensure(entry, root, spec, config, progress)?;
@@ -1164,6 +1187,7 @@ pub fn ensure_entry(
         victim: victim_rec,
         deceptive,
         median_deceptive_seed,
+        scratch_budgets,
         fine_tuned,
         random: baseline(r),
         scripted,
@@ -1253,18 +1277,20 @@ pub fn read_record(entry: &ZooEntry, config: &Path, root: &Path) -> Result<Entry
     Ok(rec)
 }
 
-/// The README's cell for an entry's fine-tuned π⁻: each budget's median seed and return.
-fn fine_tuned_cell(r: &EntryRecord) -> String {
-    if r.fine_tuned.is_empty() {
-        return "—".into();
-    }
-    r.fine_tuned
+/// The README's cell for an entry's further π⁻ sets (from scratch at other budgets, then
+/// fine-tuned from the victim): each budget's median seed and return.
+fn more_deceptive_cell(r: &EntryRecord) -> String {
+    let sets = r
+        .scratch_budgets
         .iter()
-        .map(|f| {
-            let m = f.policies.iter().find(|d| d.seed == f.median_seed);
+        .map(|b| ("from scratch", b))
+        .chain(r.fine_tuned.iter().map(|b| ("fine-tuned", b)));
+    let cells: Vec<String> = sets
+        .map(|(kind, b)| {
+            let m = b.policies.iter().find(|d| d.seed == b.median_seed);
             format!(
-                "{} steps: {}",
-                f.steps,
+                "{kind} {} steps: {}",
+                b.steps,
                 m.map_or("—".into(), |d| format!(
                     "s{} {}",
                     d.seed,
@@ -1272,8 +1298,11 @@ fn fine_tuned_cell(r: &EntryRecord) -> String {
                 ))
             )
         })
-        .collect::<Vec<_>>()
-        .join("; ")
+        .collect();
+    if cells.is_empty() {
+        return "—".into();
+    }
+    cells.join("; ")
 }
 
 /// The README's cell for an entry's learned attacks: each with its ε, budget and wall time.
@@ -1351,7 +1380,7 @@ pub fn readme(records: &[EntryRecord]) -> String {
                 )
             }),
             all.join(", "),
-            fine_tuned_cell(r),
+            more_deceptive_cell(r),
             learned_cell(r),
         ]);
     }
@@ -1364,7 +1393,8 @@ pub fn readme(records: &[EntryRecord]) -> String {
          same episodes), mean ± std; the random policy samples the action space uniformly, and an\n\
          arcade game's scripted player (which reads the game's state) plays the same episodes.\n\
          Deceptive policies are stage 1 of the two-stage attack (trained on −r); attacks use the median seed.\n\
-         Fine-tuned ones start from the victim (`feint train --init-from VICTIM --flip-reward`), as the paper's code does.\n\
+         Fine-tuned ones start from the victim (`feint train --init-from VICTIM --flip-reward`), as the paper's code does;\n\
+         the arcade's A2C and DQN victims also have π⁻ from scratch at the paper's Atari budget (1M steps).\n\
          Learned attacks (the RS critic, the Snooping clone, the \"Optimal\", PA-AD and reachable two-stage adversaries) are trained\n\
          against the victim and loaded by the tables' cells; the critic and the clone serve every ε.\n\
          Training wall times are one thread on the 2-core reference machine, in minutes.\n\n{}",
@@ -1380,7 +1410,7 @@ pub fn readme(records: &[EntryRecord]) -> String {
                 "deceptive",
                 "median deceptive return",
                 "all deceptive seeds",
-                "fine-tuned from the victim (median)",
+                "more π⁻: from scratch at other budgets, fine-tuned from the victim (median)",
                 "learned attacks (train min)",
             ],
             &rows
@@ -1417,6 +1447,111 @@ mod tests {
         assert_eq!(median_seed(&[]), 0);
     }
 
+    /// The π⁻ sets of an entry, their directories, budgets and algorithms: from scratch at
+    /// the entry's budget, at a further budget (`scratch<steps>`), and fine-tuned from the
+    /// victim (`ft<steps>`, the victim's algorithm), each variant naming itself as it parses.
+    #[test]
+    fn deceptive_sets_name_their_dirs_budgets_and_algorithms() {
+        let e = ZooEntry {
+            env: "pong".into(),
+            algo: Algo::A2c,
+            steps: 10,
+            seed: 1,
+            deceptive: DeceptiveSpec {
+                algo: Algo::A2c,
+                steps: 100,
+                seeds: vec![1, 2],
+                scratch_budgets: vec![BudgetSpec {
+                    steps: 1000,
+                    seeds: vec![3],
+                }],
+                fine_tuned: vec![BudgetSpec {
+                    steps: 50,
+                    seeds: vec![4],
+                }],
+            },
+            learned: vec![],
+        };
+        use DeceptiveVariant::{FineTuned, Scratch, ScratchFor};
+        let sets = e.deceptive_sets();
+        let want: Vec<(DeceptiveVariant, &[u64])> = vec![
+            (Scratch, &[1, 2]),
+            (ScratchFor(1000), &[3]),
+            (FineTuned(50), &[4]),
+        ];
+        assert_eq!(sets, want);
+        let root = Path::new("zoo");
+        let names: Vec<String> = e
+            .all_deceptive_dirs(root)
+            .iter()
+            .map(|d| {
+                d.strip_prefix("zoo/pong-a2c")
+                    .unwrap()
+                    .display()
+                    .to_string()
+            })
+            .collect();
+        assert_eq!(
+            names,
+            [
+                "deceptive-s1",
+                "deceptive-s2",
+                "deceptive-scratch1000-s3",
+                "deceptive-ft50-s4"
+            ]
+        );
+        assert_eq!(
+            [Scratch, ScratchFor(1000), FineTuned(50)].map(|v| e.variant_steps(v)),
+            [100, 1000, 50]
+        );
+        let spec = e.deceptive_spec(root, ScratchFor(1000), 3);
+        assert_eq!((spec.steps, spec.algo, spec.flip), (1000, Algo::A2c, true));
+        assert!(
+            spec.init_from.is_none(),
+            "a π⁻ from scratch starts from nothing"
+        );
+        let ft = e.deceptive_spec(root, FineTuned(50), 4);
+        assert_eq!(
+            ft.init_from.as_deref(),
+            Some(Path::new("zoo/pong-a2c/victim"))
+        );
+        for v in [Scratch, ScratchFor(1000), FineTuned(50)] {
+            assert_eq!(v.to_string().parse::<DeceptiveVariant>(), Ok(v));
+        }
+        for bad in ["scratch0", "scratchy", "ft", "1000"] {
+            let err = bad.parse::<DeceptiveVariant>().unwrap_err();
+            assert!(err.contains("scratch<steps>"), "{bad}: {err}");
+        }
+        // A record finds the median of each set, and none for a budget it does not have.
+        let set = |steps, seed, ret| BudgetRecord {
+            steps,
+            policies: vec![rec(seed, ret)],
+            median_seed: seed,
+        };
+        let record = EntryRecord {
+            config: e.clone(),
+            victim: rec(1, 0.0),
+            deceptive: vec![rec(1, -1.0), rec(2, -2.0)],
+            median_deceptive_seed: 2,
+            scratch_budgets: vec![set(1000, 3, -5.0)],
+            fine_tuned: vec![set(50, 4, -3.0)],
+            random: rec(0, 0.0),
+            scripted: None,
+            learned: vec![],
+        };
+        assert_eq!(record.median(Scratch).map(|(s, _)| s), Some(2));
+        let (seed, r) = record.median(ScratchFor(1000)).unwrap();
+        assert_eq!((seed, r.map(|r| r.return_mean)), (3, Some(-5.0)));
+        assert_eq!(record.median(FineTuned(50)).map(|(s, _)| s), Some(4));
+        assert!(record.median(ScratchFor(50)).is_none());
+        assert!(record.median(FineTuned(1000)).is_none());
+        let cell = more_deceptive_cell(&record);
+        assert_eq!(
+            cell,
+            "from scratch 1000 steps: s3 -5.0 ± 0.0; fine-tuned 50 steps: s4 -3.0 ± 0.0"
+        );
+    }
+
     #[test]
     fn missing_entry_names_the_command() {
         let e = ZooEntry {
@@ -1428,6 +1563,7 @@ mod tests {
                 algo: Algo::Ppo,
                 steps: 10,
                 seeds: vec![1],
+                scratch_budgets: vec![],
                 fine_tuned: vec![],
             },
             learned: vec![],
@@ -1451,6 +1587,7 @@ mod tests {
                 algo: Algo::A2c,
                 steps: 10,
                 seeds: vec![1],
+                scratch_budgets: vec![],
                 fine_tuned: vec![],
             },
             learned: vec![],
@@ -1464,6 +1601,7 @@ mod tests {
             victim: rec(1, 0.0),
             deceptive: vec![rec(1, 0.0)],
             median_deceptive_seed: 1,
+            scratch_budgets: vec![],
             fine_tuned: vec![],
             random: rec(0, 0.0),
             scripted: None,
