@@ -659,8 +659,9 @@ pub struct ColumnResults<'a> {
     pub column: &'a Column,
     /// One result per [`lines`] entry, or the reason the victim is missing.
     pub results: Result<Vec<EvalResult>, String>,
-    /// The column's π⁻ training (`None` when the victim is missing).
-    pub deceptive_training: Option<DeceptiveTraining>,
+    /// The training of each π⁻ the column's rows chase, by variant (empty when the victim
+    /// is missing).
+    pub deceptive_training: BTreeMap<zoo::DeceptiveVariant, DeceptiveTraining>,
     /// Per [`lines`] entry, each evaluation seed's mean return, when the table has more than
     /// one seed ([`Profile::extra_seeds`]; empty otherwise): the units of its interval.
     pub seed_means: Vec<Vec<f64>>,
@@ -1192,7 +1193,8 @@ pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, S
                     cells.extend(again);
                 }
                 cells.splice(first..first, base);
-                let training = zv[&col.default_deceptive(&cfg)].deceptive_training;
+                let training: BTreeMap<_, _> =
+                    zv.iter().map(|(v, z)| (*v, z.deceptive_training)).collect();
                 spans.push(Ok((first..cells.len(), training)));
             }
             Err(e) => {
@@ -1252,7 +1254,9 @@ pub fn run_table(ctx: &Context, name: &str) -> Result<Vec<std::path::PathBuf>, S
                             .map(|line| pool_seeds(line))
                             .collect()
                     }),
-                    deceptive_training: span.as_ref().ok().map(|(_, t)| *t),
+                    deceptive_training: span
+                        .as_ref()
+                        .map_or_else(|_| BTreeMap::new(), |(_, t)| t.clone()),
                     seed_means: match profile.extra_seeds.is_empty() {
                         true => Vec::new(),
                         false => per_seed
@@ -1346,19 +1350,37 @@ pub fn cost_report(
         .iter()
         .filter_map(|c| c.results.as_ref().ok().map(|r| (c, r)))
         .collect();
+    let ok_cols: Vec<ColumnResults<'_>> = ok
+        .iter()
+        .map(|(c, _)| ColumnResults {
+            column: c.column,
+            results: Err(String::new()),
+            deceptive_training: BTreeMap::new(),
+            seed_means: Vec::new(),
+        })
+        .collect();
+    let labels = column_labels(&ok_cols);
     let mut series: Vec<(String, Vec<f64>, Vec<f64>)> = Vec::new();
     for (i, (row, opt)) in ls.iter().enumerate() {
         let Some(attack) = row.0 else { continue };
         let label = line_label(*row, *opt, several);
         let mut per_episode = Vec::new();
-        for (col, rs) in &ok {
+        for ((col, rs), col_label) in ok.iter().zip(&labels) {
             let r = &rs[i];
             let steps: usize = r.lengths.iter().sum();
             let episodes = r.returns.len().max(1) as f64;
             let ep = r.attack_us_per_step * 1e-6 * steps as f64 / episodes;
-            let (train, per) = match (attack, col.deceptive_training) {
-                (a, Some(d)) if a.needs_deceptive() => {
-                    (d.wall_secs, format!("env: π⁻, {} steps", d.steps))
+            // The π⁻ this line chases: from scratch it serves every victim of the env, fine-tuned
+            // from the victim only that victim.
+            let variant = row.deceptive(col.column.default_deceptive(cfg));
+            let training = variant.and_then(|v| Some((v, *col.deceptive_training.get(&v)?)));
+            let (train, per) = match (attack, training) {
+                (a, Some((v, d))) if a.needs_deceptive() => {
+                    let per = match v {
+                        zoo::DeceptiveVariant::FineTuned(_) => "victim",
+                        _ => "env",
+                    };
+                    (d.wall_secs, format!("{per}: π⁻, {} steps", d.steps))
                 }
                 (a, _) if a.is_learned() => match r.artifact_train_secs {
                     Some(t) => (Some(t), "victim × ε, in the zoo".to_string()),
@@ -1367,7 +1389,7 @@ pub fn cost_report(
                 _ => (Some(0.0), "—".to_string()),
             };
             rows.push(vec![
-                col.column.env.clone(),
+                col_label.clone(),
                 label.clone(),
                 format!("{:.1}", r.attack_us_per_step),
                 format!("{ep:.3}"),
@@ -1384,8 +1406,9 @@ pub fn cost_report(
          episodes attacked together. `train s` is the one-off training an attack needs before it can attack: the \
          learned attacks train on victim rollouts once per victim and ε, as zoo artifacts (`in the zoo`: the wall time \
          recorded with the artifact) or inside the table's run; the two-stage \
-         attack's stage 1 trains π⁻ on the flipped reward once per env, for every victim and ε (the zoo's median \
-         seed, wall time from its learning curve, measured with other trainings sharing the two cores). The figure \
+         attack's stage 1 trains π⁻ on the flipped reward: from scratch once per env, for every victim and ε, \
+         fine-tuned from the victim once per victim (the zoo's median seed of the π⁻ the line chases, wall time \
+         from its learning curve, measured with other trainings sharing the two cores). The figure \
          amortises `train s` over the cell's evaluated episodes for both.\n\n{}",
         markdown_table(
             &["env", "attack", "µs / step", "s / episode", "train s", "trained once per", "batch"],
@@ -1395,7 +1418,7 @@ pub fn cost_report(
     let chart = crate::plot::BarChart {
         title: format!("{stem}: attack wall time per episode (training amortised)"),
         y_label: "seconds per episode".into(),
-        categories: ok.iter().map(|(c, _)| c.column.env.clone()).collect(),
+        categories: labels,
         series,
     };
     (md, chart)
@@ -1531,7 +1554,7 @@ mod tests {
                 .map(|column| ColumnResults {
                     column,
                     results: Err("not run".into()),
-                    deceptive_training: None,
+                    deceptive_training: BTreeMap::new(),
                     seed_means: Vec::new(),
                 })
                 .collect()
@@ -1559,6 +1582,67 @@ mod tests {
             ..cfg.clone()
         };
         assert_eq!(chased_text(&named, &results(Algo::A2c)), "");
+    }
+
+    /// The cost table charges each two-stage line the training of the π⁻ it chases (the
+    /// committed arcade budget table: 100k and 1M steps from scratch, once per env), and
+    /// names each column by env and algorithm when one file holds several algorithms.
+    #[test]
+    fn the_cost_table_charges_each_line_its_own_deceptive_policy() {
+        use zoo::DeceptiveVariant::ScratchFor;
+        let path =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/deceptive_budget_arcade.ron");
+        let cfg = TableConfig::load(&path).unwrap();
+        let trained = |steps, wall| DeceptiveTraining {
+            steps,
+            wall_secs: Some(wall),
+        };
+        let training: BTreeMap<_, _> = [
+            (Scratch, trained(100_000, 60.0)),
+            (ScratchFor(1_000_000), trained(1_000_000, 200.0)),
+            (FineTuned(1000), trained(1000, 0.5)),
+        ]
+        .into();
+        let n = lines(&cfg).len();
+        let cols: Vec<ColumnResults<'_>> = cfg
+            .columns
+            .iter()
+            .filter(|c| c.env == "pong")
+            .map(|column| ColumnResults {
+                column,
+                results: Ok(vec![EvalResult::of_returns(&[1.0]); n]),
+                deceptive_training: training.clone(),
+                seed_means: Vec::new(),
+            })
+            .collect();
+        let (md, _) = cost_report(&cfg, &cols, "test");
+        let line = |label: &str| -> Vec<String> {
+            md.lines()
+                .filter(|l| l.contains(label))
+                .map(|l| {
+                    l.split('|')
+                        .map(str::trim)
+                        .filter(|c| !c.is_empty())
+                        .map(String::from)
+                        .collect::<Vec<_>>()
+                })
+                .map(|c| format!("{} {} {}", c[0], c[4], c[5]))
+                .collect()
+        };
+        assert_eq!(
+            line("π⁻ from scratch (PGD)"),
+            [
+                "pong a2c 60.0 env: π⁻, 100000 steps",
+                "pong dqn 60.0 env: π⁻, 100000 steps"
+            ]
+        );
+        assert_eq!(
+            line("π⁻ from scratch 1M steps (PGD)"),
+            [
+                "pong a2c 200.0 env: π⁻, 1000000 steps",
+                "pong dqn 200.0 env: π⁻, 1000000 steps"
+            ]
+        );
     }
 
     /// Every learned cell of the committed tables and of the committed audit at the default
