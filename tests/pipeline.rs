@@ -237,7 +237,8 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
         cells_before,
         "timings ran new cells"
     );
-    // The attack cost charges the two-stage attack for stage 1: π⁻'s training, per env.
+    // The attack cost charges the two-stage attack for stage 1: the training of the π⁻ each
+    // row chases, once per victim when fine-tuned from it, once per env from scratch.
     let cost = std::fs::read_to_string(figures.join("tables/locomotion_attack_cost.md")).unwrap();
     assert!(cost.starts_with("Measured on `"), "{cost}");
     let two_stage: Vec<&str> = cost
@@ -250,7 +251,15 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
     let train_secs: f64 = two_stage[5].parse().unwrap();
     assert!(train_secs > 0.0, "π⁻ training is not free: {two_stage:?}");
     // The row's π⁻ is the table's default, the victim fine-tuned (for 2,048 steps here).
-    assert_eq!(two_stage[6], "env: π⁻, 2048 steps");
+    assert_eq!(two_stage[6], "victim: π⁻, 2048 steps");
+    let scratch_row: Vec<&str> = cost
+        .lines()
+        .find(|l| l.starts_with("| hopper | Two-stage (ours), π⁻ from scratch |"))
+        .unwrap_or_else(|| panic!("no hopper two-stage@scratch cost row:\n{cost}"))
+        .split('|')
+        .map(str::trim)
+        .collect();
+    assert_eq!(scratch_row[6], "env: π⁻, 2048 steps");
     for f in [
         "README.md",
         "tables/locomotion.csv",
