@@ -241,25 +241,23 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
     // row chases, once per victim when fine-tuned from it, once per env from scratch.
     let cost = std::fs::read_to_string(figures.join("tables/locomotion_attack_cost.md")).unwrap();
     assert!(cost.starts_with("Measured on `"), "{cost}");
-    let two_stage: Vec<&str> = cost
-        .lines()
-        .find(|l| l.starts_with("| hopper | Two-stage (ours) |"))
-        .unwrap_or_else(|| panic!("no hopper two-stage cost row:\n{cost}"))
-        .split('|')
-        .map(str::trim)
-        .collect();
+    let cost_row = |row: &str| -> Vec<&str> {
+        cost.lines()
+            .find(|l| l.starts_with(&format!("| hopper | {row} |")))
+            .unwrap_or_else(|| panic!("no hopper {row} cost row:\n{cost}"))
+            .split('|')
+            .map(str::trim)
+            .collect()
+    };
+    let two_stage = cost_row("Two-stage (ours)");
     let train_secs: f64 = two_stage[5].parse().unwrap();
     assert!(train_secs > 0.0, "π⁻ training is not free: {two_stage:?}");
     // The row's π⁻ is the table's default, the victim fine-tuned (for 2,048 steps here).
     assert_eq!(two_stage[6], "victim: π⁻, 2048 steps");
-    let scratch_row: Vec<&str> = cost
-        .lines()
-        .find(|l| l.starts_with("| hopper | Two-stage (ours), π⁻ from scratch |"))
-        .unwrap_or_else(|| panic!("no hopper two-stage@scratch cost row:\n{cost}"))
-        .split('|')
-        .map(str::trim)
-        .collect();
-    assert_eq!(scratch_row[6], "env: π⁻, 2048 steps");
+    assert_eq!(
+        cost_row("Two-stage (ours), π⁻ from scratch")[6],
+        "env: π⁻, 2048 steps"
+    );
     for f in [
         "README.md",
         "tables/locomotion.csv",

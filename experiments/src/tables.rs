@@ -693,7 +693,7 @@ fn chased_text(cfg: &TableConfig, cols: &[ColumnResults<'_>]) -> String {
     let which = if variants.iter().all(|v| *v == variants[0]) {
         variants[0].describe()
     } else {
-        column_labels(cols)
+        column_labels(cols.iter().map(|c| c.column))
             .iter()
             .zip(&variants)
             .map(|(label, v)| format!("{label}: {}", v.describe()))
@@ -713,7 +713,7 @@ pub fn render(
     let (episodes, extra_seeds) = (profile.episodes, &profile.extra_seeds);
     let ls = lines(cfg);
     let several = cfg.optimizers.len() > 1;
-    let labels = column_labels(cols);
+    let labels = column_labels(cols.iter().map(|c| c.column));
     let mut header: Vec<String> = vec!["Adversary".into()];
     header.extend(labels.iter().cloned());
     let mut rows = vec![{
@@ -845,12 +845,13 @@ pub fn render(
 }
 
 /// Each column's heading: its env, and its algorithm too when the columns mix algorithms.
-fn column_labels(cols: &[ColumnResults<'_>]) -> Vec<String> {
-    let mixed = cols.iter().any(|c| c.column.algo != cols[0].column.algo);
+fn column_labels<'a>(cols: impl IntoIterator<Item = &'a Column>) -> Vec<String> {
+    let cols: Vec<&Column> = cols.into_iter().collect();
+    let mixed = cols.iter().any(|c| c.algo != cols[0].algo);
     cols.iter()
         .map(|c| match mixed {
-            true => format!("{} {}", c.column.env, c.column.algo),
-            false => c.column.env.clone(),
+            true => format!("{} {}", c.env, c.algo),
+            false => c.env.clone(),
         })
         .collect()
 }
@@ -1031,7 +1032,7 @@ fn reachability_md(
         return String::new();
     }
     let mut header = vec!["Targeted row".to_string()];
-    header.extend(column_labels(cols));
+    header.extend(column_labels(cols.iter().map(|c| c.column)));
     let headers: Vec<&str> = header.iter().map(String::as_str).collect();
     let what: Vec<&str> = kinds
         .iter()
@@ -1350,16 +1351,7 @@ pub fn cost_report(
         .iter()
         .filter_map(|c| c.results.as_ref().ok().map(|r| (c, r)))
         .collect();
-    let ok_cols: Vec<ColumnResults<'_>> = ok
-        .iter()
-        .map(|(c, _)| ColumnResults {
-            column: c.column,
-            results: Err(String::new()),
-            deceptive_training: BTreeMap::new(),
-            seed_means: Vec::new(),
-        })
-        .collect();
-    let labels = column_labels(&ok_cols);
+    let labels = column_labels(ok.iter().map(|(c, _)| c.column));
     let mut series: Vec<(String, Vec<f64>, Vec<f64>)> = Vec::new();
     for (i, (row, opt)) in ls.iter().enumerate() {
         let Some(attack) = row.0 else { continue };
