@@ -230,6 +230,12 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
     assert!(md.contains("no `walker2d-ppo` entry"), "{md}");
     // Wall-clock outputs are not the default run's: `timings` writes them, from the cache.
     assert!(!figures.join("tables/locomotion_attack_cost.md").exists());
+    // Nor are the heavy ablations: `extra` writes them, under `extra/`.
+    assert!(
+        !figures.join("extra").exists(),
+        "the default run wrote extra/"
+    );
+    cli::run(&args(&root, &configs, Some(Command::Extra))).unwrap();
     let cells_before = snapshot(&root.join("cache")).len();
     cli::run(&args(&root, &configs, Some(Command::Timings))).unwrap();
     assert_eq!(
@@ -263,7 +269,8 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
         "tables/locomotion.csv",
         "tables/locomotion_attack_cost.md",
         "tables/arcade_dqn.md",
-        "tables/deceptive_seeds.csv",
+        "extra/tables/deceptive_seeds.csv",
+        "extra/tables/deceptive_budget.md",
         "eps_sweep_hopper_ppo.png",
         "eps_sweep_hopper_ppo.svg",
         "lowest_reward_hopper_ppo.png",
@@ -276,7 +283,7 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
     // The deceptive-seeds table attacks with each of the tiny zoo's three π⁻ from scratch at
     // SA-PPO's ε; its median-seed cells are that locomotion table's two-stage cells with π⁻
     // from scratch.
-    let seeds = std::fs::read_to_string(figures.join("tables/deceptive_seeds.md")).unwrap();
+    let seeds = std::fs::read_to_string(figures.join("extra/tables/deceptive_seeds.md")).unwrap();
     let sappo = std::fs::read_to_string(figures.join("tables/locomotion_sappo_eps.md")).unwrap();
     let sappo_hopper = hopper_column(&sappo);
     for (label, other) in [
@@ -327,7 +334,8 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
     }
 
     // Per attack, the CSV gives every seed a held-out mean and marks exactly one picked.
-    let seeds_csv = std::fs::read_to_string(figures.join("tables/deceptive_seeds.csv")).unwrap();
+    let seeds_csv =
+        std::fs::read_to_string(figures.join("extra/tables/deceptive_seeds.csv")).unwrap();
     let head: Vec<&str> = seeds_csv.lines().next().unwrap().split(',').collect();
     let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
     for attack in ["two-stage", "two-stage-clipped"] {
@@ -410,7 +418,10 @@ fn smoke_profile_runs_every_stage_and_reruns_from_the_cache() {
     std::fs::remove_file(figures.join("README.md")).unwrap();
     cli::run(&args(&root, &configs, Some(Command::Index))).unwrap();
     let index = std::fs::read_to_string(figures.join("README.md")).unwrap();
-    assert!(index.contains("[tables/deceptive_seeds.md]"), "{index}");
+    assert!(
+        index.contains("[extra/tables/deceptive_seeds.md]"),
+        "{index}"
+    );
     assert_eq!(snapshot(&root.join("cache")), rerun, "indexing ran cells");
     let _ = std::fs::remove_dir_all(&root);
 }

@@ -112,6 +112,9 @@ pub enum Command {
     /// attack-cost table and figure (`tables/*_attack_cost.md`, `attack_cost_*`), labelled
     /// with the machine and date. Cells come from the cache where they are there.
     Timings,
+    /// Runs the heavy ablations the default run leaves alone ([`EXTRA_STAGES`]), writing their
+    /// outputs under `<out>/extra/` (each is also a `table <name>` of its own).
+    Extra,
     /// Lists the units of work of the given stages (default: what the main command runs)
     /// without computing anything: one line per cell with its stable id (cache key), stage,
     /// estimated cost, whether it is cached, and the shard `--shards N` would give it.
@@ -218,6 +221,25 @@ pub const STAGES: &[(&str, bool, &str)] = &[
     ),
 ];
 
+/// The heavy ablations: tables a reader of the paper's claims can do without, which the
+/// default run leaves untouched so that it stays within its time budget. Each runs by its own
+/// name or all of them by `experiment extra`, and writes under `<out>/`[`EXTRA_DIR`].
+pub const EXTRA_STAGES: &[&str] = &[
+    "table deceptive-budget",
+    "table deceptive-budget-arcade",
+    "table deceptive-seeds",
+];
+
+/// Where the [`EXTRA_STAGES`] write, under the output directory.
+pub const EXTRA_DIR: &str = "extra";
+
+/// Whether table `name` is one of the [`EXTRA_STAGES`].
+fn is_extra(name: &str) -> bool {
+    EXTRA_STAGES
+        .iter()
+        .any(|s| s.strip_prefix("table ") == Some(name))
+}
+
 /// Runs the command in `args`.
 ///
 /// # Errors
@@ -250,7 +272,7 @@ fn run_command(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     // A shard computes cells; the stages without cells have nothing to share out.
     let shardable = matches!(
         args.command,
-        None | Some(Command::Table { .. } | Command::Figure { .. })
+        None | Some(Command::Table { .. } | Command::Figure { .. } | Command::Extra)
             | Some(Command::Zoo { adopt: None, .. })
     );
     if args.shard.is_some() && !shardable {
@@ -263,10 +285,12 @@ fn run_command(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     match &args.command {
         Some(Command::List) => {
             for (name, ready, what) in STAGES {
-                println!(
-                    "{name:<22} {:<13} {what}",
-                    if *ready { "available" } else { "not built yet" }
-                );
+                let state = match (*ready, EXTRA_STAGES.contains(name)) {
+                    (false, _) => "not built yet",
+                    (true, true) => "extra",
+                    (true, false) => "available",
+                };
+                println!("{name:<30} {state:<13} {what}");
             }
             Ok(())
         }
@@ -280,11 +304,17 @@ fn run_command(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
             }
             Ok(())
         }
+        Some(Command::Extra) => {
+            for t in tables().into_iter().filter(|t| is_extra(t)) {
+                table(args, t, false)?;
+            }
+            Ok(())
+        }
         Some(Command::Figure { name, env }) => figure(args, name, env.as_deref()),
         Some(Command::Plan { .. } | Command::Slurm { .. }) => unreachable!("handled by run"),
         None if args.shard.is_some() || args.plan.is_some() => {
             // Only the stages with cells; the others write outputs and have nothing to share.
-            for t in tables() {
+            for t in main_tables() {
                 table(args, t, false)?;
             }
             figure(args, "eps-sweep", None)?;
@@ -292,7 +322,7 @@ fn run_command(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         }
         None => {
             gridworld(args)?;
-            for t in tables() {
+            for t in main_tables() {
                 table(args, t, false)?;
             }
             figure(args, "eps-sweep", None)?;
@@ -304,6 +334,11 @@ fn run_command(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                     eprintln!("skipped `{name}` ({what}): not built yet");
                 }
             }
+            eprintln!(
+                "not run by default (heavy ablations; `experiment extra` rewrites {}): {}",
+                args.out_dir().join(EXTRA_DIR).display(),
+                EXTRA_STAGES.join(", ")
+            );
             Ok(())
         }
     }
@@ -318,6 +353,11 @@ fn tables() -> Vec<&'static str> {
         .collect()
 }
 
+/// The tables the default run writes: [`tables`] without the [`EXTRA_STAGES`].
+fn main_tables() -> Vec<&'static str> {
+    tables().into_iter().filter(|t| !is_extra(t)).collect()
+}
+
 /// Refuses paths that cannot work before anything runs: a zoo that is not there (every table
 /// would be "—" and replace a good one), and an output or cache path under a file.
 fn check_paths(args: &Args) -> Result<(), String> {
@@ -327,6 +367,7 @@ fn check_paths(args: &Args) -> Result<(), String> {
             Command::Table { .. }
                 | Command::Figure { .. }
                 | Command::Timings
+                | Command::Extra
                 | Command::Plan { .. }
         )
     );
@@ -392,7 +433,7 @@ pub fn stage_command(stage: &[String]) -> Result<Option<Command>, String> {
         Stage::try_parse_from(argv).map_err(|e| format!("stage `{}`: {e}", stage.join(" ")))?;
     match parsed.command {
         None
-        | Some(Command::Table { .. } | Command::Figure { .. })
+        | Some(Command::Table { .. } | Command::Figure { .. } | Command::Extra)
         | Some(Command::Zoo { adopt: None, .. }) => Ok(parsed.command),
         Some(other) => Err(format!(
             "stage `{}` ({other:?}) has no cells to plan or shard; give a table or figure, or \
@@ -514,7 +555,10 @@ fn table(args: &Args, name: &str, timings: bool) -> Result<(), Box<dyn std::erro
     if !valid.contains(&name) {
         return Err(format!("unknown table `{name}`; valid: {}", valid.join(", ")).into());
     }
-    let ctx = context(args, timings);
+    let mut ctx = context(args, timings);
+    if is_extra(name) {
+        ctx.out = ctx.out.join(EXTRA_DIR);
+    }
     let written = if name == "deceptive-seeds" {
         run_deceptive_seeds(&ctx)?
     } else if name == "audit" {

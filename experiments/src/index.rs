@@ -37,12 +37,12 @@ const KINDS: &[(&str, &str, &str)] = &[
         "the locomotion table at SA-PPO's budgets (hopper 0.075, walker2d 0.05)",
     ),
     (
-        "tables/deceptive_budget_arcade",
+        "extra/tables/deceptive_budget_arcade",
         "cargo run --release --bin experiment -- table deceptive-budget-arcade",
         "two-stage by π⁻ budget on the arcade: from scratch 100k steps or the paper's 1M, A2C and DQN victims, FGSM and PGD, with the hit rate",
     ),
     (
-        "tables/deceptive_budget",
+        "extra/tables/deceptive_budget",
         "cargo run --release --bin experiment -- table deceptive-budget",
         "two-stage by π⁻ kind and budget: fine-tuned from the victim 1k/10k/100k steps or from scratch, FGSM and PGD, with the target gap",
     ),
@@ -77,7 +77,7 @@ const KINDS: &[(&str, &str, &str)] = &[
         "Tables 1–3 analogue: arcade victims × attacks × {FGSM, PGD(10)}",
     ),
     (
-        "tables/deceptive_seeds",
+        "extra/tables/deceptive_seeds",
         "cargo run --release --bin experiment -- table deceptive-seeds",
         "beyond the paper: two-stage and two-stage-clipped against each of the zoo's π⁻ seeds, and the seed picked on held-out episodes",
     ),
@@ -106,13 +106,15 @@ const KINDS: &[(&str, &str, &str)] = &[
 fn describe(rel: &str) -> Option<(&'static str, &'static str)> {
     // The attack-cost files are wall-clock measurements: their own command writes them.
     let table_cmd = "cargo run --release --bin experiment -- timings";
-    if rel.starts_with("tables/") && rel.contains("_attack_cost") {
+    // The extra stages' files (`extra/…`) are named as the others.
+    let name = rel.strip_prefix("extra/").unwrap_or(rel);
+    if name.starts_with("tables/") && name.contains("_attack_cost") {
         return Some((
             table_cmd,
             "attack wall time per step and per episode, training cost of learned attacks",
         ));
     }
-    if rel.starts_with("attack_cost_") {
+    if name.starts_with("attack_cost_") {
         return Some((
             table_cmd,
             "attack wall time per episode, learned attacks' training amortised",
@@ -166,13 +168,20 @@ fn today() -> String {
     format!("{y:04}-{m:02}-{d:02}")
 }
 
-/// Writes `<out>/README.md` indexing every PNG and markdown table under `out`.
+/// Writes `<out>/README.md` indexing every PNG and markdown table in `out`, `out/tables` and
+/// their `extra/` counterparts.
 ///
 /// # Errors
 /// I/O failures, naming the file.
 pub fn write_index(out: &Path, profile: &str, findings: &Path) -> Result<(), String> {
     let mut files = Vec::new();
-    for dir in [out.to_path_buf(), out.join("tables")] {
+    let extra = out.join(crate::cli::EXTRA_DIR);
+    for dir in [
+        out.to_path_buf(),
+        out.join("tables"),
+        extra.clone(),
+        extra.join("tables"),
+    ] {
         let Ok(rd) = std::fs::read_dir(&dir) else {
             continue;
         };
@@ -227,7 +236,9 @@ pub fn write_index(out: &Path, profile: &str, findings: &Path) -> Result<(), Str
          take the same `--profile` flag. \
          Results are cached by content hash under `.cache/results`; a rerun with the same code, configs and zoo \
          reproduces every number. The attack-cost tables and figures are wall-clock \
-         measurements: `experiment timings` rewrites them, labelled with the machine and date.\n\n{}\n{}",
+         measurements: `experiment timings` rewrites them, labelled with the machine and date. \
+         The files under `extra/` are heavy ablations the main command leaves alone: \
+         `experiment extra` regenerates them.\n\n{}\n{}",
         crate::plot::markdown_table(&["file", "what it shows", "command"], &rows),
         findings_text
     );
@@ -276,6 +287,24 @@ mod tests {
             describe("tables/gridworld.md").unwrap().1,
             "every number of the gridworld lab"
         );
+        assert_eq!(
+            describe("extra/tables/deceptive_seeds.md").unwrap().0,
+            "cargo run --release --bin experiment -- table deceptive-seeds"
+        );
+        assert_eq!(
+            describe("extra/tables/deceptive_budget_arcade_attack_cost.md")
+                .unwrap()
+                .0,
+            "cargo run --release --bin experiment -- timings"
+        );
+        assert_eq!(
+            describe("extra/attack_cost_deceptive_budget.png")
+                .unwrap()
+                .0,
+            "cargo run --release --bin experiment -- timings"
+        );
+        // The extra stages write under `extra/` only.
+        assert!(describe("tables/deceptive_seeds.md").is_none());
         assert!(describe("nonsense.png").is_none());
         let d = today();
         assert_eq!(d.len(), 10);
