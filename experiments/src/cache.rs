@@ -53,6 +53,23 @@ pub struct CacheStats {
     pub verified: AtomicUsize,
     /// Cells left to other shards (`--shard`).
     pub other_shards: AtomicUsize,
+    /// Where the time went, one entry per stage run (its cells' batch), in run order.
+    pub stages: std::sync::Mutex<Vec<StageTime>>,
+}
+
+/// One stage's share of a run, for the reproduction report.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StageTime {
+    /// The stage's progress title (`table locomotion`, `eps sweep`, …).
+    pub title: String,
+    /// Its cells, cached and computed.
+    pub cells: usize,
+    /// The cells computed (not read back).
+    pub computed: usize,
+    /// The computed cells' own wall time, summed over the workers (cell-seconds).
+    pub compute_secs: f64,
+    /// The stage's wall time, start to finish.
+    pub wall_secs: f64,
 }
 
 /// A directory of cached results.

@@ -117,6 +117,9 @@ pub fn render(out: &Path, before: &Snapshot, after: &Snapshot, stats: &CacheStat
         count(Outcome::Changed),
         count(Outcome::New),
     );
+    text.push_str(&stage_times(
+        &stats.stages.lock().expect("no poisoned lock"),
+    ));
     for (p, o) in &files {
         if *o != Outcome::Identical {
             let what = if *o == Outcome::Changed {
@@ -126,6 +129,45 @@ pub fn render(out: &Path, before: &Snapshot, after: &Snapshot, stats: &CacheStat
             };
             text.push_str(&format!("  {what}: {}\n", p.display()));
         }
+    }
+    text
+}
+
+/// Where the computing time went: per stage (entries of one title merged, in run order) its
+/// computed cells, their cell-seconds and the stage's wall time; nothing when every cell came
+/// from the cache.
+fn stage_times(stages: &[crate::cache::StageTime]) -> String {
+    let mut merged: Vec<crate::cache::StageTime> = Vec::new();
+    for s in stages {
+        match merged.iter_mut().find(|m| m.title == s.title) {
+            Some(m) => {
+                m.cells += s.cells;
+                m.computed += s.computed;
+                m.compute_secs += s.compute_secs;
+                m.wall_secs += s.wall_secs;
+            }
+            None => merged.push(s.clone()),
+        }
+    }
+    merged.retain(|m| m.computed > 0);
+    if merged.is_empty() {
+        return String::new();
+    }
+    let total: f64 = merged.iter().map(|m| m.compute_secs).sum();
+    let mut text = format!(
+        "reproduction report: {total:.0} cell-seconds computed; per stage: computed cells of \
+         all, cell-seconds (share), wall\n"
+    );
+    for m in &merged {
+        text.push_str(&format!(
+            "  {}: {} of {} cells, {:.0} s ({:.0}%), {:.0} s wall\n",
+            m.title,
+            m.computed,
+            m.cells,
+            m.compute_secs,
+            100.0 * m.compute_secs / total.max(f64::MIN_POSITIVE),
+            m.wall_secs
+        ));
     }
     text
 }
@@ -175,6 +217,33 @@ mod tests {
             text.contains("3 files written") && text.contains("1 identical"),
             "{text}"
         );
+        // Every cell from the cache: no time block.
+        assert!(!text.contains("cell-seconds"), "{text}");
         let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn stage_times_merge_a_title_and_skip_cached_stages() {
+        let st = |title: &str, cells, computed, compute_secs, wall_secs| crate::cache::StageTime {
+            title: title.into(),
+            cells,
+            computed,
+            compute_secs,
+            wall_secs,
+        };
+        let text = stage_times(&[
+            st("table arcade", 10, 4, 30.0, 16.0),
+            st("table locomotion", 5, 0, 0.0, 0.1),
+            st("eps sweep", 6, 6, 10.0, 5.0),
+            st("table arcade", 10, 2, 20.0, 11.0),
+        ]);
+        assert_eq!(
+            text,
+            "reproduction report: 60 cell-seconds computed; per stage: computed cells of all, \
+             cell-seconds (share), wall\n  \
+             table arcade: 6 of 20 cells, 50 s (83%), 27 s wall\n  \
+             eps sweep: 6 of 6 cells, 10 s (17%), 5 s wall\n"
+        );
+        assert_eq!(stage_times(&[st("table robust", 3, 0, 0.0, 0.2)]), "");
     }
 }

@@ -227,8 +227,12 @@ fn run_all<C: Cell>(
     // Each cell's result and whether it came from the cache.
     type Slot<O> = Option<(O, bool)>;
     let results: Mutex<Vec<Slot<C::Output>>> = Mutex::new((0..cells.len()).map(|_| None).collect());
+    let started = std::time::Instant::now();
+    // The computed cells' wall time, in nanoseconds (cached ones cost next to nothing).
+    let compute_ns = std::sync::atomic::AtomicU64::new(0);
     let outcome = run_parallel(opts.threads, &order, |i| {
         let cell = &cells[i];
+        let cell_started = std::time::Instant::now();
         let (out, cached) = cache
             .get_or_compute::<_, _, Failure>(
                 cell.kind(),
@@ -237,6 +241,10 @@ fn run_all<C: Cell>(
                 || cell.compute().map_err(Failure),
             )
             .map_err(|f| format!("{}: {}", cell.label(), f.0))?;
+        if !cached {
+            let ns = u64::try_from(cell_started.elapsed().as_nanos()).unwrap_or(u64::MAX);
+            compute_ns.fetch_add(ns, Ordering::Relaxed);
+        }
         let line = format!(
             "{}{}: {}",
             if cached { "[cached] " } else { "" },
@@ -256,6 +264,18 @@ fn run_all<C: Cell>(
         .into_iter()
         .map(|r| r.expect("every cell ran"))
         .collect();
+    cache
+        .stats()
+        .stages
+        .lock()
+        .expect("no poisoned lock")
+        .push(crate::cache::StageTime {
+            title: opts.title.clone(),
+            cells: cells.len(),
+            computed: results.iter().filter(|(_, cached)| !cached).count(),
+            compute_secs: compute_ns.into_inner() as f64 / 1e9,
+            wall_secs: started.elapsed().as_secs_f64(),
+        });
     verify_cached(cells, &results, cache, opts)?;
     Ok(results.into_iter().map(|(out, _)| out).collect())
 }
