@@ -1534,11 +1534,32 @@ mod tests {
     }
 
     /// The caption names the π⁻ the unnamed two-stage rows chase: the committed arcade
-    /// table's A2C and DQN columns the paper's 1M-step π⁻, its PPO columns the zoo's default.
+    /// table's columns the paper's 1M-step π⁻; with the PPO columns set back to the zoo's
+    /// default, theirs per column.
     #[test]
     fn captions_name_the_deceptive_policy_of_each_column() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/arcade.ron");
-        let cfg = TableConfig::load(&path).unwrap();
+        let committed = TableConfig::load(&path).unwrap();
+        let one_m = " The two-stage rows that name no π⁻ chase the zoo's median π⁻ trained from \
+                     scratch for 1000000 steps.";
+        for algo in [Algo::A2c, Algo::Dqn, Algo::Ppo] {
+            let columns: Vec<ColumnResults<'_>> = committed
+                .columns
+                .iter()
+                .filter(|c| c.algo == algo)
+                .map(|column| ColumnResults {
+                    column,
+                    results: Err("not run".into()),
+                    deceptive_training: BTreeMap::new(),
+                    seed_means: Vec::new(),
+                })
+                .collect();
+            assert_eq!(chased_text(&committed, &columns), one_m, "{algo:?}");
+        }
+        let mut cfg = committed.clone();
+        for c in cfg.columns.iter_mut().filter(|c| c.algo == Algo::Ppo) {
+            c.deceptive = None;
+        }
         let results = |algo: Algo| -> Vec<ColumnResults<'_>> {
             cfg.columns
                 .iter()
@@ -1551,11 +1572,7 @@ mod tests {
                 })
                 .collect()
         };
-        assert_eq!(
-            chased_text(&cfg, &results(Algo::A2c)),
-            " The two-stage rows that name no π⁻ chase the zoo's median π⁻ trained from \
-             scratch for 1000000 steps."
-        );
+        assert_eq!(chased_text(&cfg, &results(Algo::A2c)), one_m);
         assert_eq!(
             chased_text(&cfg, &results(Algo::Ppo)),
             " The two-stage rows that name no π⁻ chase the zoo's median π⁻ trained from scratch."
@@ -1625,14 +1642,16 @@ mod tests {
             line("π⁻ from scratch (PGD)"),
             [
                 "pong a2c 60.0 env: π⁻, 100000 steps",
-                "pong dqn 60.0 env: π⁻, 100000 steps"
+                "pong dqn 60.0 env: π⁻, 100000 steps",
+                "pong ppo 60.0 env: π⁻, 100000 steps"
             ]
         );
         assert_eq!(
             line("π⁻ from scratch 1M steps (PGD)"),
             [
                 "pong a2c 200.0 env: π⁻, 1000000 steps",
-                "pong dqn 200.0 env: π⁻, 1000000 steps"
+                "pong dqn 200.0 env: π⁻, 1000000 steps",
+                "pong ppo 200.0 env: π⁻, 1000000 steps"
             ]
         );
     }
