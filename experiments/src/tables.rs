@@ -1542,25 +1542,8 @@ mod tests {
         let committed = TableConfig::load(&path).unwrap();
         let one_m = " The two-stage rows that name no π⁻ chase the zoo's median π⁻ trained from \
                      scratch for 1000000 steps.";
-        for algo in [Algo::A2c, Algo::Dqn, Algo::Ppo] {
-            let columns: Vec<ColumnResults<'_>> = committed
-                .columns
-                .iter()
-                .filter(|c| c.algo == algo)
-                .map(|column| ColumnResults {
-                    column,
-                    results: Err("not run".into()),
-                    deceptive_training: BTreeMap::new(),
-                    seed_means: Vec::new(),
-                })
-                .collect();
-            assert_eq!(chased_text(&committed, &columns), one_m, "{algo:?}");
-        }
-        let mut cfg = committed.clone();
-        for c in cfg.columns.iter_mut().filter(|c| c.algo == Algo::Ppo) {
-            c.deceptive = None;
-        }
-        let results = |algo: Algo| -> Vec<ColumnResults<'_>> {
+        // One algorithm's columns, not run (the caption reads only the columns).
+        fn unrun(cfg: &TableConfig, algo: Algo) -> Vec<ColumnResults<'_>> {
             cfg.columns
                 .iter()
                 .filter(|c| c.algo == algo)
@@ -1571,7 +1554,16 @@ mod tests {
                     seed_means: Vec::new(),
                 })
                 .collect()
-        };
+        }
+        for algo in [Algo::A2c, Algo::Dqn, Algo::Ppo] {
+            let columns = unrun(&committed, algo);
+            assert_eq!(chased_text(&committed, &columns), one_m, "{algo:?}");
+        }
+        let mut cfg = committed.clone();
+        for c in cfg.columns.iter_mut().filter(|c| c.algo == Algo::Ppo) {
+            c.deceptive = None;
+        }
+        let results = |algo: Algo| unrun(&cfg, algo);
         assert_eq!(chased_text(&cfg, &results(Algo::A2c)), one_m);
         assert_eq!(
             chased_text(&cfg, &results(Algo::Ppo)),
