@@ -187,7 +187,7 @@ pub const STAGES: &[(&str, bool, &str)] = &[
     (
         "table deceptive-budget-arcade",
         true,
-        "Stage 1's budget on the arcade: π⁻ from scratch for 100k steps or the paper's 1M, A2C and DQN victims",
+        "Stage 1's budget on the arcade: π⁻ from scratch for 100k steps or the paper's 1M, A2C, DQN and PPO victims",
     ),
     (
         "table robust",

@@ -39,7 +39,7 @@ const KINDS: &[(&str, &str, &str)] = &[
     (
         "extra/tables/deceptive_budget_arcade",
         "cargo run --release --bin experiment -- table deceptive-budget-arcade",
-        "two-stage by π⁻ budget on the arcade: from scratch 100k steps or the paper's 1M, A2C and DQN victims, FGSM and PGD, with the hit rate",
+        "two-stage by π⁻ budget on the arcade: from scratch 100k steps or the paper's 1M, A2C, DQN and PPO victims, FGSM and PGD, with the hit rate",
     ),
     (
         "extra/tables/deceptive_budget",

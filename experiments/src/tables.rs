@@ -134,8 +134,8 @@ pub struct Column {
     /// Budget on the victim's normalised observation (pixels: in [0, 1] units).
     pub eps: f32,
     /// The π⁻ of this column's two-stage rows that name none after `@`, when not the
-    /// table's [`TableConfig::deceptive`] (the arcade's A2C-family victims chase the paper's
-    /// 1M-step π⁻, its PPO victims the 100k one).
+    /// table's [`TableConfig::deceptive`] (the arcade columns chase the paper's 1M-step π⁻,
+    /// not the zoo's default 100k one).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub deceptive: Option<zoo::DeceptiveVariant>,
 }
