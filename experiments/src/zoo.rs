@@ -1121,10 +1121,10 @@ pub fn ensure_entry(
         crate::curves::train_wall_secs(&vcurve),
     )?;
     // Trains (or leaves alone) one π⁻ and evaluates it.
-    let deceptive_record = |dir: PathBuf, spec: CheckpointSpec, algo: Algo| {
+    let deceptive_record = |dir: PathBuf, spec: CheckpointSpec| {
         ensure_checkpoint(&dir, &spec, config, progress)?;
         let curve = thinned_curve(&dir)?;
-        let p = load(&dir, &entry.env, algo, "deceptive policy")?;
+        let p = load(&dir, &entry.env, spec.algo, "deceptive policy")?;
         eval_record(
             format!("{}/{}", entry.name(), dir_name(&dir)),
             spec.seed,
@@ -1142,7 +1142,6 @@ pub fn ensure_entry(
                 deceptive_record(
                     entry.variant_dir(root, v, seed),
                     entry.deceptive_spec(root, v, seed),
-                    entry.variant_algo(v),
                 )
             })
             .collect::<Result<Vec<_>, _>>()?;
@@ -1394,7 +1393,7 @@ pub fn readme(records: &[EntryRecord]) -> String {
          arcade game's scripted player (which reads the game's state) plays the same episodes.\n\
          Deceptive policies are stage 1 of the two-stage attack (trained on −r); attacks use the median seed.\n\
          Fine-tuned ones start from the victim (`feint train --init-from VICTIM --flip-reward`), as the paper's code does;\n\
-         the arcade's A2C and DQN victims also have π⁻ from scratch at the paper's Atari budget (1M steps).\n\
+         the arcade victims also have π⁻ from scratch at the paper's Atari budget (1M steps).\n\
          Learned attacks (the RS critic, the Snooping clone, the \"Optimal\", PA-AD and reachable two-stage adversaries) are trained\n\
          against the victim and loaded by the tables' cells; the critic and the clone serve every ε.\n\
          Training wall times are one thread on the 2-core reference machine, in minutes.\n\n{}",
