@@ -355,3 +355,58 @@ fn sa_detach_std_is_recorded_and_refused_without_a_regulariser() {
     );
     assert!(!dir.exists(), "nothing written before the error");
 }
+
+/// `--ppo KEY=VALUE` reaches the recorded config of an SA-PPO run (the rest of the preset
+/// unchanged) and of an ATLA-PPO victim, and is refused, naming the field, for A2C and with
+/// `--resume`, before anything is written.
+#[test]
+fn ppo_settings_are_recorded_and_refused_where_they_do_not_apply() {
+    let settings = vec!["max_grad_norm=1e9".to_string(), "clip_vloss=false".into()];
+    let dir = tmp("ppo-settings-sa");
+    run::train(&TrainOptions {
+        eval_episodes: 0,
+        ppo_settings: settings.clone(),
+        ..TrainOptions::new("hopper", Algo::SaPpo, 2048, 1, &dir)
+    })
+    .unwrap();
+    let config = checkpoint::read_meta(&dir).unwrap().config;
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(config["ppo"]["max_grad_norm"], 1e9);
+    assert_eq!(config["ppo"]["clip_vloss"], false);
+    assert_eq!(
+        config["ppo"]["learning_rate"], 3e-4,
+        "the rest is the preset's"
+    );
+    assert_eq!(config["sa"]["kappa"], 1.0);
+
+    let dir = tmp("ppo-settings-atla");
+    run::train(&TrainOptions {
+        eval_episodes: 0,
+        ppo_settings: vec!["learning_rate=1e-4".into()],
+        ..TrainOptions::new("hopper", Algo::AtlaPpo, 2048, 1, &dir)
+    })
+    .unwrap();
+    let config = checkpoint::read_meta(&dir).unwrap().config;
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(config["victim"]["learning_rate"], 1e-4);
+    assert_eq!(
+        config["adversary"]["learning_rate"], 3e-3,
+        "the adversary keeps its preset"
+    );
+
+    for (algo, resume, name) in [
+        (Algo::A2c, false, "ppo-settings-a2c"),
+        (Algo::Ppo, true, "ppo-settings-resume"),
+    ] {
+        let dir = tmp(name);
+        let err = run::train(&TrainOptions {
+            resume,
+            ppo_settings: settings.clone(),
+            ..TrainOptions::new("hopper", algo, 2048, 1, &dir)
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("ppo") && err.contains("drop --ppo"), "{err}");
+        assert!(!dir.exists(), "nothing written before the error");
+    }
+}

@@ -69,6 +69,10 @@ pub struct TrainOptions {
     /// ([`crate::sappo::SaConfig::detach_std`]; the reference keeps it attached). A resumed
     /// run keeps its checkpoint's setting.
     pub sa_detach_std: bool,
+    /// `KEY=VALUE` settings over the preset [`PpoConfig`] of a fresh PPO, SA-PPO, ATLA-PPO or
+    /// PA-ATLA-PPO run (the victim's, for the ATLA family), VALUE in JSON: `feint train --ppo
+    /// max_grad_norm=1e9 --ppo clip_vloss=false`. See [`apply_ppo_settings`].
+    pub ppo_settings: Vec<String>,
 }
 
 impl TrainOptions {
@@ -89,8 +93,61 @@ impl TrainOptions {
             progress: false,
             network: MlpSpec::default(),
             sa_detach_std: false,
+            ppo_settings: Vec::new(),
         }
     }
+}
+
+/// `cfg` with each `KEY=VALUE` of `settings` applied in order, VALUE parsed as JSON (`3e-4`,
+/// `false`, `null`), then validated: how a run departs from a preset without a new preset
+/// (the reference's per-env settings, an ablation). KEY is a [`PpoConfig`] field; the
+/// network is `--hidden`/`--activation`'s.
+///
+/// # Errors
+/// [`AgentError::Config`] (field `ppo`) naming the setting: no `=`, an unknown key, a value
+/// that is not JSON or not of the field's type, or a config that fails
+/// [`PpoConfig::validate`].
+pub fn apply_ppo_settings(cfg: PpoConfig, settings: &[String]) -> Result<PpoConfig, AgentError> {
+    let bad = |reason: String| AgentError::Config {
+        field: "ppo",
+        reason,
+    };
+    let mut value = serde_json::to_value(&cfg).expect("a PpoConfig serialises to JSON");
+    let fields = value
+        .as_object_mut()
+        .expect("a PpoConfig serialises to a JSON object");
+    for setting in settings {
+        let Some((key, text)) = setting.split_once('=') else {
+            return Err(bad(format!(
+                "`{setting}` has no `=`; write KEY=VALUE, e.g. max_grad_norm=1e9"
+            )));
+        };
+        let (key, text) = (key.trim(), text.trim());
+        if key == "network" || !fields.contains_key(key) {
+            let mut keys: Vec<&str> = fields
+                .keys()
+                .map(String::as_str)
+                .filter(|k| *k != "network")
+                .collect();
+            keys.sort_unstable();
+            return Err(bad(format!(
+                "`{key}` is not a PPO setting (the network is --hidden/--activation's); the \
+                 settings are {}",
+                keys.join(", ")
+            )));
+        }
+        let parsed = serde_json::from_str(text).map_err(|e| {
+            bad(format!(
+                "`{setting}`: the value `{text}` is not JSON ({e}); write a number, true, false \
+                 or null"
+            ))
+        })?;
+        fields.insert(key.to_string(), parsed);
+    }
+    let out: PpoConfig =
+        serde_json::from_value(value).map_err(|e| bad(format!("{}: {e}", settings.join(" "))))?;
+    out.validate()?;
+    Ok(out)
 }
 
 /// What a finished run reports.
@@ -135,20 +192,36 @@ pub fn make_trainer_with(
     flip_reward: bool,
     network: &MlpSpec,
 ) -> Result<Box<dyn Trainer>, AgentError> {
-    fresh_trainer(algo, env, steps, seed, flip_reward, network, false)
+    let custom = Custom {
+        network: network.clone(),
+        ..Custom::default()
+    };
+    fresh_trainer(algo, env, steps, seed, flip_reward, &custom)
 }
 
-/// [`make_trainer_with`], with σ detached in SA-PPO's and PA-ATLA-PPO's regulariser when
-/// `sa_detach_std` (callers check that `algo` has one).
+/// What a fresh run changes in its algorithm's preset (`feint train`'s flags).
+#[derive(Debug, Default)]
+struct Custom {
+    /// Hidden layers of the (victim's) MLP.
+    network: MlpSpec,
+    /// σ detached in SA-PPO's and PA-ATLA-PPO's regulariser (callers check that the
+    /// algorithm has one).
+    sa_detach_std: bool,
+    /// [`apply_ppo_settings`] over the PPO-family config (callers check the algorithm).
+    ppo_settings: Vec<String>,
+}
+
+/// [`make_trainer_with`], with the preset changed as `custom` says.
 fn fresh_trainer(
     algo: Algo,
     env: &str,
     steps: u64,
     seed: u64,
     flip_reward: bool,
-    network: &MlpSpec,
-    sa_detach_std: bool,
+    custom: &Custom,
 ) -> Result<Box<dyn Trainer>, AgentError> {
+    let network = &custom.network;
+    let ppo = |cfg: PpoConfig| apply_ppo_settings(cfg, &custom.ppo_settings);
     let e = feint_envs::make(env)?;
     let space = e.action_space().clone();
     let arch =
@@ -160,10 +233,10 @@ fn fresh_trainer(
     match algo {
         Algo::Ppo => Ok(Box::new(Ppo::new(
             env,
-            PpoConfig {
+            ppo(PpoConfig {
                 network: network.clone(),
                 ..PpoConfig::for_env(arch, &space)
-            },
+            })?,
             seed,
             steps,
             flip_reward,
@@ -212,12 +285,12 @@ fn fresh_trainer(
         }
         Algo::SaPpo => Ok(Box::new(crate::sappo::sa_ppo(
             env,
-            PpoConfig {
+            ppo(PpoConfig {
                 network: network.clone(),
                 ..PpoConfig::for_env(arch, &space)
-            },
+            })?,
             crate::sappo::SaConfig {
-                detach_std: sa_detach_std,
+                detach_std: custom.sa_detach_std,
                 ..crate::sappo::SaConfig::for_env(env)?
             },
             seed,
@@ -232,8 +305,9 @@ fn fresh_trainer(
                     crate::pa_atla::config_for_env(env)?
                 };
                 cfg.victim.network = network.clone();
+                cfg.victim = ppo(cfg.victim)?;
                 if let Some(sa) = &mut cfg.sa {
-                    sa.detach_std = sa_detach_std;
+                    sa.detach_std = custom.sa_detach_std;
                 }
                 cfg
             },
@@ -547,6 +621,29 @@ pub fn train(opts: &TrainOptions) -> Result<TrainSummary, AgentError> {
                 .into(),
         });
     }
+    if !opts.ppo_settings.is_empty()
+        && !matches!(
+            opts.algo,
+            Algo::Ppo | Algo::SaPpo | Algo::AtlaPpo | Algo::PaAtlaPpo
+        )
+    {
+        return Err(AgentError::Config {
+            field: "ppo",
+            reason: format!(
+                "--ppo settings are given, but {} is not PPO-based (ppo, sa-ppo, atla-ppo and \
+                 pa-atla-ppo are); drop --ppo",
+                opts.algo
+            ),
+        });
+    }
+    if !opts.ppo_settings.is_empty() && (opts.resume || opts.init_from.is_some()) {
+        return Err(AgentError::Config {
+            field: "ppo",
+            reason: "--ppo settings are given, but a resumed run keeps its checkpoint's config \
+                     and a fine-tuned one its victim's; drop --ppo"
+                .into(),
+        });
+    }
     let mut trainer = if opts.resume {
         let t = resume_trainer(&opts.out)?;
         check_resume(opts, t.as_ref())?;
@@ -566,8 +663,11 @@ pub fn train(opts: &TrainOptions) -> Result<TrainSummary, AgentError> {
                 opts.steps,
                 opts.seed,
                 opts.flip_reward,
-                &opts.network,
-                opts.sa_detach_std,
+                &Custom {
+                    network: opts.network.clone(),
+                    sa_detach_std: opts.sa_detach_std,
+                    ppo_settings: opts.ppo_settings.clone(),
+                },
             )?,
         };
         for stale in checkpoint::RESUME_FILES.map(|f| opts.out.join(f)) {
@@ -664,4 +764,58 @@ pub fn train(opts: &TrainOptions) -> Result<TrainSummary, AgentError> {
 pub fn eval(dir: &Path, episodes: usize, seed: u64) -> Result<EvalStats, AgentError> {
     let (meta, policy) = checkpoint::load(dir)?;
     Ok(evaluate_policy(&policy, &meta.env, episodes, seed)?.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn settings(s: &[&str]) -> Vec<String> {
+        s.iter().map(|x| x.to_string()).collect()
+    }
+
+    #[test]
+    fn ppo_settings_change_only_the_named_fields() {
+        let base = PpoConfig::default();
+        let out = apply_ppo_settings(
+            base.clone(),
+            &settings(&["max_grad_norm=1e9", " clip_vloss = false", "target_kl=0.02"]),
+        )
+        .unwrap();
+        assert_eq!(out.max_grad_norm, 1e9);
+        assert!(!out.clip_vloss);
+        assert_eq!(out.target_kl, Some(0.02));
+        let undo = PpoConfig {
+            max_grad_norm: base.max_grad_norm,
+            clip_vloss: base.clip_vloss,
+            target_kl: base.target_kl,
+            ..out
+        };
+        assert_eq!(undo, base);
+        assert_eq!(apply_ppo_settings(base.clone(), &[]).unwrap(), base);
+    }
+
+    #[test]
+    fn bad_ppo_settings_name_the_setting_and_the_fix() {
+        let err = |s: &[&str]| {
+            apply_ppo_settings(PpoConfig::default(), &settings(s))
+                .unwrap_err()
+                .to_string()
+        };
+        let e = err(&["max_grad_norm"]);
+        assert!(e.contains("has no `=`") && e.contains("KEY=VALUE"), "{e}");
+        let e = err(&["max_grad=1"]);
+        assert!(
+            e.contains("`max_grad` is not a PPO setting") && e.contains("max_grad_norm"),
+            "{e}"
+        );
+        let e = err(&["network=null"]);
+        assert!(e.contains("--hidden"), "{e}");
+        let e = err(&["gamma=0.99x"]);
+        assert!(e.contains("is not JSON"), "{e}");
+        let e = err(&["clip_vloss=1"]);
+        assert!(e.contains("clip_vloss=1"), "{e}");
+        let e = err(&["learning_rate=0"]);
+        assert!(e.contains("learning_rate") && e.contains("> 0"), "{e}");
+    }
 }

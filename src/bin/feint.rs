@@ -70,6 +70,11 @@ enum Command {
         /// that it moves the means only (the reference lets it raise log_std too).
         #[arg(long)]
         sa_detach_std: bool,
+        /// A setting over the PPO preset of a fresh ppo, sa-ppo, atla-ppo or pa-atla-ppo run
+        /// (the victim's), KEY=VALUE with VALUE in JSON, e.g. `--ppo max_grad_norm=1e9 --ppo
+        /// clip_vloss=false`; repeatable. meta.json records the config the run used.
+        #[arg(long = "ppo", value_name = "KEY=VALUE")]
+        ppo_settings: Vec<String>,
     },
     /// Evaluate a checkpoint deterministically; the last line is
     /// `return_mean=<x> return_std=<y> episodes=<n>`.
@@ -382,6 +387,7 @@ fn run() -> anyhow::Result<()> {
             hidden,
             activation,
             sa_detach_std,
+            ppo_settings,
         } => {
             // Resuming without --seed continues with the run's own seed.
             let seed = match seed {
@@ -403,6 +409,7 @@ fn run() -> anyhow::Result<()> {
                     activation,
                 },
                 sa_detach_std,
+                ppo_settings,
                 ..TrainOptions::new(&env, algo, steps, seed, out)
             };
             let s = run::train(&opts).with_context(|| format!("training {algo} on {env}"))?;

@@ -207,6 +207,12 @@ impl PpoConfig {
         if self.learning_rate <= 0.0 {
             return bad("learning_rate", "must be > 0");
         }
+        if self.max_grad_norm.is_nan() || self.max_grad_norm <= 0.0 {
+            return bad(
+                "max_grad_norm",
+                "must be > 0 (a large value such as 1e9 turns clipping off)",
+            );
+        }
         if let Err(reason) = self.network.validate() {
             return bad("network.hidden", &reason);
         }
