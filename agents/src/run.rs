@@ -108,6 +108,10 @@ impl TrainOptions {
 /// that is not JSON or not of the field's type, or a config that fails
 /// [`PpoConfig::validate`].
 pub fn apply_ppo_settings(cfg: PpoConfig, settings: &[String]) -> Result<PpoConfig, AgentError> {
+    if settings.is_empty() {
+        // No JSON round trip for a preset run (the trainer validates it).
+        return Ok(cfg);
+    }
     let bad = |reason: String| AgentError::Config {
         field: "ppo",
         reason,
@@ -193,22 +197,23 @@ pub fn make_trainer_with(
     network: &MlpSpec,
 ) -> Result<Box<dyn Trainer>, AgentError> {
     let custom = Custom {
-        network: network.clone(),
-        ..Custom::default()
+        network,
+        sa_detach_std: false,
+        ppo_settings: &[],
     };
     fresh_trainer(algo, env, steps, seed, flip_reward, &custom)
 }
 
 /// What a fresh run changes in its algorithm's preset (`feint train`'s flags).
-#[derive(Debug, Default)]
-struct Custom {
+#[derive(Debug)]
+struct Custom<'a> {
     /// Hidden layers of the (victim's) MLP.
-    network: MlpSpec,
+    network: &'a MlpSpec,
     /// σ detached in SA-PPO's and PA-ATLA-PPO's regulariser (callers check that the
     /// algorithm has one).
     sa_detach_std: bool,
     /// [`apply_ppo_settings`] over the PPO-family config (callers check the algorithm).
-    ppo_settings: Vec<String>,
+    ppo_settings: &'a [String],
 }
 
 /// [`make_trainer_with`], with the preset changed as `custom` says.
@@ -220,8 +225,8 @@ fn fresh_trainer(
     flip_reward: bool,
     custom: &Custom,
 ) -> Result<Box<dyn Trainer>, AgentError> {
-    let network = &custom.network;
-    let ppo = |cfg: PpoConfig| apply_ppo_settings(cfg, &custom.ppo_settings);
+    let network = custom.network;
+    let ppo = |cfg: PpoConfig| apply_ppo_settings(cfg, custom.ppo_settings);
     let e = feint_envs::make(env)?;
     let space = e.action_space().clone();
     let arch =
@@ -664,9 +669,9 @@ pub fn train(opts: &TrainOptions) -> Result<TrainSummary, AgentError> {
                 opts.seed,
                 opts.flip_reward,
                 &Custom {
-                    network: opts.network.clone(),
+                    network: &opts.network,
                     sa_detach_std: opts.sa_detach_std,
-                    ppo_settings: opts.ppo_settings.clone(),
+                    ppo_settings: &opts.ppo_settings,
                 },
             )?,
         };
