@@ -321,39 +321,83 @@ fn fine_tuning_starts_from_the_source_checkpoint() {
     let _ = std::fs::remove_dir_all(&root);
 }
 
-/// `--sa-detach-std` reaches the regulariser's recorded config (and is absent from a default
-/// run's, which reads as before), and is refused, naming the field, for an algorithm without
-/// a regulariser.
+/// `--sa-detach-std` and `--sa KEY=VALUE` reach the regulariser's recorded config, of SA-PPO
+/// and of PA-ATLA-PPO's victim (a default run's has no `detach_std`, and reads as before),
+/// and are refused, naming the field, for an algorithm without a regulariser and with
+/// `--resume`, before anything is written.
 #[test]
-fn sa_detach_std_is_recorded_and_refused_without_a_regulariser() {
-    let meta_config = |detach: bool, name: &str| {
+fn sa_settings_are_recorded_and_refused_without_a_regulariser() {
+    let meta_config = |algo: Algo, detach: bool, sa: &[&str], name: &str| {
         let dir = tmp(name);
         run::train(&TrainOptions {
             eval_episodes: 0,
             sa_detach_std: detach,
-            ..TrainOptions::new("hopper", Algo::SaPpo, 2048, 1, &dir)
+            sa_settings: sa.iter().map(|s| s.to_string()).collect(),
+            ..TrainOptions::new("hopper", algo, 2048, 1, &dir)
         })
         .unwrap();
         let meta = checkpoint::read_meta(&dir).unwrap();
         let _ = std::fs::remove_dir_all(&dir);
         meta.config
     };
-    assert_eq!(meta_config(true, "sa-detach")["sa"]["detach_std"], true);
-    assert!(meta_config(false, "sa-attached")["sa"]
-        .get("detach_std")
-        .is_none());
-    let dir = tmp("ppo-detach");
-    let err = run::train(&TrainOptions {
-        sa_detach_std: true,
-        ..TrainOptions::new("hopper", Algo::Ppo, 2048, 1, &dir)
-    })
-    .unwrap_err()
-    .to_string();
-    assert!(
-        err.contains("sa_detach_std") && err.contains("ppo"),
-        "{err}"
+    assert_eq!(
+        meta_config(Algo::SaPpo, true, &[], "sa-detach")["sa"]["detach_std"],
+        true
     );
-    assert!(!dir.exists(), "nothing written before the error");
+    let attached = meta_config(Algo::SaPpo, false, &[], "sa-attached");
+    assert!(attached["sa"].get("detach_std").is_none());
+    assert_eq!(attached["sa"]["kappa"], 1.0, "hopper's κ");
+    let set = meta_config(Algo::SaPpo, false, &["kappa=0.3", "pgd_steps=5"], "sa-set");
+    assert_eq!(set["sa"]["kappa"], 0.3);
+    assert_eq!(set["sa"]["pgd_steps"], 5);
+    assert_eq!(set["sa"]["eps"], 0.075, "the rest is hopper's");
+    let pa = meta_config(Algo::PaAtlaPpo, true, &["kappa=0.1"], "sa-set-pa");
+    assert_eq!(pa["sa"]["kappa"], 0.1);
+    assert_eq!(pa["sa"]["detach_std"], true);
+    assert_eq!(pa["sa"]["pgd_steps"], 2, "PA-ATLA's 2 SGLD steps");
+
+    for (algo, detach, sa, resume, field, name) in [
+        (
+            Algo::Ppo,
+            true,
+            vec![],
+            false,
+            "sa_detach_std",
+            "ppo-detach",
+        ),
+        (
+            Algo::AtlaPpo,
+            false,
+            vec!["kappa=0.3".to_string()],
+            false,
+            "sa",
+            "atla-sa",
+        ),
+        (
+            Algo::SaPpo,
+            false,
+            vec!["kappa=0.3".to_string()],
+            true,
+            "sa",
+            "sa-resume",
+        ),
+    ] {
+        let dir = tmp(name);
+        let err = run::train(&TrainOptions {
+            sa_detach_std: detach,
+            sa_settings: sa,
+            resume,
+            ..TrainOptions::new("hopper", algo, 2048, 1, &dir)
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains(&format!("field `{field}`")), "{err}");
+        assert!(err.contains("drop --sa"), "{err}");
+        if !resume {
+            assert!(err.contains(&format!("not {algo}")), "{err}");
+        }
+        assert!(!dir.exists(), "nothing written before the error");
+    }
 }
 
 /// `--ppo KEY=VALUE` reaches the recorded config of an SA-PPO run (the rest of the preset

@@ -17,6 +17,7 @@ use crate::net_policy::Net;
 use crate::nets::Arch;
 use crate::nn::{MlpSpec, OptimKind};
 use crate::ppo::{FineTuneSource, Ppo, PpoConfig, PpoState, Trained};
+use crate::sappo::SaConfig;
 use crate::trainer::{evaluate_policy, Algo, EvalStats, Trainer};
 use crate::{AgentError, CheckpointError};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -73,6 +74,10 @@ pub struct TrainOptions {
     /// PA-ATLA-PPO run (the victim's, for the ATLA family), VALUE in JSON: `feint train --ppo
     /// max_grad_norm=1e9 --ppo clip_vloss=false`. See [`apply_ppo_settings`].
     pub ppo_settings: Vec<String>,
+    /// `KEY=VALUE` settings over the preset [`SaConfig`] of a fresh SA-PPO or PA-ATLA-PPO run
+    /// (the smoothness regulariser's κ, ε, steps, ramp): `feint train --sa kappa=0.3`. See
+    /// [`apply_sa_settings`]; `sa_detach_std` is `detach_std=true` set first.
+    pub sa_settings: Vec<String>,
 }
 
 impl TrainOptions {
@@ -94,6 +99,7 @@ impl TrainOptions {
             network: MlpSpec::default(),
             sa_detach_std: false,
             ppo_settings: Vec::new(),
+            sa_settings: Vec::new(),
         }
     }
 }
@@ -112,32 +118,111 @@ pub fn apply_ppo_settings(cfg: PpoConfig, settings: &[String]) -> Result<PpoConf
         // No JSON round trip for a preset run (the trainer validates it).
         return Ok(cfg);
     }
+    let keys = json_keys(&PpoConfig::default());
+    let out = apply_settings(cfg, settings, &FlagKeys::PPO, &keys)?;
+    out.validate()?;
+    Ok(out)
+}
+
+/// [`apply_ppo_settings`] for the smoothness regulariser of SA-PPO and PA-ATLA-PPO: KEY is an
+/// [`SaConfig`] field (`kappa`, `eps`, `pgd_steps`, `ramp_frac`, `sgld_b`, `detach_std`).
+///
+/// # Errors
+/// [`AgentError::Config`] (field `sa`) naming the setting, as [`apply_ppo_settings`], or a
+/// config that fails [`SaConfig::validate`].
+pub fn apply_sa_settings(cfg: SaConfig, settings: &[String]) -> Result<SaConfig, AgentError> {
+    if settings.is_empty() {
+        return Ok(cfg);
+    }
+    // `detach_std` is left out of the JSON when off: list it from a config with it on.
+    let keys = json_keys(&SaConfig {
+        detach_std: true,
+        ..SaConfig::default()
+    });
+    let out = apply_settings(cfg, settings, &FlagKeys::SA, &keys)?;
+    out.validate()?;
+    Ok(out)
+}
+
+/// What a `KEY=VALUE` flag's errors name.
+struct FlagKeys {
+    /// The config's field in errors and the flag's name: `ppo` for `--ppo`.
+    flag: &'static str,
+    /// What the settings are of, for "is not a PPO setting".
+    what: &'static str,
+    /// A key of the config the flag may not set, and what sets it instead.
+    reserved: Option<(&'static str, &'static str)>,
+    /// An example setting.
+    example: &'static str,
+}
+
+impl FlagKeys {
+    const PPO: Self = Self {
+        flag: "ppo",
+        what: "a PPO",
+        reserved: Some(("network", "the network is --hidden/--activation's")),
+        example: "max_grad_norm=1e9",
+    };
+    const SA: Self = Self {
+        flag: "sa",
+        what: "an SA regulariser",
+        reserved: None,
+        example: "kappa=0.3",
+    };
+}
+
+/// The keys of `cfg`'s JSON object.
+fn json_keys<T: serde::Serialize>(cfg: &T) -> Vec<String> {
+    match serde_json::to_value(cfg) {
+        Ok(serde_json::Value::Object(fields)) => fields.keys().cloned().collect(),
+        _ => Vec::new(),
+    }
+}
+
+/// `cfg` with `settings` applied through its JSON form (`keys` are the settable fields):
+/// the one parser behind [`apply_ppo_settings`] and [`apply_sa_settings`]. The caller
+/// validates the result.
+fn apply_settings<T>(
+    cfg: T,
+    settings: &[String],
+    flag: &FlagKeys,
+    keys: &[String],
+) -> Result<T, AgentError>
+where
+    T: serde::Serialize + serde::de::DeserializeOwned,
+{
     let bad = |reason: String| AgentError::Config {
-        field: "ppo",
+        field: flag.flag,
         reason,
     };
-    let mut value = serde_json::to_value(&cfg).expect("a PpoConfig serialises to JSON");
-    let fields = value
-        .as_object_mut()
-        .expect("a PpoConfig serialises to a JSON object");
+    let mut value = serde_json::to_value(&cfg).map_err(|e| bad(e.to_string()))?;
+    let Some(fields) = value.as_object_mut() else {
+        return Err(bad("the preset is not a JSON object".into()));
+    };
     for setting in settings {
         let Some((key, text)) = setting.split_once('=') else {
             return Err(bad(format!(
-                "`{setting}` has no `=`; write KEY=VALUE, e.g. max_grad_norm=1e9"
+                "`{setting}` has no `=`; write KEY=VALUE, e.g. {}",
+                flag.example
             )));
         };
         let (key, text) = (key.trim(), text.trim());
-        if key == "network" || !fields.contains_key(key) {
-            let mut keys: Vec<&str> = fields
-                .keys()
+        let reserved = flag.reserved.filter(|(k, _)| *k == key);
+        if reserved.is_some() || !keys.iter().any(|k| k == key) {
+            let mut names: Vec<&str> = keys
+                .iter()
                 .map(String::as_str)
-                .filter(|k| *k != "network")
+                .filter(|k| flag.reserved.is_none_or(|(r, _)| r != *k))
                 .collect();
-            keys.sort_unstable();
+            names.sort_unstable();
+            let why = flag
+                .reserved
+                .map(|(_, why)| format!(" ({why})"))
+                .unwrap_or_default();
             return Err(bad(format!(
-                "`{key}` is not a PPO setting (the network is --hidden/--activation's); the \
-                 settings are {}",
-                keys.join(", ")
+                "`{key}` is not {} setting{why}; the settings are {}",
+                flag.what,
+                names.join(", ")
             )));
         }
         let parsed = serde_json::from_str(text).map_err(|e| {
@@ -148,10 +233,7 @@ pub fn apply_ppo_settings(cfg: PpoConfig, settings: &[String]) -> Result<PpoConf
         })?;
         fields.insert(key.to_string(), parsed);
     }
-    let out: PpoConfig =
-        serde_json::from_value(value).map_err(|e| bad(format!("{}: {e}", settings.join(" "))))?;
-    out.validate()?;
-    Ok(out)
+    serde_json::from_value(value).map_err(|e| bad(format!("{}: {e}", settings.join(" "))))
 }
 
 /// What a finished run reports.
@@ -198,8 +280,8 @@ pub fn make_trainer_with(
 ) -> Result<Box<dyn Trainer>, AgentError> {
     let custom = Custom {
         network,
-        sa_detach_std: false,
         ppo_settings: &[],
+        sa_settings: &[],
     };
     fresh_trainer(algo, env, steps, seed, flip_reward, &custom)
 }
@@ -209,11 +291,11 @@ pub fn make_trainer_with(
 struct Custom<'a> {
     /// Hidden layers of the (victim's) MLP.
     network: &'a MlpSpec,
-    /// σ detached in SA-PPO's and PA-ATLA-PPO's regulariser (callers check that the
-    /// algorithm has one).
-    sa_detach_std: bool,
     /// [`apply_ppo_settings`] over the PPO-family config (callers check the algorithm).
     ppo_settings: &'a [String],
+    /// [`apply_sa_settings`] over SA-PPO's and PA-ATLA-PPO's regulariser (callers check that
+    /// the algorithm has one).
+    sa_settings: &'a [String],
 }
 
 /// [`make_trainer_with`], with the preset changed as `custom` says.
@@ -294,10 +376,7 @@ fn fresh_trainer(
                 network: network.clone(),
                 ..PpoConfig::for_env(arch, &space)
             })?,
-            crate::sappo::SaConfig {
-                detach_std: custom.sa_detach_std,
-                ..crate::sappo::SaConfig::for_env(env)?
-            },
+            apply_sa_settings(SaConfig::for_env(env)?, custom.sa_settings)?,
             seed,
             steps,
         )?)),
@@ -311,9 +390,9 @@ fn fresh_trainer(
                 };
                 cfg.victim.network = network.clone();
                 cfg.victim = ppo(cfg.victim)?;
-                if let Some(sa) = &mut cfg.sa {
-                    sa.detach_std = custom.sa_detach_std;
-                }
+                cfg.sa = (cfg.sa.take())
+                    .map(|sa| apply_sa_settings(sa, custom.sa_settings))
+                    .transpose()?;
                 cfg
             },
             seed,
@@ -564,6 +643,42 @@ fn check_resume(opts: &TrainOptions, trainer: &dyn Trainer) -> Result<(), AgentE
     Ok(())
 }
 
+/// Refuses a per-run setting where it cannot apply, before anything is written: `given` says
+/// whether the flag was passed, `field_flag` is the error's field and the flag's name, `algos`
+/// the algorithms it applies to. A resumed run keeps its checkpoint's config, a fine-tuned
+/// one its source's.
+fn refuse_misplaced(
+    opts: &TrainOptions,
+    given: bool,
+    (field, flag): (&'static str, &str),
+    algos: &[Algo],
+) -> Result<(), AgentError> {
+    if !given {
+        return Ok(());
+    }
+    if !algos.contains(&opts.algo) {
+        let names: Vec<String> = algos.iter().map(Algo::to_string).collect();
+        return Err(AgentError::Config {
+            field,
+            reason: format!(
+                "is set by --{flag}, but it applies to {} only, not {}; drop --{flag}",
+                names.join(", "),
+                opts.algo
+            ),
+        });
+    }
+    if opts.resume || opts.init_from.is_some() {
+        return Err(AgentError::Config {
+            field,
+            reason: format!(
+                "is set by --{flag}, but a resumed run keeps its checkpoint's config and a \
+                 fine-tuned one its source's; drop --{flag}"
+            ),
+        });
+    }
+    Ok(())
+}
+
 /// Trains (or resumes) a run as `feint train` does. Everything is checked before the first
 /// write: the env and algo, the step budget, and that `out` holds no run (unless `resume`,
 /// whose run must match the options, or `force`).
@@ -608,47 +723,27 @@ pub fn train(opts: &TrainOptions) -> Result<TrainSummary, AgentError> {
                 .into(),
         });
     }
-    if opts.sa_detach_std && !matches!(opts.algo, Algo::SaPpo | Algo::PaAtlaPpo) {
-        return Err(AgentError::Config {
-            field: "sa_detach_std",
-            reason: format!(
-                "is set, but {} has no smoothness regulariser (sa-ppo and pa-atla-ppo have \
-                 one); drop --sa-detach-std",
-                opts.algo
-            ),
-        });
-    }
-    if opts.sa_detach_std && (opts.resume || opts.init_from.is_some()) {
-        return Err(AgentError::Config {
-            field: "sa_detach_std",
-            reason: "is set, but a resumed run keeps its checkpoint's regulariser and a \
-                     fine-tuned one has none; drop --sa-detach-std"
-                .into(),
-        });
-    }
-    if !opts.ppo_settings.is_empty()
-        && !matches!(
-            opts.algo,
-            Algo::Ppo | Algo::SaPpo | Algo::AtlaPpo | Algo::PaAtlaPpo
-        )
-    {
-        return Err(AgentError::Config {
-            field: "ppo",
-            reason: format!(
-                "--ppo settings are given, but {} is not PPO-based (ppo, sa-ppo, atla-ppo and \
-                 pa-atla-ppo are); drop --ppo",
-                opts.algo
-            ),
-        });
-    }
-    if !opts.ppo_settings.is_empty() && (opts.resume || opts.init_from.is_some()) {
-        return Err(AgentError::Config {
-            field: "ppo",
-            reason: "--ppo settings are given, but a resumed run keeps its checkpoint's config \
-                     and a fine-tuned one its victim's; drop --ppo"
-                .into(),
-        });
-    }
+    // `--sa-detach-std` is `--sa detach_std=true`, set first.
+    let sa_settings: Vec<String> = (opts.sa_detach_std.then(|| "detach_std=true".to_string()))
+        .into_iter()
+        .chain(opts.sa_settings.iter().cloned())
+        .collect();
+    let sa_flag = match opts.sa_settings.is_empty() {
+        true => ("sa_detach_std", "sa-detach-std"),
+        false => ("sa", "sa"),
+    };
+    refuse_misplaced(
+        opts,
+        !sa_settings.is_empty(),
+        sa_flag,
+        &[Algo::SaPpo, Algo::PaAtlaPpo],
+    )?;
+    refuse_misplaced(
+        opts,
+        !opts.ppo_settings.is_empty(),
+        ("ppo", "ppo"),
+        &[Algo::Ppo, Algo::SaPpo, Algo::AtlaPpo, Algo::PaAtlaPpo],
+    )?;
     let mut trainer = if opts.resume {
         let t = resume_trainer(&opts.out)?;
         check_resume(opts, t.as_ref())?;
@@ -670,8 +765,8 @@ pub fn train(opts: &TrainOptions) -> Result<TrainSummary, AgentError> {
                 opts.flip_reward,
                 &Custom {
                     network: &opts.network,
-                    sa_detach_std: opts.sa_detach_std,
                     ppo_settings: &opts.ppo_settings,
+                    sa_settings: &sa_settings,
                 },
             )?,
         };
@@ -822,5 +917,35 @@ mod tests {
         assert!(e.contains("clip_vloss=1"), "{e}");
         let e = err(&["learning_rate=0"]);
         assert!(e.contains("learning_rate") && e.contains("> 0"), "{e}");
+    }
+
+    #[test]
+    fn sa_settings_change_only_the_named_fields_and_name_a_bad_one() {
+        let base = SaConfig::for_env("walker2d").unwrap();
+        let out =
+            apply_sa_settings(base.clone(), &settings(&["kappa=0.3", "detach_std=true"])).unwrap();
+        assert_eq!(out.kappa, 0.3);
+        assert!(out.detach_std);
+        let undo = SaConfig {
+            kappa: base.kappa,
+            detach_std: base.detach_std,
+            ..out.clone()
+        };
+        assert_eq!(undo, base, "ε, steps and the ramp are walker2d's");
+        assert_eq!(out.eps, 0.05);
+        let err = |s: &[&str]| {
+            apply_sa_settings(base.clone(), &settings(s))
+                .unwrap_err()
+                .to_string()
+        };
+        let e = err(&["kapa=1"]);
+        assert!(
+            e.contains("`kapa` is not an SA regulariser setting") && e.contains("detach_std"),
+            "{e}"
+        );
+        let e = err(&["kappa=-1"]);
+        assert!(e.contains("sa.kappa") && e.contains("≥ 0"), "{e}");
+        let e = err(&["pgd_steps=2.5"]);
+        assert!(e.contains("pgd_steps=2.5"), "{e}");
     }
 }

@@ -75,6 +75,11 @@ enum Command {
         /// clip_vloss=false`; repeatable. meta.json records the config the run used.
         #[arg(long = "ppo", value_name = "KEY=VALUE")]
         ppo_settings: Vec<String>,
+        /// A setting over the smoothness regulariser of a fresh sa-ppo or pa-atla-ppo run,
+        /// KEY=VALUE with VALUE in JSON: kappa, eps, pgd_steps, ramp_frac, sgld_b or
+        /// detach_std, e.g. `--sa kappa=0.3`; repeatable. meta.json records the config used.
+        #[arg(long = "sa", value_name = "KEY=VALUE")]
+        sa_settings: Vec<String>,
     },
     /// Evaluate a checkpoint deterministically; the last line is
     /// `return_mean=<x> return_std=<y> episodes=<n>`.
@@ -388,6 +393,7 @@ fn run() -> anyhow::Result<()> {
             activation,
             sa_detach_std,
             ppo_settings,
+            sa_settings,
         } => {
             // Resuming without --seed continues with the run's own seed.
             let seed = match seed {
@@ -410,6 +416,7 @@ fn run() -> anyhow::Result<()> {
                 },
                 sa_detach_std,
                 ppo_settings,
+                sa_settings,
                 ..TrainOptions::new(&env, algo, steps, seed, out)
             };
             let s = run::train(&opts).with_context(|| format!("training {algo} on {env}"))?;
