@@ -340,9 +340,10 @@ pub fn is_done(
 }
 
 fn invalid(config: &Path, entry: &ZooEntry, e: &str) -> ZooError {
-    ZooError::BadLearned {
+    ZooError::BadField {
         config: config.to_path_buf(),
         entry: entry.name(),
+        field: "learned",
         detail: e.into(),
     }
 }
@@ -456,9 +457,10 @@ pub fn for_cell(
     if !spec.attack.is_learned() {
         return Ok(None);
     }
-    let arch = Arch::of_env(env).map_err(|detail| ZooError::BadLearned {
+    let arch = Arch::of_env(env).map_err(|detail| ZooError::BadField {
         config: config.to_path_buf(),
         entry: format!("{env}-{}", victim.algo),
+        field: "learned",
         detail,
     })?;
     let Some(training) = spec.learned_training(arch) else {

@@ -678,9 +678,9 @@ fn train_zoo(
             continue;
         }
         let r = zoo::ensure_entry(entry, &path, &args.zoo, cfg.eval_episodes, true)?;
-        for dir in
-            std::iter::once(entry.victim_dir(&args.zoo)).chain(entry.all_deceptive_dirs(&args.zoo))
-        {
+        let victims = std::iter::once(entry.victim_dir(&args.zoo))
+            .chain((entry.replicates.iter()).map(|&seed| entry.replicate_dir(&args.zoo, seed)));
+        for dir in victims.chain(entry.all_deceptive_dirs(&args.zoo)) {
             let title = format!(
                 "{} ({})",
                 entry.name(),

@@ -51,6 +51,12 @@ pub struct ZooEntry {
     /// cells load instead of training ([`crate::artifacts`]).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub learned: Vec<crate::artifacts::LearnedSpec>,
+    /// Further training seeds of the victim (same env, algorithm and steps), in
+    /// `victim-s<seed>/`: evaluated, never attacked. They say how much of a victim's natural
+    /// return is its seed's, so that a defence is measured against the vanilla victim at the
+    /// same seeds (the README's seed-matched share), not against one seed of each.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub replicates: Vec<u64>,
 }
 
 /// How the deceptive policies of one victim are trained.
@@ -217,6 +223,9 @@ pub struct EntryRecord {
     /// The learned attacks trained against the victim, in config order.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub learned: Vec<LearnedRecord>,
+    /// The victim's replicate seeds ([`ZooEntry::replicates`]), in config order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub replicates: Vec<PolicyRecord>,
 }
 
 /// A learned attack trained against the victim, as recorded in `entry.json`.
@@ -352,14 +361,17 @@ pub enum ZooError {
         /// What is wrong.
         detail: String,
     },
-    /// A learned attack of a zoo entry that the zoo config gives wrongly.
-    #[error("{config}: the `{entry}` entry's `learned`: {detail}")]
-    BadLearned {
+    /// A field of a zoo entry that the zoo config gives wrongly (a learned attack, the
+    /// replicate seeds).
+    #[error("{config}: the `{entry}` entry's `{field}`: {detail}")]
+    BadField {
         /// The zoo config file.
         config: PathBuf,
         /// The entry, `<env>-<algo>`.
         entry: String,
-        /// The field and the fix.
+        /// The entry's field.
+        field: &'static str,
+        /// What is wrong and the fix.
         detail: String,
     },
     /// A learning curve that cannot be thinned for committing (names the file and line).
@@ -404,6 +416,10 @@ impl ZooEntry {
     /// The victim's checkpoint directory.
     pub fn victim_dir(&self, root: &Path) -> PathBuf {
         self.dir(root).join("victim")
+    }
+    /// The victim trained at replicate seed `seed` ([`ZooEntry::replicates`]).
+    pub fn replicate_dir(&self, root: &Path, seed: u64) -> PathBuf {
+        self.dir(root).join(format!("victim-s{seed}"))
     }
     /// The deceptive policy of `seed`.
     pub fn deceptive_dir(&self, root: &Path, seed: u64) -> PathBuf {
@@ -495,6 +511,36 @@ impl ZooEntry {
             flip: false,
             init_from: None,
         }
+    }
+    /// The victim's training config at replicate seed `seed`.
+    fn replicate_spec(&self, seed: u64) -> CheckpointSpec<'_> {
+        CheckpointSpec {
+            seed,
+            ..self.victim_spec()
+        }
+    }
+    /// Checks [`ZooEntry::replicates`]: no seed twice, none the victim's own.
+    ///
+    /// # Errors
+    /// [`ZooError::BadField`] naming the seed and `config`.
+    fn check_replicates(&self, config: &Path) -> Result<(), ZooError> {
+        let bad = |detail: String| ZooError::BadField {
+            config: config.to_path_buf(),
+            entry: self.name(),
+            field: "replicates",
+            detail,
+        };
+        for (i, &seed) in self.replicates.iter().enumerate() {
+            if seed == self.seed {
+                return Err(bad(format!(
+                    "{seed} is the victim's own seed; list other seeds"
+                )));
+            }
+            if self.replicates[..i].contains(&seed) {
+                return Err(bad(format!("{seed} is listed twice; list each seed once")));
+            }
+        }
+        Ok(())
     }
     /// The training config of the deceptive policy of `variant` and `seed` (flipped reward;
     /// a fine-tuned one starts from the victim).
@@ -616,7 +662,8 @@ impl ZooTraining<'_> {
     }
 }
 
-/// Every training of `entries`, in config order (victim, then each deceptive seed).
+/// Every training of `entries`, in config order (victim, its replicate seeds, then each
+/// deceptive seed, then the learned attacks).
 pub fn trainings<'a>(entries: &'a [ZooEntry], root: &Path) -> Vec<ZooTraining<'a>> {
     let mut out = Vec::new();
     for e in entries {
@@ -629,6 +676,15 @@ pub fn trainings<'a>(entries: &'a [ZooEntry], root: &Path) -> Vec<ZooTraining<'a
             dir: e.victim_dir(root),
             unit: Unit::Checkpoint(e.victim_spec()),
         });
+        for &seed in &e.replicates {
+            let dir = e.replicate_dir(root, seed);
+            out.push(ZooTraining {
+                id: format!("{}/{}", e.name(), dir_name(&dir)),
+                cost: e.steps as f64 * factor,
+                dir,
+                unit: Unit::Checkpoint(e.replicate_spec(seed)),
+            });
+        }
         for (v, seeds) in e.deceptive_sets() {
             for &seed in seeds {
                 let dir = e.variant_dir(root, v, seed);
@@ -1093,38 +1149,27 @@ pub fn ensure_entry(
 ) -> Result<EntryRecord, ZooError> {
     match read_record(entry, config, root) {
         Ok(_) | Err(ZooError::Missing { .. }) => {}
-        // Budgets of π⁻ added to (or dropped from) the config are trained (or left out)
-        // below; every checkpoint is still checked against its own spec.
+        // Budgets of π⁻ and replicate seeds added to (or dropped from) the config are trained
+        // (or left out) below; every checkpoint is still checked against its own spec.
         Err(ZooError::Mismatch { .. })
             if read_config_of_record(entry, root).is_some_and(|c| {
                 let strip = |e: &ZooEntry| {
                     let mut e = without_learned(e);
                     e.deceptive.scratch_budgets.clear();
                     e.deceptive.fine_tuned.clear();
+                    e.replicates.clear();
                     e
                 };
                 strip(&c) == strip(entry)
             }) => {}
         Err(e) => return Err(e),
     }
-    let vdir = entry.victim_dir(root);
-    ensure_checkpoint(&vdir, &entry.victim_spec(), config, progress)?;
-    let vcurve = thinned_curve(&vdir)?;
-    let victim = load(&vdir, &entry.env, entry.algo, "victim")?;
-    let rel = format!("{}/victim", entry.name());
-    let victim_rec = eval_record(
-        rel.clone(),
-        entry.seed,
-        victim.as_ref(),
-        &entry.env,
-        eval_episodes,
-        crate::curves::train_wall_secs(&vcurve),
-    )?;
-    // Trains (or leaves alone) one π⁻ and evaluates it.
-    let deceptive_record = |dir: PathBuf, spec: CheckpointSpec| {
+    entry.check_replicates(config)?;
+    // Trains (or leaves alone) one checkpoint of the entry and evaluates it.
+    let record = |dir: PathBuf, spec: CheckpointSpec, what: &'static str| {
         ensure_checkpoint(&dir, &spec, config, progress)?;
         let curve = thinned_curve(&dir)?;
-        let p = load(&dir, &entry.env, spec.algo, "deceptive policy")?;
+        let p = load(&dir, &entry.env, spec.algo, what)?;
         eval_record(
             format!("{}/{}", entry.name(), dir_name(&dir)),
             spec.seed,
@@ -1134,6 +1179,18 @@ pub fn ensure_entry(
             crate::curves::train_wall_secs(&curve),
         )
     };
+    let victim_rec = record(entry.victim_dir(root), entry.victim_spec(), "victim")?;
+    let replicates = (entry.replicates.iter())
+        .map(|&seed| {
+            record(
+                entry.replicate_dir(root, seed),
+                entry.replicate_spec(seed),
+                "victim",
+            )
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let deceptive_record =
+        |dir: PathBuf, spec: CheckpointSpec| record(dir, spec, "deceptive policy");
     let (mut deceptive, mut scratch_budgets, mut fine_tuned) = (Vec::new(), Vec::new(), Vec::new());
     for (v, seeds) in entry.deceptive_sets() {
         let policies = seeds
@@ -1191,6 +1248,7 @@ pub fn ensure_entry(
         random: baseline(r),
         scripted,
         learned,
+        replicates,
     };
     let path = entry.dir(root).join("entry.json");
     let text = serde_json::to_string_pretty(&record).expect("records serialise");
@@ -1414,6 +1472,101 @@ pub fn readme(records: &[EntryRecord]) -> String {
             ],
             &rows
         )
+    ) + &replicates_section(records)
+}
+
+/// The victim's return at each of its training seeds (the entry's seed first, then the
+/// replicates).
+fn seed_returns(r: &EntryRecord) -> Vec<(u64, f64)> {
+    std::iter::once(&r.victim)
+        .chain(&r.replicates)
+        .map(|p| (p.seed, p.return_mean))
+        .collect()
+}
+
+/// The README's section on the victims' training seeds ([`ZooEntry::replicates`]): each
+/// seed's return, their mean, and a defence's mean as a share of the vanilla (PPO) victim's
+/// over the seeds both have — the like-for-like natural-return bar. Empty when no entry
+/// has replicates.
+fn replicates_section(records: &[EntryRecord]) -> String {
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let mut rows = Vec::new();
+    for r in records.iter().filter(|r| !r.replicates.is_empty()) {
+        let own = seed_returns(r);
+        let seeds: Vec<String> = own
+            .iter()
+            .map(|(seed, ret)| format!("s{seed}: {ret:.1}"))
+            .collect();
+        let returns: Vec<f64> = own.iter().map(|(_, ret)| *ret).collect();
+        let vanilla = (r.config.algo != Algo::Ppo)
+            .then(|| {
+                records
+                    .iter()
+                    .find(|v| v.config.env == r.config.env && v.config.algo == Algo::Ppo)
+            })
+            .flatten()
+            .map(seed_returns);
+        let (matched, share, one_seed) = match vanilla {
+            Some(v) => {
+                let both: Vec<(f64, f64)> = (own.iter())
+                    .filter_map(|(seed, d)| {
+                        v.iter().find(|(s, _)| s == seed).map(|(_, van)| (*d, *van))
+                    })
+                    .collect();
+                let (d, van): (Vec<f64>, Vec<f64>) = both.iter().copied().unzip();
+                // One decimal: the bar is 80%, and 79.8% must not print as 80%.
+                let pct = |x: f64, y: f64| format!("{:.1}%", 100.0 * x / y);
+                let common: Vec<String> = (own.iter())
+                    .filter(|(seed, _)| v.iter().any(|(s, _)| s == seed))
+                    .map(|(seed, _)| format!("s{seed}"))
+                    .collect();
+                if both.is_empty() {
+                    (
+                        "no common seed".to_string(),
+                        "—".to_string(),
+                        "—".to_string(),
+                    )
+                } else {
+                    (
+                        format!("{:.1} ({})", mean(&van), common.join(", ")),
+                        pct(mean(&d), mean(&van)),
+                        pct(own[0].1, v[0].1),
+                    )
+                }
+            }
+            None => ("—".into(), "—".into(), "—".into()),
+        };
+        rows.push(vec![
+            r.config.env.clone(),
+            r.config.algo.to_string(),
+            seeds.join(", "),
+            format!("{:.1}", mean(&returns)),
+            matched,
+            share,
+            one_seed,
+        ]);
+    }
+    if rows.is_empty() {
+        return String::new();
+    }
+    format!(
+        "\n## Training seeds of the victims\n\n\
+         Victims retrained at further seeds (`replicates` in zoo.ron; same env, algorithm and steps,\n\
+         in `victim-s<seed>/`), evaluated on the same episodes and never attacked. A victim's\n\
+         natural return moves with its training seed; a defence is compared with the vanilla (PPO)\n\
+         victim's mean over the seeds both have, beside the share the two zoo seeds alone give.\n\n{}",
+        crate::plot::markdown_table(
+            &[
+                "env",
+                "algo",
+                "return by training seed (the zoo's first)",
+                "mean",
+                "vanilla at the same seeds",
+                "share of vanilla, seed-matched",
+                "share, zoo seeds only",
+            ],
+            &rows
+        )
     )
 }
 
@@ -1470,6 +1623,7 @@ mod tests {
                 }],
             },
             learned: vec![],
+            replicates: vec![],
         };
         use DeceptiveVariant::{FineTuned, Scratch, ScratchFor};
         let sets = e.deceptive_sets();
@@ -1537,6 +1691,7 @@ mod tests {
             random: rec(0, 0.0),
             scripted: None,
             learned: vec![],
+            replicates: vec![],
         };
         assert_eq!(record.median(Scratch).map(|(s, _)| s), Some(2));
         let (seed, r) = record.median(ScratchFor(1000)).unwrap();
@@ -1566,6 +1721,7 @@ mod tests {
                 fine_tuned: vec![],
             },
             learned: vec![],
+            replicates: vec![],
         };
         let root = std::env::temp_dir().join("feint-zoo-test-missing");
         let err = load(&e.victim_dir(&root), "hopper", Algo::Ppo, "victim")
@@ -1590,6 +1746,7 @@ mod tests {
                 fine_tuned: vec![],
             },
             learned: vec![],
+            replicates: vec![],
         };
         let root =
             std::env::temp_dir().join(format!("feint-zoo-test-record-{}", std::process::id()));
@@ -1605,6 +1762,7 @@ mod tests {
             random: rec(0, 0.0),
             scripted: None,
             learned: vec![],
+            replicates: vec![],
         };
         std::fs::write(
             trained.dir(&root).join("entry.json"),
@@ -1651,5 +1809,91 @@ mod tests {
         let record: EntryRecord = serde_json::from_str(&json).unwrap();
         assert_eq!(record.scripted, None);
         assert!(!serde_json::to_string(&record).unwrap().contains("scripted"));
+    }
+
+    /// An entry of `algo` on hopper at `seed` with replicate seeds `replicates` and the
+    /// returns `returns` (the entry's seed first), as the zoo records it.
+    fn seeded(algo: Algo, seed: u64, replicates: &[u64], returns: &[f64]) -> EntryRecord {
+        let config = ZooEntry {
+            env: "hopper".into(),
+            algo,
+            steps: 1,
+            seed,
+            deceptive: DeceptiveSpec {
+                algo: Algo::Ppo,
+                steps: 1,
+                seeds: vec![1],
+                scratch_budgets: Vec::new(),
+                fine_tuned: Vec::new(),
+            },
+            learned: Vec::new(),
+            replicates: replicates.to_vec(),
+        };
+        let seeds = std::iter::once(seed).chain(replicates.iter().copied());
+        let mut recs = seeds.zip(returns).map(|(s, &r)| rec(s, r));
+        EntryRecord {
+            config,
+            victim: recs.next().unwrap(),
+            replicates: recs.collect(),
+            deceptive: vec![rec(1, 0.0)],
+            median_deceptive_seed: 1,
+            scratch_budgets: Vec::new(),
+            fine_tuned: Vec::new(),
+            random: rec(0, 0.0),
+            scripted: None,
+            learned: Vec::new(),
+        }
+    }
+
+    /// The seed-matched share compares a defence with the vanilla victim over the seeds both
+    /// have (here 3 and 4, not the vanilla's 1), beside the zoo seeds' own ratio; a zoo without
+    /// replicates has no such section.
+    #[test]
+    fn the_seed_matched_share_uses_the_seeds_both_victims_have() {
+        let vanilla = seeded(Algo::Ppo, 3, &[1, 4], &[2400.0, 1800.0, 600.0]);
+        let sa = seeded(Algo::SaPpo, 3, &[4, 5], &[1560.0, 1360.0, 9999.0]);
+        let text = replicates_section(&[vanilla.clone(), sa]);
+        let row = text.lines().find(|l| l.contains("| sa-ppo |")).unwrap();
+        assert!(row.contains("s3: 1560.0, s4: 1360.0, s5: 9999.0"), "{row}");
+        // Vanilla at s3, s4: 1500; SA-PPO at s3, s4: 1460 → 97.3%; the zoo seeds: 1560/2400.
+        assert!(row.contains("| 1500.0 (s3, s4) | 97.3% | 65.0% |"), "{row}");
+        let ppo = text.lines().find(|l| l.contains("| ppo |")).unwrap();
+        assert!(ppo.contains("| 1600.0 | — | — | — |"), "{ppo}");
+        let bare = seeded(Algo::Ppo, 3, &[], &[2400.0]);
+        assert_eq!(replicates_section(&[bare]), "");
+        assert!(!readme(&[seeded(Algo::Ppo, 3, &[], &[1.0])]).contains("Training seeds"));
+    }
+
+    /// Replicate seeds are trainings of their own, in `victim-s<seed>/`; a seed listed twice,
+    /// or the victim's own, is refused naming the field.
+    #[test]
+    fn replicates_must_be_other_seeds_listed_once() {
+        let config = Path::new("zoo.ron");
+        let mut e = seeded(Algo::Ppo, 3, &[1, 4], &[0.0; 3]).config;
+        assert!(e.check_replicates(config).is_ok());
+        let root = Path::new("zoo");
+        let units = trainings(std::slice::from_ref(&e), root);
+        let ids: Vec<&str> = units.iter().map(|t| t.id.as_str()).collect();
+        assert_eq!(
+            ids[..3],
+            [
+                "hopper-ppo/victim",
+                "hopper-ppo/victim-s1",
+                "hopper-ppo/victim-s4"
+            ]
+        );
+        assert_eq!(units[2].dir, root.join("hopper-ppo/victim-s4"));
+        for (bad, words) in [
+            (vec![1, 3], "victim's own seed"),
+            (vec![4, 4], "listed twice"),
+        ] {
+            e.replicates = bad;
+            let err = e.check_replicates(config).unwrap_err().to_string();
+            assert!(err.contains("`replicates`") && err.contains(words), "{err}");
+            assert!(
+                err.starts_with("zoo.ron: the `hopper-ppo` entry's"),
+                "{err}"
+            );
+        }
     }
 }
