@@ -236,6 +236,57 @@ where
     serde_json::from_value(value).map_err(|e| bad(format!("{}: {e}", settings.join(" "))))
 }
 
+/// The smoothness regulariser a fresh `algo` run on `env` trains with under the `--sa`
+/// settings `settings` ([`apply_sa_settings`] over SA-PPO's or PA-ATLA-PPO's preset); `None`
+/// for an algorithm without one. The zoo checks its checkpoints against it.
+///
+/// # Errors
+/// An unknown env, or a bad setting (named).
+pub fn sa_config_for(
+    algo: Algo,
+    env: &str,
+    settings: &[String],
+) -> Result<Option<SaConfig>, AgentError> {
+    let preset = match algo {
+        Algo::SaPpo => Some(SaConfig::for_env(env)?),
+        Algo::PaAtlaPpo => crate::pa_atla::config_for_env(env)?.sa,
+        Algo::Ppo | Algo::A2c | Algo::Dqn | Algo::AtlaPpo => None,
+    };
+    preset.map(|sa| apply_sa_settings(sa, settings)).transpose()
+}
+
+/// The smoothness regulariser a checkpoint's run trained with, read from its recorded
+/// `config` (`None`: its algorithm has none).
+///
+/// # Errors
+/// A `config` that is not its algorithm's.
+pub fn recorded_sa_config(
+    meta: &checkpoint::CheckpointMeta,
+) -> Result<Option<SaConfig>, serde_json::Error> {
+    let config = meta.config.clone();
+    Ok(match meta.algo {
+        Algo::SaPpo => Some(serde_json::from_value::<crate::sappo::SaPpoConfig>(config)?.sa),
+        Algo::PaAtlaPpo => serde_json::from_value::<crate::atla::AtlaConfig>(config)?.sa,
+        Algo::Ppo | Algo::A2c | Algo::Dqn | Algo::AtlaPpo => None,
+    })
+}
+
+/// The `KEY=VALUE` settings that turn `preset` into `cfg`: the fields `cfg` serialises with
+/// another value than `preset`'s, in key order, VALUE in JSON. What `--sa` (or `--ppo`) would
+/// have to say to reproduce `cfg`.
+pub fn settings_between<T: serde::Serialize>(preset: &T, cfg: &T) -> Vec<String> {
+    let (Ok(serde_json::Value::Object(base)), Ok(serde_json::Value::Object(fields))) =
+        (serde_json::to_value(preset), serde_json::to_value(cfg))
+    else {
+        return Vec::new();
+    };
+    fields
+        .iter()
+        .filter(|(key, value)| base.get(*key) != Some(value))
+        .map(|(key, value)| format!("{key}={value}"))
+        .collect()
+}
+
 /// What a finished run reports.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrainSummary {
@@ -390,9 +441,7 @@ fn fresh_trainer(
                 };
                 cfg.victim.network = network.clone();
                 cfg.victim = ppo(cfg.victim)?;
-                cfg.sa = (cfg.sa.take())
-                    .map(|sa| apply_sa_settings(sa, custom.sa_settings))
-                    .transpose()?;
+                cfg.sa = sa_config_for(algo, env, custom.sa_settings)?;
                 cfg
             },
             seed,

@@ -631,6 +631,10 @@ fn train_zoo(
     adopt: Option<&Path>,
 ) -> Result<(), Box<dyn std::error::Error>> {
     let ZooIndex { path, cfg } = ZooIndex::load(&args.configs)?;
+    // Every entry's fields before the first training or copy.
+    for entry in &cfg.entries {
+        entry.check_fields(&path)?;
+    }
     if let Some(shard) = args.shard {
         // One array task: its share of the trainings, nothing evaluated or written besides.
         let entries = cfg.entries_for(only);

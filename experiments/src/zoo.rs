@@ -57,6 +57,11 @@ pub struct ZooEntry {
     /// same seeds (the README's seed-matched share), not against one seed of each.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub replicates: Vec<u64>,
+    /// `KEY=VALUE` settings over the smoothness regulariser of an SA-PPO or PA-ATLA-PPO
+    /// victim (and its replicates), as `feint train --sa` takes them: `["kappa=0.3"]`. Each
+    /// checkpoint is checked against them, so the entry says how its victim was trained.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sa: Vec<String>,
 }
 
 /// How the deceptive policies of one victim are trained.
@@ -498,6 +503,8 @@ struct CheckpointSpec<'a> {
     flip: bool,
     /// The victim a fine-tuned π⁻ starts from.
     init_from: Option<PathBuf>,
+    /// `--sa` settings of a victim with a smoothness regulariser ([`ZooEntry::sa`]).
+    sa_settings: &'a [String],
 }
 
 impl ZooEntry {
@@ -510,6 +517,7 @@ impl ZooEntry {
             seed: self.seed,
             flip: false,
             init_from: None,
+            sa_settings: &self.sa,
         }
     }
     /// The victim's training config at replicate seed `seed`.
@@ -519,28 +527,45 @@ impl ZooEntry {
             ..self.victim_spec()
         }
     }
-    /// Checks [`ZooEntry::replicates`]: no seed twice, none the victim's own.
+    /// Checks the fields a training of the entry reads before anything is trained:
+    /// [`ZooEntry::replicates`] (no seed twice, none the victim's own) and [`ZooEntry::sa`]
+    /// (settings of a regulariser the victim's algorithm has).
     ///
     /// # Errors
-    /// [`ZooError::BadField`] naming the seed and `config`.
-    fn check_replicates(&self, config: &Path) -> Result<(), ZooError> {
-        let bad = |detail: String| ZooError::BadField {
+    /// [`ZooError::BadField`] naming the field, the fix and `config`.
+    pub fn check_fields(&self, config: &Path) -> Result<(), ZooError> {
+        let bad = |field: &'static str, detail: String| ZooError::BadField {
             config: config.to_path_buf(),
             entry: self.name(),
-            field: "replicates",
+            field,
             detail,
         };
         for (i, &seed) in self.replicates.iter().enumerate() {
             if seed == self.seed {
-                return Err(bad(format!(
-                    "{seed} is the victim's own seed; list other seeds"
-                )));
+                return Err(bad(
+                    "replicates",
+                    format!("{seed} is the victim's own seed; list other seeds"),
+                ));
             }
             if self.replicates[..i].contains(&seed) {
-                return Err(bad(format!("{seed} is listed twice; list each seed once")));
+                return Err(bad(
+                    "replicates",
+                    format!("{seed} is listed twice; list each seed once"),
+                ));
             }
         }
-        Ok(())
+        match feint_agents::run::sa_config_for(self.algo, &self.env, &self.sa) {
+            Ok(Some(_)) => Ok(()),
+            Ok(None) if self.sa.is_empty() => Ok(()),
+            Ok(None) => Err(bad(
+                "sa",
+                format!(
+                    "{} has no smoothness regulariser (sa_ppo and pa_atla_ppo do); drop `sa`",
+                    self.algo
+                ),
+            )),
+            Err(e) => Err(bad("sa", e.to_string())),
+        }
     }
     /// The training config of the deceptive policy of `variant` and `seed` (flipped reward;
     /// a fine-tuned one starts from the victim).
@@ -558,6 +583,7 @@ impl ZooEntry {
             flip: true,
             init_from: matches!(variant, DeceptiveVariant::FineTuned(_))
                 .then(|| self.victim_dir(root)),
+            sa_settings: &[],
         }
     }
 }
@@ -782,6 +808,7 @@ fn check_existing(
         seed,
         flip,
         ref init_from,
+        sa_settings,
     } = *spec;
     let meta = match checkpoint::read_meta(dir) {
         Ok(m) => m,
@@ -824,6 +851,25 @@ fn check_existing(
             })
         };
         return Err(mismatch("init_from", show(&wanted), show(&found)));
+    }
+    // A victim with a smoothness regulariser must have trained with the entry's settings of it.
+    if let Some(wanted) = feint_agents::run::sa_config_for(algo, env, sa_settings)? {
+        let corrupt = |e: serde_json::Error| {
+            feint_agents::AgentError::from(feint_agents::CheckpointError::Corrupt {
+                path: dir.join(checkpoint::META_FILE),
+                detail: format!("field `config`: {e}"),
+            })
+        };
+        let found = feint_agents::run::recorded_sa_config(&meta).map_err(corrupt)?;
+        if found.as_ref() != Some(&wanted) {
+            let preset = feint_agents::run::sa_config_for(algo, env, &[])?;
+            let as_ron = |settings: &[String]| format!("{settings:?}");
+            let found = match (&preset, &found) {
+                (Some(p), Some(f)) => as_ron(&feint_agents::run::settings_between(p, f)),
+                _ => "no regulariser".into(),
+            };
+            return Err(mismatch("sa", as_ron(sa_settings), found));
+        }
     }
     // The configured total lives in the resume state (absent from committed checkpoints,
     // whose totals entry.json's config records).
@@ -868,6 +914,7 @@ fn ensure_checkpoint(
     let mut opts = TrainOptions::new(spec.env, spec.algo, spec.steps, spec.seed, dir);
     opts.flip_reward = spec.flip;
     opts.init_from.clone_from(&spec.init_from);
+    opts.sa_settings = spec.sa_settings.to_vec();
     opts.resume = state == TrainState::Resume;
     // A fresh entry's directory is the zoo's own: a curve left by a run killed before its
     // first checkpoint is replaced.
@@ -1158,13 +1205,14 @@ pub fn ensure_entry(
                     e.deceptive.scratch_budgets.clear();
                     e.deceptive.fine_tuned.clear();
                     e.replicates.clear();
+                    e.sa.clear();
                     e
                 };
                 strip(&c) == strip(entry)
             }) => {}
         Err(e) => return Err(e),
     }
-    entry.check_replicates(config)?;
+    entry.check_fields(config)?;
     // Trains (or leaves alone) one checkpoint of the entry and evaluates it.
     let record = |dir: PathBuf, spec: CheckpointSpec, what: &'static str| {
         ensure_checkpoint(&dir, &spec, config, progress)?;
@@ -1624,6 +1672,7 @@ mod tests {
             },
             learned: vec![],
             replicates: vec![],
+            sa: Vec::new(),
         };
         use DeceptiveVariant::{FineTuned, Scratch, ScratchFor};
         let sets = e.deceptive_sets();
@@ -1722,6 +1771,7 @@ mod tests {
             },
             learned: vec![],
             replicates: vec![],
+            sa: Vec::new(),
         };
         let root = std::env::temp_dir().join("feint-zoo-test-missing");
         let err = load(&e.victim_dir(&root), "hopper", Algo::Ppo, "victim")
@@ -1747,6 +1797,7 @@ mod tests {
             },
             learned: vec![],
             replicates: vec![],
+            sa: Vec::new(),
         };
         let root =
             std::env::temp_dir().join(format!("feint-zoo-test-record-{}", std::process::id()));
@@ -1811,13 +1862,12 @@ mod tests {
         assert!(!serde_json::to_string(&record).unwrap().contains("scripted"));
     }
 
-    /// An entry of `algo` on hopper at `seed` with replicate seeds `replicates` and the
-    /// returns `returns` (the entry's seed first), as the zoo records it.
-    fn seeded(algo: Algo, seed: u64, replicates: &[u64], returns: &[f64]) -> EntryRecord {
-        let config = ZooEntry {
+    /// A hopper entry of `algo` training `steps` at `seed`, with one π⁻ and nothing else.
+    fn hopper_entry(algo: Algo, steps: u64, seed: u64) -> ZooEntry {
+        ZooEntry {
             env: "hopper".into(),
             algo,
-            steps: 1,
+            steps,
             seed,
             deceptive: DeceptiveSpec {
                 algo: Algo::Ppo,
@@ -1827,7 +1877,17 @@ mod tests {
                 fine_tuned: Vec::new(),
             },
             learned: Vec::new(),
+            replicates: Vec::new(),
+            sa: Vec::new(),
+        }
+    }
+
+    /// An entry of `algo` on hopper at `seed` with replicate seeds `replicates` and the
+    /// returns `returns` (the entry's seed first), as the zoo records it.
+    fn seeded(algo: Algo, seed: u64, replicates: &[u64], returns: &[f64]) -> EntryRecord {
+        let config = ZooEntry {
             replicates: replicates.to_vec(),
+            ..hopper_entry(algo, 1, seed)
         };
         let seeds = std::iter::once(seed).chain(replicates.iter().copied());
         let mut recs = seeds.zip(returns).map(|(s, &r)| rec(s, r));
@@ -1870,7 +1930,7 @@ mod tests {
     fn replicates_must_be_other_seeds_listed_once() {
         let config = Path::new("zoo.ron");
         let mut e = seeded(Algo::Ppo, 3, &[1, 4], &[0.0; 3]).config;
-        assert!(e.check_replicates(config).is_ok());
+        assert!(e.check_fields(config).is_ok());
         let root = Path::new("zoo");
         let units = trainings(std::slice::from_ref(&e), root);
         let ids: Vec<&str> = units.iter().map(|t| t.id.as_str()).collect();
@@ -1888,12 +1948,68 @@ mod tests {
             (vec![4, 4], "listed twice"),
         ] {
             e.replicates = bad;
-            let err = e.check_replicates(config).unwrap_err().to_string();
+            let err = e.check_fields(config).unwrap_err().to_string();
             assert!(err.contains("`replicates`") && err.contains(words), "{err}");
             assert!(
                 err.starts_with("zoo.ron: the `hopper-ppo` entry's"),
                 "{err}"
             );
         }
+    }
+
+    /// A regularised victim is checked against its entry's `sa`: a run trained with κ 0.3
+    /// passes an entry that says so and is refused by one that does not, naming the setting
+    /// that reproduces it; `sa` on an algorithm without a regulariser, or a bad key, is
+    /// refused naming the field.
+    #[test]
+    fn a_regularised_victim_must_match_its_entrys_sa_settings() {
+        let config = Path::new("zoo.ron");
+        let root = std::env::temp_dir().join(format!("feint-zoo-test-sa-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let e = ZooEntry {
+            sa: vec!["kappa=0.3".into()],
+            ..hopper_entry(Algo::SaPpo, 2048, 1)
+        };
+        e.check_fields(config).unwrap();
+        let dir = e.victim_dir(&root);
+        ensure_checkpoint(&dir, &e.victim_spec(), config, false).unwrap();
+        let meta = checkpoint::read_meta(&dir).unwrap();
+        assert_eq!(
+            meta.config["sa"]["kappa"], 0.3,
+            "trained with the entry's κ"
+        );
+        let state = check_existing(&dir, &e.victim_spec(), config).unwrap();
+        assert!(state == TrainState::Done);
+
+        let bare = ZooEntry {
+            sa: Vec::new(),
+            ..e.clone()
+        };
+        let err = check_existing(&dir, &bare.victim_spec(), config)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains(r#"was trained with sa = ["kappa=0.3"], zoo.ron says []"#),
+            "{err}"
+        );
+        let other = ZooEntry {
+            sa: vec!["kappa=0.3".into(), "pgd_steps=5".into()],
+            ..e.clone()
+        };
+        assert!(check_existing(&dir, &other.victim_spec(), config).is_err());
+        let _ = std::fs::remove_dir_all(&root);
+
+        let atla = ZooEntry {
+            algo: Algo::AtlaPpo,
+            ..e.clone()
+        };
+        let err = atla.check_fields(config).unwrap_err().to_string();
+        assert!(err.contains("`sa`") && err.contains("drop `sa`"), "{err}");
+        let typo = ZooEntry {
+            sa: vec!["kapa=0.3".into()],
+            ..e
+        };
+        let err = typo.check_fields(config).unwrap_err().to_string();
+        assert!(err.contains("`sa`") && err.contains("`kapa`"), "{err}");
     }
 }
