@@ -1556,18 +1556,20 @@ fn replicates_section(records: &[EntryRecord]) -> String {
             .map(seed_returns);
         let (matched, share, one_seed) = match vanilla {
             Some(v) => {
-                let both: Vec<(f64, f64)> = (own.iter())
-                    .filter_map(|(seed, d)| {
-                        v.iter().find(|(s, _)| s == seed).map(|(_, van)| (*d, *van))
+                // The seeds both victims have, with the defence's and the vanilla return.
+                let both: Vec<(u64, f64, f64)> = (own.iter())
+                    .filter_map(|&(seed, d)| {
+                        v.iter()
+                            .find(|(s, _)| *s == seed)
+                            .map(|&(_, van)| (seed, d, van))
                     })
                     .collect();
-                let (d, van): (Vec<f64>, Vec<f64>) = both.iter().copied().unzip();
+                let d: Vec<f64> = both.iter().map(|&(_, d, _)| d).collect();
+                let van: Vec<f64> = both.iter().map(|&(_, _, van)| van).collect();
+                let common: Vec<String> =
+                    both.iter().map(|(seed, ..)| format!("s{seed}")).collect();
                 // One decimal: the bar is 80%, and 79.8% must not print as 80%.
                 let pct = |x: f64, y: f64| format!("{:.1}%", 100.0 * x / y);
-                let common: Vec<String> = (own.iter())
-                    .filter(|(seed, _)| v.iter().any(|(s, _)| s == seed))
-                    .map(|(seed, _)| format!("s{seed}"))
-                    .collect();
                 if both.is_empty() {
                     (
                         "no common seed".to_string(),
