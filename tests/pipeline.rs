@@ -142,6 +142,28 @@ fn columns(md: &str, name: &str) -> Vec<BTreeMap<String, String>> {
     out
 }
 
+/// The committed zoo is what `zoo.ron` says: every checkpoint and learned attack is there,
+/// finished, trained with the settings its entry lists (algorithm, steps, seed, the `sa`
+/// and `ppo` settings, a fine-tuned π⁻ from the victim's current weights), and every entry's
+/// `entry.json` records that entry. What `experiment plan -- zoo` prints as "0 to compute".
+#[test]
+fn the_committed_zoo_is_what_its_config_says() {
+    use feint::experiments::{tables::ZooIndex, zoo};
+    let index = ZooIndex::load(Path::new("experiments/configs")).unwrap();
+    let root = Path::new("experiments/zoo");
+    let entries = index.cfg.entries_for(None);
+    assert!(entries.len() >= 28, "{} zoo entries", entries.len());
+    for entry in &entries {
+        entry.check_fields(&index.path).unwrap();
+        zoo::read_record(entry, &index.path, root).unwrap();
+    }
+    let trainings = zoo::trainings(&entries, root);
+    assert!(trainings.len() >= 600, "{} zoo trainings", trainings.len());
+    for t in &trainings {
+        assert!(t.done(&index.path).unwrap(), "{} is not finished", t.id);
+    }
+}
+
 /// CI's guard on the committed numbers: the paper profile's locomotion table, recomputed for
 /// its hopper column from the committed zoo (victim, π⁻ and the learned attacks' artifacts),
 /// gives the committed `figures/tables/locomotion.md`'s hopper cells byte for byte, in both of

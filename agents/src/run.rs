@@ -255,22 +255,6 @@ pub fn sa_config_for(
     preset.map(|sa| apply_sa_settings(sa, settings)).transpose()
 }
 
-/// The smoothness regulariser a checkpoint's run trained with, read from its recorded
-/// `config` (`None`: its algorithm has none).
-///
-/// # Errors
-/// A `config` that is not its algorithm's.
-pub fn recorded_sa_config(
-    meta: &checkpoint::CheckpointMeta,
-) -> Result<Option<SaConfig>, serde_json::Error> {
-    let config = meta.config.clone();
-    Ok(match meta.algo {
-        Algo::SaPpo => Some(serde_json::from_value::<crate::sappo::SaPpoConfig>(config)?.sa),
-        Algo::PaAtlaPpo => serde_json::from_value::<crate::atla::AtlaConfig>(config)?.sa,
-        Algo::Ppo | Algo::A2c | Algo::Dqn | Algo::AtlaPpo => None,
-    })
-}
-
 /// The `KEY=VALUE` settings that turn `preset` into `cfg`: the fields `cfg` serialises with
 /// another value than `preset`'s, in key order, VALUE in JSON. What `--sa` (or `--ppo`) would
 /// have to say to reproduce `cfg`.
@@ -285,6 +269,90 @@ pub fn settings_between<T: serde::Serialize>(preset: &T, cfg: &T) -> Vec<String>
         .filter(|(key, value)| base.get(*key) != Some(value))
         .map(|(key, value)| format!("{key}={value}"))
         .collect()
+}
+
+/// The PPO config a fresh `algo` run on `env` trains with (the victim's, for the ATLA
+/// family): the env's preset with hidden layers `network`, under the `--ppo` settings
+/// `settings` ([`apply_ppo_settings`]); `None` for A2C and DQN, which have their own configs.
+/// The zoo checks its victims against it.
+///
+/// # Errors
+/// An unknown env, an env the algorithm has no preset for, or a bad setting (named).
+pub fn ppo_config_for(
+    algo: Algo,
+    env: &str,
+    network: &MlpSpec,
+    settings: &[String],
+) -> Result<Option<PpoConfig>, AgentError> {
+    let preset = match algo {
+        Algo::Ppo | Algo::SaPpo => {
+            let e = feint_envs::make(env)?;
+            PpoConfig::for_env(arch_for(algo, env, e.as_ref())?, e.action_space())
+        }
+        Algo::AtlaPpo => crate::atla::AtlaConfig::for_env(env)?.victim,
+        Algo::PaAtlaPpo => crate::pa_atla::config_for_env(env)?.victim,
+        Algo::A2c | Algo::Dqn => return Ok(None),
+    };
+    let cfg = PpoConfig {
+        network: network.clone(),
+        ..preset
+    };
+    apply_ppo_settings(cfg, settings).map(Some)
+}
+
+/// The network kind for `env`'s observations ([`Arch::for_obs`]), or why `algo` cannot learn
+/// from them.
+fn arch_for(algo: Algo, env: &str, e: &dyn feint_envs::Env) -> Result<Arch, AgentError> {
+    Arch::for_obs(&e.observation_space().shape).map_err(|reason| AgentError::Unsupported {
+        algo: algo.to_string(),
+        env: env.into(),
+        reason,
+    })
+}
+
+/// The configs a checkpoint's run recorded in its `config`, read as its algorithm's.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordedConfig {
+    /// The PPO config: PPO's and A2C's own (A2C trains through PPO's loop), SA-PPO's, the
+    /// ATLA family's victim's; `None` for DQN.
+    pub ppo: Option<PpoConfig>,
+    /// The smoothness regulariser (SA-PPO, PA-ATLA-PPO).
+    pub sa: Option<SaConfig>,
+}
+
+/// The configs checkpoint `meta`'s run trained with, read from its recorded `config`: what
+/// a fine-tuning starts from and what the zoo checks a victim against.
+///
+/// # Errors
+/// A `config` that is not its algorithm's.
+pub fn recorded_config(
+    meta: &checkpoint::CheckpointMeta,
+) -> Result<RecordedConfig, serde_json::Error> {
+    let config = meta.config.clone();
+    Ok(match meta.algo {
+        Algo::SaPpo => {
+            let c = serde_json::from_value::<crate::sappo::SaPpoConfig>(config)?;
+            RecordedConfig {
+                ppo: Some(c.ppo),
+                sa: Some(c.sa),
+            }
+        }
+        Algo::AtlaPpo | Algo::PaAtlaPpo => {
+            let c = serde_json::from_value::<crate::atla::AtlaConfig>(config)?;
+            RecordedConfig {
+                ppo: Some(c.victim),
+                sa: c.sa,
+            }
+        }
+        Algo::Ppo | Algo::A2c => RecordedConfig {
+            ppo: Some(serde_json::from_value::<PpoConfig>(config)?),
+            sa: None,
+        },
+        Algo::Dqn => RecordedConfig {
+            ppo: None,
+            sa: None,
+        },
+    })
 }
 
 /// What a finished run reports.
@@ -359,22 +427,24 @@ fn fresh_trainer(
     custom: &Custom,
 ) -> Result<Box<dyn Trainer>, AgentError> {
     let network = custom.network;
-    let ppo = |cfg: PpoConfig| apply_ppo_settings(cfg, custom.ppo_settings);
+    // The PPO family's config (the victim's, for ATLA), built in one place for training and
+    // for the zoo's check of a trained victim.
+    let victim_ppo = || {
+        ppo_config_for(algo, env, network, custom.ppo_settings)?.ok_or_else(|| {
+            AgentError::Unsupported {
+                algo: algo.to_string(),
+                env: env.into(),
+                reason: "has no PPO config".into(),
+            }
+        })
+    };
     let e = feint_envs::make(env)?;
     let space = e.action_space().clone();
-    let arch =
-        Arch::for_obs(&e.observation_space().shape).map_err(|reason| AgentError::Unsupported {
-            algo: algo.to_string(),
-            env: env.into(),
-            reason,
-        })?;
+    let arch = arch_for(algo, env, e.as_ref())?;
     match algo {
         Algo::Ppo => Ok(Box::new(Ppo::new(
             env,
-            ppo(PpoConfig {
-                network: network.clone(),
-                ..PpoConfig::for_env(arch, &space)
-            })?,
+            victim_ppo()?,
             seed,
             steps,
             flip_reward,
@@ -423,10 +493,7 @@ fn fresh_trainer(
         }
         Algo::SaPpo => Ok(Box::new(crate::sappo::sa_ppo(
             env,
-            ppo(PpoConfig {
-                network: network.clone(),
-                ..PpoConfig::for_env(arch, &space)
-            })?,
+            victim_ppo()?,
             apply_sa_settings(SaConfig::for_env(env)?, custom.sa_settings)?,
             seed,
             steps,
@@ -439,8 +506,7 @@ fn fresh_trainer(
                 } else {
                     crate::pa_atla::config_for_env(env)?
                 };
-                cfg.victim.network = network.clone();
-                cfg.victim = ppo(cfg.victim)?;
+                cfg.victim = victim_ppo()?;
                 cfg.sa = sa_config_for(algo, env, custom.sa_settings)?;
                 cfg
             },
@@ -532,21 +598,14 @@ pub fn fine_tune(
         Some(st) => Trained::State(Box::new(st)),
         None => {
             // The PPO part of the recorded config (SA-PPO's and ATLA-PPO's victim's).
-            let config = match meta.algo {
-                Algo::SaPpo => {
-                    serde_json::from_value::<crate::sappo::SaPpoConfig>(meta.config.clone())
-                        .map(|c| c.ppo)
-                }
-                Algo::AtlaPpo | Algo::PaAtlaPpo => {
-                    serde_json::from_value::<crate::atla::AtlaConfig>(meta.config.clone())
-                        .map(|c| c.victim)
-                }
-                _ => serde_json::from_value::<PpoConfig>(meta.config.clone()),
-            }
-            .map_err(|e| CheckpointError::Corrupt {
+            let corrupt = |detail: String| CheckpointError::Corrupt {
                 path: from.join(checkpoint::META_FILE),
-                detail: format!("field `config`: {e}"),
-            })?;
+                detail,
+            };
+            let config = recorded_config(&meta)
+                .map_err(|e| corrupt(format!("field `config`: {e}")))?
+                .ppo
+                .ok_or_else(|| corrupt(format!("a {} checkpoint has no PPO config", meta.algo)))?;
             let optim = match meta.algo {
                 Algo::A2c => {
                     let a = crate::a2c::A2cConfig::default();

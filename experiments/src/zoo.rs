@@ -62,6 +62,12 @@ pub struct ZooEntry {
     /// checkpoint is checked against them, so the entry says how its victim was trained.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub sa: Vec<String>,
+    /// `KEY=VALUE` settings over the PPO config of a PPO-family victim (the ATLA family's
+    /// victim's; and its replicates'), as `feint train --ppo` takes them:
+    /// `["max_grad_norm=1e9"]`. Each checkpoint is checked against them and the preset
+    /// network, as against [`ZooEntry::sa`].
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub ppo: Vec<String>,
 }
 
 /// How the deceptive policies of one victim are trained.
@@ -505,6 +511,9 @@ struct CheckpointSpec<'a> {
     init_from: Option<PathBuf>,
     /// `--sa` settings of a victim with a smoothness regulariser ([`ZooEntry::sa`]).
     sa_settings: &'a [String],
+    /// `--ppo` settings of a PPO-family victim ([`ZooEntry::ppo`]); `None`: not checked
+    /// (a π⁻, whose PPO config is its own or, fine-tuned, the victim's).
+    ppo_settings: Option<&'a [String]>,
 }
 
 impl ZooEntry {
@@ -518,6 +527,7 @@ impl ZooEntry {
             flip: false,
             init_from: None,
             sa_settings: &self.sa,
+            ppo_settings: Some(&self.ppo),
         }
     }
     /// The victim's training config at replicate seed `seed`.
@@ -528,8 +538,9 @@ impl ZooEntry {
         }
     }
     /// Checks the fields a training of the entry reads before anything is trained:
-    /// [`ZooEntry::replicates`] (no seed twice, none the victim's own) and [`ZooEntry::sa`]
-    /// (settings of a regulariser the victim's algorithm has).
+    /// [`ZooEntry::replicates`] (no seed twice, none the victim's own), [`ZooEntry::sa`]
+    /// (settings of a regulariser the victim's algorithm has) and [`ZooEntry::ppo`] (settings
+    /// of a PPO config it has).
     ///
     /// # Errors
     /// [`ZooError::BadField`] naming the field, the fix and `config`.
@@ -555,16 +566,32 @@ impl ZooEntry {
             }
         }
         match feint_agents::run::sa_config_for(self.algo, &self.env, &self.sa) {
+            Ok(Some(_)) => {}
+            Ok(None) if self.sa.is_empty() => {}
+            Ok(None) => {
+                return Err(bad(
+                    "sa",
+                    format!(
+                        "{} has no smoothness regulariser (sa_ppo and pa_atla_ppo do); drop \
+                         `sa`",
+                        self.algo
+                    ),
+                ))
+            }
+            Err(e) => return Err(bad("sa", e.to_string())),
+        }
+        let network = feint_agents::nn::MlpSpec::default();
+        match feint_agents::run::ppo_config_for(self.algo, &self.env, &network, &self.ppo) {
             Ok(Some(_)) => Ok(()),
-            Ok(None) if self.sa.is_empty() => Ok(()),
+            Ok(None) if self.ppo.is_empty() => Ok(()),
             Ok(None) => Err(bad(
-                "sa",
+                "ppo",
                 format!(
-                    "{} has no smoothness regulariser (sa_ppo and pa_atla_ppo do); drop `sa`",
+                    "{} has no PPO config (ppo, sa_ppo, atla_ppo and pa_atla_ppo do); drop `ppo`",
                     self.algo
                 ),
             )),
-            Err(e) => Err(bad("sa", e.to_string())),
+            Err(e) => Err(bad("ppo", e.to_string())),
         }
     }
     /// The training config of the deceptive policy of `variant` and `seed` (flipped reward;
@@ -584,6 +611,7 @@ impl ZooEntry {
             init_from: matches!(variant, DeceptiveVariant::FineTuned(_))
                 .then(|| self.victim_dir(root)),
             sa_settings: &[],
+            ppo_settings: None,
         }
     }
 }
@@ -809,6 +837,7 @@ fn check_existing(
         flip,
         ref init_from,
         sa_settings,
+        ppo_settings,
     } = *spec;
     let meta = match checkpoint::read_meta(dir) {
         Ok(m) => m,
@@ -853,22 +882,51 @@ fn check_existing(
         return Err(mismatch("init_from", show(&wanted), show(&found)));
     }
     // A victim with a smoothness regulariser must have trained with the entry's settings of it.
-    if let Some(wanted) = feint_agents::run::sa_config_for(algo, env, sa_settings)? {
-        let corrupt = |e: serde_json::Error| {
+    let recorded = || {
+        feint_agents::run::recorded_config(&meta).map_err(|e| {
             feint_agents::AgentError::from(feint_agents::CheckpointError::Corrupt {
                 path: dir.join(checkpoint::META_FILE),
                 detail: format!("field `config`: {e}"),
             })
-        };
-        let found = feint_agents::run::recorded_sa_config(&meta).map_err(corrupt)?;
+        })
+    };
+    let as_ron = |settings: &[String]| format!("{settings:?}");
+    if let Some(wanted) = feint_agents::run::sa_config_for(algo, env, sa_settings)? {
+        let found = recorded()?.sa;
         if found.as_ref() != Some(&wanted) {
             let preset = feint_agents::run::sa_config_for(algo, env, &[])?;
-            let as_ron = |settings: &[String]| format!("{settings:?}");
             let found = match (&preset, &found) {
                 (Some(p), Some(f)) => as_ron(&feint_agents::run::settings_between(p, f)),
                 _ => "no regulariser".into(),
             };
             return Err(mismatch("sa", as_ron(sa_settings), found));
+        }
+    }
+    // So must a PPO-family victim with the entry's PPO settings and the preset network.
+    let network = feint_agents::nn::MlpSpec::default();
+    let wanted_ppo = match ppo_settings {
+        Some(settings) => feint_agents::run::ppo_config_for(algo, env, &network, settings)?
+            .map(|cfg| (settings, cfg)),
+        None => None,
+    };
+    if let Some((settings, wanted)) = wanted_ppo {
+        let found = recorded()?.ppo;
+        let shape = |n: &feint_agents::nn::MlpSpec| format!("{:?} {:?}", n.hidden, n.activation);
+        if let Some(f) = found.as_ref().filter(|f| f.network != wanted.network) {
+            // The zoo trains the preset network; `ppo` settings cannot name another.
+            return Err(mismatch(
+                "network",
+                shape(&wanted.network),
+                shape(&f.network),
+            ));
+        }
+        if found.as_ref() != Some(&wanted) {
+            let preset = feint_agents::run::ppo_config_for(algo, env, &network, &[])?;
+            let found = match (&preset, &found) {
+                (Some(p), Some(f)) => as_ron(&feint_agents::run::settings_between(p, f)),
+                _ => "no PPO config".into(),
+            };
+            return Err(mismatch("ppo", as_ron(settings), found));
         }
     }
     // The configured total lives in the resume state (absent from committed checkpoints,
@@ -915,6 +973,7 @@ fn ensure_checkpoint(
     opts.flip_reward = spec.flip;
     opts.init_from.clone_from(&spec.init_from);
     opts.sa_settings = spec.sa_settings.to_vec();
+    opts.ppo_settings = spec.ppo_settings.unwrap_or_default().to_vec();
     opts.resume = state == TrainState::Resume;
     // A fresh entry's directory is the zoo's own: a curve left by a run killed before its
     // first checkpoint is replaced.
@@ -1197,7 +1256,8 @@ pub fn ensure_entry(
     match read_record(entry, config, root) {
         Ok(_) | Err(ZooError::Missing { .. }) => {}
         // Budgets of π⁻ and replicate seeds added to (or dropped from) the config are trained
-        // (or left out) below; every checkpoint is still checked against its own spec.
+        // (or left out) below; every checkpoint is still checked against its own spec, the
+        // `sa` and `ppo` settings included.
         Err(ZooError::Mismatch { .. })
             if read_config_of_record(entry, root).is_some_and(|c| {
                 let strip = |e: &ZooEntry| {
@@ -1206,6 +1266,7 @@ pub fn ensure_entry(
                     e.deceptive.fine_tuned.clear();
                     e.replicates.clear();
                     e.sa.clear();
+                    e.ppo.clear();
                     e
                 };
                 strip(&c) == strip(entry)
@@ -1675,6 +1736,7 @@ mod tests {
             learned: vec![],
             replicates: vec![],
             sa: Vec::new(),
+            ppo: Vec::new(),
         };
         use DeceptiveVariant::{FineTuned, Scratch, ScratchFor};
         let sets = e.deceptive_sets();
@@ -1774,6 +1836,7 @@ mod tests {
             learned: vec![],
             replicates: vec![],
             sa: Vec::new(),
+            ppo: Vec::new(),
         };
         let root = std::env::temp_dir().join("feint-zoo-test-missing");
         let err = load(&e.victim_dir(&root), "hopper", Algo::Ppo, "victim")
@@ -1800,6 +1863,7 @@ mod tests {
             learned: vec![],
             replicates: vec![],
             sa: Vec::new(),
+            ppo: Vec::new(),
         };
         let root =
             std::env::temp_dir().join(format!("feint-zoo-test-record-{}", std::process::id()));
@@ -1881,6 +1945,7 @@ mod tests {
             learned: Vec::new(),
             replicates: Vec::new(),
             sa: Vec::new(),
+            ppo: Vec::new(),
         }
     }
 
@@ -1959,37 +2024,52 @@ mod tests {
         }
     }
 
+    /// Trains `e`'s victim for seconds under a fresh root named after `tag`, checking that
+    /// `e` accepts its fields and the finished checkpoint; returns the root, the victim's
+    /// directory and its recorded config.
+    fn trained_victim(tag: &str, e: &ZooEntry) -> (PathBuf, PathBuf, serde_json::Value) {
+        let config = Path::new("zoo.ron");
+        let root =
+            std::env::temp_dir().join(format!("feint-zoo-test-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        e.check_fields(config).unwrap();
+        let dir = e.victim_dir(&root);
+        ensure_checkpoint(&dir, &e.victim_spec(), config, false).unwrap();
+        assert!(check_existing(&dir, &e.victim_spec(), config).unwrap() == TrainState::Done);
+        let meta = checkpoint::read_meta(&dir).unwrap();
+        (root, dir, meta.config)
+    }
+
+    /// Why entry `e` refuses the victim checkpoint in `dir`.
+    fn refusal(dir: &Path, e: &ZooEntry) -> String {
+        let err = check_existing(dir, &e.victim_spec(), Path::new("zoo.ron")).unwrap_err();
+        err.to_string()
+    }
+
+    /// Why `e`'s fields are refused.
+    fn field_refusal(e: &ZooEntry) -> String {
+        e.check_fields(Path::new("zoo.ron"))
+            .unwrap_err()
+            .to_string()
+    }
+
     /// A regularised victim is checked against its entry's `sa`: a run trained with κ 0.3
     /// passes an entry that says so and is refused by one that does not, naming the setting
     /// that reproduces it; `sa` on an algorithm without a regulariser, or a bad key, is
     /// refused naming the field.
     #[test]
     fn a_regularised_victim_must_match_its_entrys_sa_settings() {
-        let config = Path::new("zoo.ron");
-        let root = std::env::temp_dir().join(format!("feint-zoo-test-sa-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&root);
         let e = ZooEntry {
             sa: vec!["kappa=0.3".into()],
             ..hopper_entry(Algo::SaPpo, 2048, 1)
         };
-        e.check_fields(config).unwrap();
-        let dir = e.victim_dir(&root);
-        ensure_checkpoint(&dir, &e.victim_spec(), config, false).unwrap();
-        let meta = checkpoint::read_meta(&dir).unwrap();
-        assert_eq!(
-            meta.config["sa"]["kappa"], 0.3,
-            "trained with the entry's κ"
-        );
-        let state = check_existing(&dir, &e.victim_spec(), config).unwrap();
-        assert!(state == TrainState::Done);
-
+        let (root, dir, config) = trained_victim("sa", &e);
+        assert_eq!(config["sa"]["kappa"], 0.3, "trained with the entry's κ");
         let bare = ZooEntry {
             sa: Vec::new(),
             ..e.clone()
         };
-        let err = check_existing(&dir, &bare.victim_spec(), config)
-            .unwrap_err()
-            .to_string();
+        let err = refusal(&dir, &bare);
         assert!(
             err.contains(r#"was trained with sa = ["kappa=0.3"], zoo.ron says []"#),
             "{err}"
@@ -1998,20 +2078,71 @@ mod tests {
             sa: vec!["kappa=0.3".into(), "pgd_steps=5".into()],
             ..e.clone()
         };
-        assert!(check_existing(&dir, &other.victim_spec(), config).is_err());
+        assert!(refusal(&dir, &other).contains("sa ="));
         let _ = std::fs::remove_dir_all(&root);
 
-        let atla = ZooEntry {
+        let err = field_refusal(&ZooEntry {
             algo: Algo::AtlaPpo,
             ..e.clone()
-        };
-        let err = atla.check_fields(config).unwrap_err().to_string();
+        });
         assert!(err.contains("`sa`") && err.contains("drop `sa`"), "{err}");
-        let typo = ZooEntry {
+        let err = field_refusal(&ZooEntry {
             sa: vec!["kapa=0.3".into()],
             ..e
-        };
-        let err = typo.check_fields(config).unwrap_err().to_string();
+        });
         assert!(err.contains("`sa`") && err.contains("`kapa`"), "{err}");
+    }
+
+    /// A PPO-family victim is checked against its entry's `ppo`, as against `sa`: a run
+    /// trained with an entropy bonus passes an entry that says so and is refused by one that
+    /// does not, naming the setting; `ppo` on DQN, or a bad key, is refused naming the field.
+    #[test]
+    fn a_victim_must_match_its_entrys_ppo_settings() {
+        let e = ZooEntry {
+            ppo: vec!["ent_coef=0.01".into()],
+            ..hopper_entry(Algo::Ppo, 2048, 1)
+        };
+        let (root, dir, config) = trained_victim("ppo", &e);
+        assert_eq!(config["ent_coef"], 0.01, "trained with the entry's setting");
+        let bare = ZooEntry {
+            ppo: Vec::new(),
+            ..e.clone()
+        };
+        let err = refusal(&dir, &bare);
+        assert!(
+            err.contains(r#"was trained with ppo = ["ent_coef=0.01"], zoo.ron says []"#),
+            "{err}"
+        );
+        // A replicate is a victim too; a π⁻ trains with its own preset, unchecked.
+        assert_eq!(e.replicate_spec(2).ppo_settings, Some(&e.ppo[..]));
+        let pi = e.deceptive_spec(&root, DeceptiveVariant::Scratch, 1);
+        assert_eq!(pi.ppo_settings, None);
+        // A victim of another network size is refused naming the network, which no `ppo`
+        // setting can name.
+        let mut opts = TrainOptions::new("hopper", Algo::Ppo, 2048, 1, &dir);
+        opts.force = true;
+        opts.eval_episodes = 0;
+        opts.network = feint_agents::nn::MlpSpec {
+            hidden: vec![32],
+            activation: feint_agents::nn::Activation::Tanh,
+        };
+        train(&opts).unwrap();
+        let err = refusal(&dir, &bare);
+        assert!(
+            err.contains("was trained with network = [32] Tanh, zoo.ron says [64, 64] Tanh"),
+            "{err}"
+        );
+        let _ = std::fs::remove_dir_all(&root);
+
+        let err = field_refusal(&ZooEntry {
+            algo: Algo::Dqn,
+            ..e.clone()
+        });
+        assert!(err.contains("`ppo`") && err.contains("drop `ppo`"), "{err}");
+        let err = field_refusal(&ZooEntry {
+            ppo: vec!["entcoef=0.01".into()],
+            ..e
+        });
+        assert!(err.contains("`ppo`") && err.contains("`entcoef`"), "{err}");
     }
 }
