@@ -565,34 +565,34 @@ impl ZooEntry {
                 ));
             }
         }
-        match feint_agents::run::sa_config_for(self.algo, &self.env, &self.sa) {
-            Ok(Some(_)) => {}
-            Ok(None) if self.sa.is_empty() => {}
-            Ok(None) => {
-                return Err(bad(
-                    "sa",
-                    format!(
-                        "{} has no smoothness regulariser (sa_ppo and pa_atla_ppo do); drop \
-                         `sa`",
-                        self.algo
-                    ),
-                ))
-            }
-            Err(e) => return Err(bad("sa", e.to_string())),
-        }
-        let network = feint_agents::nn::MlpSpec::default();
-        match feint_agents::run::ppo_config_for(self.algo, &self.env, &network, &self.ppo) {
-            Ok(Some(_)) => Ok(()),
-            Ok(None) if self.ppo.is_empty() => Ok(()),
-            Ok(None) => Err(bad(
-                "ppo",
-                format!(
-                    "{} has no PPO config (ppo, sa_ppo, atla_ppo and pa_atla_ppo do); drop `ppo`",
-                    self.algo
-                ),
+        // A settings field must set a config the algorithm has (`has`), with known keys.
+        let settings_field = |field: &'static str,
+                              settings: &[String],
+                              has: Result<bool, feint_agents::AgentError>,
+                              what: &str| match has {
+            Ok(true) => Ok(()),
+            Ok(false) if settings.is_empty() => Ok(()),
+            Ok(false) => Err(bad(
+                field,
+                format!("{} has no {what}; drop `{field}`", self.algo),
             )),
-            Err(e) => Err(bad("ppo", e.to_string())),
-        }
+            Err(e) => Err(bad(field, e.to_string())),
+        };
+        let sa = feint_agents::run::sa_config_for(self.algo, &self.env, &self.sa);
+        settings_field(
+            "sa",
+            &self.sa,
+            sa.map(|c| c.is_some()),
+            "smoothness regulariser (sa_ppo and pa_atla_ppo do)",
+        )?;
+        let network = feint_agents::nn::MlpSpec::default();
+        let ppo = feint_agents::run::ppo_config_for(self.algo, &self.env, &network, &self.ppo);
+        settings_field(
+            "ppo",
+            &self.ppo,
+            ppo.map(|c| c.is_some()),
+            "PPO config (ppo, sa_ppo, atla_ppo and pa_atla_ppo do)",
+        )
     }
     /// The training config of the deceptive policy of `variant` and `seed` (flipped reward;
     /// a fine-tuned one starts from the victim).
@@ -890,16 +890,12 @@ fn check_existing(
             })
         })
     };
-    let as_ron = |settings: &[String]| format!("{settings:?}");
     if let Some(wanted) = feint_agents::run::sa_config_for(algo, env, sa_settings)? {
         let found = recorded()?.sa;
         if found.as_ref() != Some(&wanted) {
             let preset = feint_agents::run::sa_config_for(algo, env, &[])?;
-            let found = match (&preset, &found) {
-                (Some(p), Some(f)) => as_ron(&feint_agents::run::settings_between(p, f)),
-                _ => "no regulariser".into(),
-            };
-            return Err(mismatch("sa", as_ron(sa_settings), found));
+            let (expected, found) = settings_mismatch(sa_settings, preset, found, "no regulariser");
+            return Err(mismatch("sa", expected, found));
         }
     }
     // So must a PPO-family victim with the entry's PPO settings and the preset network.
@@ -922,11 +918,8 @@ fn check_existing(
         }
         if found.as_ref() != Some(&wanted) {
             let preset = feint_agents::run::ppo_config_for(algo, env, &network, &[])?;
-            let found = match (&preset, &found) {
-                (Some(p), Some(f)) => as_ron(&feint_agents::run::settings_between(p, f)),
-                _ => "no PPO config".into(),
-            };
-            return Err(mismatch("ppo", as_ron(settings), found));
+            let (expected, found) = settings_mismatch(settings, preset, found, "no PPO config");
+            return Err(mismatch("ppo", expected, found));
         }
     }
     // The configured total lives in the resume state (absent from committed checkpoints,
@@ -945,6 +938,23 @@ fn check_existing(
     } else {
         Ok(TrainState::Resume)
     }
+}
+
+/// An entry's `settings` (its `sa` or `ppo`) against the settings that turn `preset` into
+/// the checkpoint's recorded config `found` (`none` when either is missing), both as RON
+/// lists: what a mismatch error shows.
+fn settings_mismatch<T: serde::Serialize>(
+    settings: &[String],
+    preset: Option<T>,
+    found: Option<T>,
+    none: &str,
+) -> (String, String) {
+    let as_ron = |settings: &[String]| format!("{settings:?}");
+    let found = match (&preset, &found) {
+        (Some(p), Some(f)) => as_ron(&feint_agents::run::settings_between(p, f)),
+        _ => none.into(),
+    };
+    (as_ron(settings), found)
 }
 
 /// Trains (or resumes, or leaves alone) one checkpoint.
