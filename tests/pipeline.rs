@@ -641,10 +641,11 @@ fn a_killed_run_resumes_with_its_finished_cells() {
 }
 
 /// `experiment zoo --adopt RUN`: a finished `feint train` run replaces its entry's victim once
-/// zoo.ron names its seed and steps; a run that disagrees with the entry, or a deceptive one, is
-/// refused with the field to edit, and the committed victim is left as it was.
+/// zoo.ron names its seed and steps, or becomes a replicate once zoo.ron lists its seed in
+/// `replicates`; a run that disagrees with the entry, or a deceptive one, is refused with the
+/// field to edit, and the committed zoo is left as it was.
 #[test]
-fn adopting_a_run_replaces_only_its_victim() {
+fn adopting_a_run_replaces_only_its_own_checkpoint() {
     use feint::experiments::config::load_ron;
     use feint::experiments::zoo::{self, ZooConfig};
     use feint_agents::run::{self, TrainOptions};
@@ -726,6 +727,43 @@ fn adopting_a_run_replaces_only_its_victim() {
             assert_eq!(after.get(path), Some(bytes), "{} changed", path.display());
         }
     }
+
+    // A run at another seed is a replicate once zoo.ron lists its seed, and replaces nothing
+    // else: the victim and the π⁻ fine-tuned from it stay as they are.
+    let seed5 = train("seed5", 4096, 5, false);
+    let err = adopt(&seed5).unwrap_err().to_string();
+    assert!(err.contains("add 5 to `replicates`"), "{err}");
+    assert_eq!(snapshot(&zoo), after, "a refused adoption changed the zoo");
+    let ron = std::fs::read_to_string(configs.join("zoo.ron")).unwrap();
+    std::fs::write(
+        configs.join("zoo.ron"),
+        ron.replace(
+            "steps: 4096,\n            seed: 2,",
+            "steps: 4096,\n            seed: 2,\n            replicates: [5],",
+        ),
+    )
+    .unwrap();
+    adopt(&seed5).unwrap();
+    let replicate = zoo.join("hopper-ppo/victim-s5");
+    for f in ["meta.json", "weights.safetensors", "curve.csv"] {
+        assert_eq!(
+            std::fs::read(replicate.join(f)).unwrap(),
+            std::fs::read(seed5.join(f)).unwrap(),
+            "{f} was not adopted"
+        );
+    }
+    let last = snapshot(&zoo);
+    for (path, bytes) in &after {
+        let p = path.to_string_lossy();
+        if p.contains("deceptive") || p.contains("victim/") {
+            assert_eq!(last.get(path), Some(bytes), "{} changed", path.display());
+        }
+    }
+    let cfg: ZooConfig = load_ron(&configs.join("zoo.ron")).unwrap();
+    let record = zoo::read_record(&cfg.entries[0], &configs.join("zoo.ron"), &zoo)
+        .expect("entry.json matches zoo.ron");
+    let seeds: Vec<u64> = record.replicates.iter().map(|r| r.seed).collect();
+    assert_eq!((record.victim.seed, seeds), (2, vec![5]));
     let _ = std::fs::remove_dir_all(&root);
 }
 

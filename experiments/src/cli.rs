@@ -84,8 +84,9 @@ pub enum Command {
         #[arg(long)]
         env: Option<String>,
         /// Make this finished `feint train` run the victim of the entry with its env and algo
-        /// (edit that entry's steps and seed in `configs/zoo.ron` first), then re-evaluate
-        /// only that entry.
+        /// (edit that entry's steps and seed in `configs/zoo.ron` first), or its replicate if
+        /// the run's seed is listed in the entry's `replicates`, then re-evaluate only that
+        /// entry.
         #[arg(long, value_name = "RUN_DIR", conflicts_with = "env")]
         adopt: Option<PathBuf>,
     },
@@ -649,9 +650,13 @@ fn train_zoo(
     }
     let adopted = match adopt {
         Some(run) => {
-            let entry = zoo::adopt_victim(&cfg, &path, &args.zoo, run)?;
+            let (entry, role) = zoo::adopt(&cfg, &path, &args.zoo, run)?;
+            let what = match role {
+                zoo::Adopted::Victim => "victim".to_string(),
+                zoo::Adopted::Replicate(seed) => format!("replicate at seed {seed}"),
+            };
             eprintln!(
-                "zoo: adopted {} as the {} victim",
+                "zoo: adopted {} as the {} {what}",
                 run.display(),
                 entry.name()
             );

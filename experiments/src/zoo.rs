@@ -336,6 +336,20 @@ pub enum ZooError {
         /// What the run says.
         found: String,
     },
+    /// A run to adopt whose seed is neither its entry's victim seed nor one of its replicates.
+    #[error("{run}: trained with seed = {found}, {entry} says seed {expected} and replicates {replicates:?}; set `seed: {found}` there to adopt this run as the victim, or add {found} to `replicates` to adopt it as a replicate")]
+    AdoptSeed {
+        /// The run directory.
+        run: PathBuf,
+        /// Where the entry is: ``the `<env>-<algo>` entry of <zoo config file>``.
+        entry: String,
+        /// The entry's victim seed.
+        expected: u64,
+        /// The entry's replicate seeds.
+        replicates: Vec<u64>,
+        /// The run's seed.
+        found: u64,
+    },
     /// A deceptive policy offered as a victim.
     #[error(
         "{run}: trained on the flipped reward (a deceptive policy); only victims can be adopted"
@@ -1052,22 +1066,36 @@ const CHECKPOINT_FILES: &[&str] = &[
     feint_agents::run::CURVE_FILE,
 ];
 
-/// Makes a finished `feint train` run the victim of the zoo entry with its env and algo: checks
-/// it was trained with that entry's seed and steps on the true reward, copies its checkpoint
-/// and curve over the entry's victim, and drops the victim's stale resume state, the π⁻
-/// fine-tuned from the old victim, the learned attacks trained against it and the stale
-/// `entry.json` (the next [`ensure_entry`]
-/// fine-tunes again, re-evaluates everything and writes it). Returns the entry.
+/// What [`adopt`] made of a run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Adopted {
+    /// The entry's victim (the run has the entry's seed).
+    Victim,
+    /// The entry's replicate at this seed ([`ZooEntry::replicates`]).
+    Replicate(u64),
+}
+
+/// Makes a finished `feint train` run part of the zoo entry with its env and algo: checks it
+/// was trained on the true reward with that entry's steps and settings and either its seed or
+/// one of its replicate seeds, then copies its checkpoint and curve over the entry's victim
+/// or that replicate.
+///
+/// A new victim also drops the old one's resume state, the π⁻ fine-tuned from it and the
+/// learned attacks trained against it; a replicate is only evaluated, so nothing else depends
+/// on it. Either way the stale `entry.json` goes (the next [`ensure_entry`] fine-tunes and
+/// trains what is missing, re-evaluates everything and writes it). Returns the entry and what
+/// the run became.
 ///
 /// # Errors
-/// [`ZooError::AdoptMismatch`] naming the field of `cfg` (read from `cfg_path`) to edit,
-/// [`ZooError::Deceptive`], [`ZooError::Unfinished`], [`ZooError::NoEntry`], or I/O.
-pub fn adopt_victim<'a>(
+/// [`ZooError::AdoptMismatch`] or [`ZooError::AdoptSeed`] naming the field of `cfg` (read
+/// from `cfg_path`) to edit, [`ZooError::Deceptive`], [`ZooError::Unfinished`],
+/// [`ZooError::NoEntry`], or I/O.
+pub fn adopt<'a>(
     cfg: &'a ZooConfig,
     cfg_path: &Path,
     root: &Path,
     run: &Path,
-) -> Result<&'a ZooEntry, ZooError> {
+) -> Result<(&'a ZooEntry, Adopted), ZooError> {
     let meta = checkpoint::read_meta(run).map_err(feint_agents::AgentError::from)?;
     let entry = cfg
         .entries
@@ -1079,27 +1107,44 @@ pub fn adopt_victim<'a>(
             env: meta.env.clone(),
             algo: meta.algo,
         })?;
-    let mismatch = |field, expected: String, found: String| ZooError::AdoptMismatch {
-        run: run.to_path_buf(),
-        entry: format!("the `{}` entry of {}", entry.name(), cfg_path.display()),
-        field,
-        expected,
-        found,
-    };
+    let entry_at = format!("the `{}` entry of {}", entry.name(), cfg_path.display());
     if meta.flip_reward {
         return Err(ZooError::Deceptive {
             run: run.to_path_buf(),
         });
     }
-    // The same checks as for a checkpoint the zoo trains itself (env and algo match by
+    let (role, spec, dst) = if meta.seed == entry.seed {
+        (Adopted::Victim, entry.victim_spec(), entry.victim_dir(root))
+    } else if entry.replicates.contains(&meta.seed) {
+        (
+            Adopted::Replicate(meta.seed),
+            entry.replicate_spec(meta.seed),
+            entry.replicate_dir(root, meta.seed),
+        )
+    } else {
+        return Err(ZooError::AdoptSeed {
+            run: run.to_path_buf(),
+            entry: entry_at,
+            expected: entry.seed,
+            replicates: entry.replicates.clone(),
+            found: meta.seed,
+        });
+    };
+    // The same checks as for a checkpoint the zoo trains itself (env, algo and seed match by
     // construction), reworded to name the zoo.ron field to edit.
-    let state = check_existing(run, &entry.victim_spec(), cfg_path).map_err(|e| match e {
+    let state = check_existing(run, &spec, cfg_path).map_err(|e| match e {
         ZooError::Mismatch {
             field,
             expected,
             found,
             ..
-        } => mismatch(field, expected, found),
+        } => ZooError::AdoptMismatch {
+            run: run.to_path_buf(),
+            entry: entry_at.clone(),
+            field,
+            expected,
+            found,
+        },
         e => e,
     })?;
     match state {
@@ -1112,12 +1157,26 @@ pub fn adopt_victim<'a>(
             })
         }
     }
-    let dst = entry.victim_dir(root);
     copy_checkpoint(run, &dst)?;
-    // The replaced victim's resume state (trainer state, DQN target net and replay) would
+    if role == Adopted::Victim {
+        drop_dependents(entry, root)?;
+    }
+    // The replaced checkpoint's resume state (trainer state, DQN target net and replay) would
     // describe another run; the stale record would fail the config check.
-    // π⁻ fine-tuned from the replaced victim describe it, not the new one: the next
-    // `ensure_entry` fine-tunes them again from the adopted victim.
+    let resume_state = checkpoint::RESUME_FILES.iter().map(|f| dst.join(f));
+    for stale in resume_state.chain([entry.dir(root).join("entry.json")]) {
+        feint_io::remove_if_exists(&stale).map_err(|source| ZooError::Io {
+            path: stale.clone(),
+            source,
+        })?;
+    }
+    Ok((entry, role))
+}
+
+/// Removes what depends on `entry`'s victim, before a new one replaces it: the π⁻ fine-tuned
+/// from it and the learned attacks trained against it (the next [`ensure_entry`] trains them
+/// again against the new victim).
+fn drop_dependents(entry: &ZooEntry, root: &Path) -> Result<(), ZooError> {
     for ft in &entry.deceptive.fine_tuned {
         for &seed in &ft.seeds {
             let d = entry.variant_dir(root, DeceptiveVariant::FineTuned(ft.steps), seed);
@@ -1133,7 +1192,6 @@ pub fn adopt_victim<'a>(
             }
         }
     }
-    // So do the learned attacks trained against it.
     for d in crate::artifacts::all_dirs(&entry.dir(root))? {
         eprintln!(
             "zoo: removing {} (a learned attack trained against the replaced victim)",
@@ -1144,14 +1202,7 @@ pub fn adopt_victim<'a>(
             source,
         })?;
     }
-    let resume_state = checkpoint::RESUME_FILES.iter().map(|f| dst.join(f));
-    for stale in resume_state.chain([entry.dir(root).join("entry.json")]) {
-        feint_io::remove_if_exists(&stale).map_err(|source| ZooError::Io {
-            path: stale.clone(),
-            source,
-        })?;
-    }
-    Ok(entry)
+    Ok(())
 }
 
 /// Loads a zoo checkpoint as a victim or deceptive policy for `env`.
