@@ -83,6 +83,23 @@ fn audit_reports_the_minimum_of_every_applicable_attack() {
         serde_json::from_str(&std::fs::read_to_string(root.join("audit/audit.json")).unwrap())
             .unwrap();
     assert_eq!(json["per_eps"].as_array().unwrap().len(), 2);
+    // Every row records its episodes' returns, whose mean is the row's.
+    for e in &report.per_eps {
+        for r in e.rows.iter().chain([&report.clean]) {
+            assert_eq!(r.returns.len(), r.episodes, "{}", r.attack);
+            let mean = r.returns.iter().sum::<f64>() / r.episodes as f64;
+            assert!(
+                (mean - r.mean).abs() <= 1e-9 * r.mean.abs().max(1.0),
+                "{}",
+                r.attack
+            );
+        }
+    }
+    let worst = &json["per_eps"][0]["worst"]["returns"];
+    assert_eq!(
+        worst.as_array().unwrap().len(),
+        report.per_eps[0].worst.episodes
+    );
 
     // A rerun reads every cell back (and reuses the fine-tuned π⁻): the same report.
     let again = audit_checkpoint(&opts).unwrap().0;

@@ -149,6 +149,9 @@ pub struct AuditRow {
     pub std: f64,
     /// Episodes.
     pub episodes: usize,
+    /// Each episode's return, in episode order: an attacked return can be bimodal (some
+    /// episodes survive the attack, others do not), which a mean and std hide.
+    pub returns: Vec<f64>,
 }
 
 /// The audit at one ε.
@@ -289,6 +292,7 @@ fn row(label: &str, r: &EvalResult) -> AuditRow {
         mean: r.mean,
         std: r.std,
         episodes: r.returns.len(),
+        returns: r.returns.clone(),
     }
 }
 
