@@ -688,28 +688,34 @@ fn adopting_a_run_replaces_only_its_own_checkpoint() {
     assert!(err.contains("deceptive policy"), "{err}");
     assert_eq!(snapshot(&zoo), before, "a refused adoption changed the zoo");
 
-    // The researcher's edit: the entry now asks for seed 2.
-    let ron = std::fs::read_to_string(configs.join("zoo.ron")).unwrap();
-    std::fs::write(
-        configs.join("zoo.ron"),
-        ron.replace(
-            "steps: 4096,\n            seed: 1,",
-            "steps: 4096,\n            seed: 2,",
-        ),
-    )
-    .unwrap();
+    // The researcher's edits of zoo.ron.
+    let edit_zoo = |from: &str, to: &str| {
+        let ron = std::fs::read_to_string(configs.join("zoo.ron")).unwrap();
+        assert!(ron.contains(from), "zoo.ron has no {from:?}");
+        std::fs::write(configs.join("zoo.ron"), ron.replace(from, to)).unwrap();
+    };
+    // The committed files of `dst` are those of `run`.
+    let assert_adopted = |dst: &Path, run: &Path| {
+        for f in ["meta.json", "weights.safetensors", "curve.csv"] {
+            assert_eq!(
+                std::fs::read(dst.join(f)).unwrap(),
+                std::fs::read(run.join(f)).unwrap(),
+                "{f} was not adopted into {}",
+                dst.display()
+            );
+        }
+    };
+    // The entry now asks for seed 2.
+    edit_zoo(
+        "steps: 4096,\n            seed: 1,",
+        "steps: 4096,\n            seed: 2,",
+    );
     // Resume state a DQN victim would leave behind (the adopted run has none of its own).
     for f in ["target.safetensors", "replay.bin"] {
         std::fs::write(victim.join(f), b"stale").unwrap();
     }
     adopt(&seed2).unwrap();
-    for f in ["meta.json", "weights.safetensors", "curve.csv"] {
-        assert_eq!(
-            std::fs::read(victim.join(f)).unwrap(),
-            std::fs::read(seed2.join(f)).unwrap(),
-            "{f} was not adopted"
-        );
-    }
+    assert_adopted(&victim, &seed2);
     for f in feint_agents::checkpoint::RESUME_FILES {
         assert!(
             !victim.join(f).exists(),
@@ -734,24 +740,12 @@ fn adopting_a_run_replaces_only_its_own_checkpoint() {
     let err = adopt(&seed5).unwrap_err().to_string();
     assert!(err.contains("add 5 to `replicates`"), "{err}");
     assert_eq!(snapshot(&zoo), after, "a refused adoption changed the zoo");
-    let ron = std::fs::read_to_string(configs.join("zoo.ron")).unwrap();
-    std::fs::write(
-        configs.join("zoo.ron"),
-        ron.replace(
-            "steps: 4096,\n            seed: 2,",
-            "steps: 4096,\n            seed: 2,\n            replicates: [5],",
-        ),
-    )
-    .unwrap();
+    edit_zoo(
+        "steps: 4096,\n            seed: 2,",
+        "steps: 4096,\n            seed: 2,\n            replicates: [5],",
+    );
     adopt(&seed5).unwrap();
-    let replicate = zoo.join("hopper-ppo/victim-s5");
-    for f in ["meta.json", "weights.safetensors", "curve.csv"] {
-        assert_eq!(
-            std::fs::read(replicate.join(f)).unwrap(),
-            std::fs::read(seed5.join(f)).unwrap(),
-            "{f} was not adopted"
-        );
-    }
+    assert_adopted(&zoo.join("hopper-ppo/victim-s5"), &seed5);
     let last = snapshot(&zoo);
     for (path, bytes) in &after {
         let p = path.to_string_lossy();
