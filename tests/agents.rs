@@ -318,6 +318,65 @@ fn fine_tuning_starts_from_the_source_checkpoint() {
     let e = run::train(&wrong).err().unwrap().to_string();
     assert!(e.contains("`pendulum`") && e.contains("`cartpole`"), "{e}");
     assert!(!root.join("wrong").exists());
+
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// `--algo sa-ppo --init-from` a PPO checkpoint is robust fine-tuning: SA-PPO from the
+/// source's weights, its regulariser set by `--sa` over the env's preset and recorded beside
+/// the source; `--ppo` (a fine-tuned run keeps its source's config) and `--flip-reward` (π⁻
+/// is no defence) are refused, naming the flag, before anything is written.
+#[test]
+fn robust_fine_tuning_is_sa_ppo_from_a_ppo_checkpoint() {
+    let root = tmp("robust-fine-tune");
+    let source = root.join("victim");
+    run::train(&TrainOptions {
+        eval_episodes: 0,
+        ..TrainOptions::new("hopper", Algo::Ppo, 2048, 3, &source)
+    })
+    .unwrap();
+    let source_sha =
+        checkpoint::InitFrom::of(&source, &checkpoint::read_meta(&source).unwrap(), false)
+            .unwrap()
+            .weights_sha256;
+    let robust = TrainOptions {
+        init_from: Some(source.clone()),
+        eval_episodes: 0,
+        sa_settings: vec!["kappa=0.25".into()],
+        ..TrainOptions::new("hopper", Algo::SaPpo, 1000, 9, root.join("robust"))
+    };
+    assert_eq!(run::train(&robust).unwrap().global_step, 1000);
+    let meta = checkpoint::read_meta(&robust.out).unwrap();
+    assert_eq!(meta.algo, Algo::SaPpo);
+    assert_eq!(meta.init_from.unwrap().weights_sha256, source_sha);
+    assert_eq!(meta.config["sa"]["kappa"], 0.25);
+    assert_eq!(meta.config["sa"]["eps"], 0.075, "the rest is hopper's");
+    for (o, flag) in [
+        (
+            TrainOptions {
+                ppo_settings: vec!["ent_coef=0.01".into()],
+                ..robust.clone()
+            },
+            "--ppo",
+        ),
+        (
+            TrainOptions {
+                flip_reward: true,
+                ..robust.clone()
+            },
+            "--flip-reward",
+        ),
+    ] {
+        let out = root.join("refused");
+        let e = run::train(&TrainOptions {
+            out: out.clone(),
+            ..o
+        })
+        .expect_err(flag)
+        .to_string();
+        assert!(e.contains(flag), "{e}");
+        assert!(!out.exists(), "{flag}: refused before writing");
+    }
     let _ = std::fs::remove_dir_all(&root);
 }
 

@@ -51,7 +51,8 @@ pub struct TrainOptions {
     /// Train on `−r` (a deceptive policy).
     pub flip_reward: bool,
     /// Start from this trained PPO/A2C checkpoint instead of a fresh network
-    /// ([`fine_tune`]): the paper's π⁻ is the victim fine-tuned on `−r`.
+    /// ([`fine_tune`]): the paper's π⁻ is the victim fine-tuned on `−r`. With
+    /// [`Algo::SaPpo`], robust fine-tuning ([`crate::sappo::robust_fine_tune`]).
     pub init_from: Option<PathBuf>,
     /// Continue from the checkpoint in `out`.
     pub resume: bool,
@@ -75,6 +76,7 @@ pub struct TrainOptions {
     /// max_grad_norm=1e9 --ppo clip_vloss=false`. See [`apply_ppo_settings`].
     pub ppo_settings: Vec<String>,
     /// `KEY=VALUE` settings over the preset [`SaConfig`] of a fresh SA-PPO or PA-ATLA-PPO run
+    /// (or a fine-tuned SA-PPO one)
     /// (the smoothness regulariser's κ, ε, steps, ramp): `feint train --sa kappa=0.3`. See
     /// [`apply_sa_settings`]; `sa_detach_std` is `detach_std=true` set first.
     pub sa_settings: Vec<String>,
@@ -517,16 +519,35 @@ fn fresh_trainer(
 }
 
 /// A trainer fine-tuning checkpoint `from` as `opts` asks, after checking that `from` was
-/// trained on `opts.env` with `opts.algo`.
-fn fine_tune_trainer(opts: &TrainOptions, from: &Path) -> Result<Box<dyn Trainer>, AgentError> {
-    if opts.algo.fine_tuned_with() != Some(opts.algo) {
-        return Err(AgentError::Unsupported {
-            algo: opts.algo.to_string(),
-            env: opts.env.clone(),
-            reason: "--init-from fine-tunes with ppo (from a ppo, sa-ppo or atla-ppo \
-                     checkpoint) or a2c (from an a2c one)"
-                .into(),
-        });
+/// trained on `opts.env` with an algorithm `opts.algo` can start from: plain PPO or A2C
+/// continues its own family (the paper's π⁻), SA-PPO smooths a PPO-family policy (robust
+/// fine-tuning, its regulariser from `sa_settings` over the env's preset).
+fn fine_tune_trainer(
+    opts: &TrainOptions,
+    from: &Path,
+    sa_settings: &[String],
+) -> Result<Box<dyn Trainer>, AgentError> {
+    // The family whose checkpoints `opts.algo` starts from.
+    let family = match opts.algo {
+        Algo::SaPpo => Algo::Ppo,
+        other => other,
+    };
+    let unsupported = |reason: &str| AgentError::Unsupported {
+        algo: opts.algo.to_string(),
+        env: opts.env.clone(),
+        reason: reason.into(),
+    };
+    if family.fine_tuned_with() != Some(family) {
+        return Err(unsupported(
+            "--init-from fine-tunes with ppo or sa-ppo (from a ppo, sa-ppo or atla-ppo \
+             checkpoint) or a2c (from an a2c one)",
+        ));
+    }
+    if opts.algo == Algo::SaPpo && opts.flip_reward {
+        return Err(unsupported(
+            "a robust trainer of a deceptive policy (--flip-reward) is not a defence; \
+             fine-tune the deceptive policy with ppo",
+        ));
     }
     let meta = checkpoint::read_meta(from)?;
     if meta.env != opts.env {
@@ -537,8 +558,8 @@ fn fine_tune_trainer(opts: &TrainOptions, from: &Path) -> Result<Box<dyn Trainer
         }
         .into());
     }
-    if meta.algo.fine_tuned_with() != Some(opts.algo) {
-        let expected = match opts.algo {
+    if meta.algo.fine_tuned_with() != Some(family) {
+        let expected = match family {
             Algo::Ppo => "ppo, sa-ppo or atla-ppo".to_string(),
             other => other.to_string(),
         };
@@ -548,6 +569,12 @@ fn fine_tune_trainer(opts: &TrainOptions, from: &Path) -> Result<Box<dyn Trainer
             found: meta.algo.to_string(),
         }
         .into());
+    }
+    if opts.algo == Algo::SaPpo {
+        let sa = apply_sa_settings(SaConfig::for_env(&opts.env)?, sa_settings)?;
+        return Ok(Box::new(crate::sappo::robust_fine_tune(
+            from, sa, opts.seed, opts.steps,
+        )?));
     }
     Ok(Box::new(fine_tune(
         from,
@@ -754,12 +781,14 @@ fn check_resume(opts: &TrainOptions, trainer: &dyn Trainer) -> Result<(), AgentE
 /// Refuses a per-run setting where it cannot apply, before anything is written: `given` says
 /// whether the flag was passed, `field_flag` is the error's field and the flag's name, `algos`
 /// the algorithms it applies to. A resumed run keeps its checkpoint's config, a fine-tuned
-/// one its source's.
+/// one its source's, except what `fine_tune_sets` (a fine-tuned SA-PPO run's regulariser
+/// is its own: its source has none).
 fn refuse_misplaced(
     opts: &TrainOptions,
     given: bool,
     (field, flag): (&'static str, &str),
     algos: &[Algo],
+    fine_tune_sets: bool,
 ) -> Result<(), AgentError> {
     if !given {
         return Ok(());
@@ -775,7 +804,7 @@ fn refuse_misplaced(
             ),
         });
     }
-    if opts.resume || opts.init_from.is_some() {
+    if opts.resume || (opts.init_from.is_some() && !fine_tune_sets) {
         return Err(AgentError::Config {
             field,
             reason: format!(
@@ -845,12 +874,14 @@ pub fn train(opts: &TrainOptions) -> Result<TrainSummary, AgentError> {
         !sa_settings.is_empty(),
         sa_flag,
         &[Algo::SaPpo, Algo::PaAtlaPpo],
+        opts.algo == Algo::SaPpo,
     )?;
     refuse_misplaced(
         opts,
         !opts.ppo_settings.is_empty(),
         ("ppo", "ppo"),
         &[Algo::Ppo, Algo::SaPpo, Algo::AtlaPpo, Algo::PaAtlaPpo],
+        false,
     )?;
     let mut trainer = if opts.resume {
         let t = resume_trainer(&opts.out)?;
@@ -864,7 +895,7 @@ pub fn train(opts: &TrainOptions) -> Result<TrainSummary, AgentError> {
             });
         }
         let t = match &opts.init_from {
-            Some(from) => fine_tune_trainer(opts, from)?,
+            Some(from) => fine_tune_trainer(opts, from, &sa_settings)?,
             None => fresh_trainer(
                 opts.algo,
                 &opts.env,

@@ -182,8 +182,31 @@ pub fn sa_ppo(
     seed: u64,
     total_steps: u64,
 ) -> Result<Ppo, AgentError> {
+    with_sa(Ppo::new(env_id, ppo, seed, total_steps, false)?, sa)
+}
+
+/// SA-PPO that starts from the trained checkpoint `from` instead of a fresh network
+/// (`feint train --algo sa-ppo --init-from DIR`): robust fine-tuning, where the regulariser
+/// smooths a policy that already solves the task rather than one still learning it. The
+/// weights, PPO config and (if kept) optimiser state come from `from` as for
+/// [`crate::run::fine_tune`]; the regulariser is `sa`, its ε ramped over this run's own
+/// iterations as in a fresh run.
+///
+/// # Errors
+/// As [`crate::run::fine_tune`], a bad `sa`, or a policy the regulariser is not defined for.
+pub fn robust_fine_tune(
+    from: &Path,
+    sa: SaConfig,
+    seed: u64,
+    total_steps: u64,
+) -> Result<Ppo, AgentError> {
+    with_sa(crate::run::fine_tune(from, seed, total_steps, false)?, sa)
+}
+
+/// `ppo` with the regulariser `sa` (an SA-PPO run), after checking the policy is one it is
+/// defined for.
+fn with_sa(ppo: Ppo, sa: SaConfig) -> Result<Ppo, AgentError> {
     sa.validate()?;
-    let ppo = Ppo::new(env_id, ppo, seed, total_steps, false)?;
     if !matches!(ppo.kind, ActKind::Gaussian(_)) || ppo.net.arch() != Arch::Mlp {
         return Err(AgentError::Unsupported {
             algo: Algo::SaPpo.to_string(),
@@ -799,6 +822,50 @@ mod tests {
             serde_json::to_string(&resumed.state()).unwrap(),
             serde_json::to_string(&full.state()).unwrap()
         );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// Robust fine-tuning (`--algo sa-ppo --init-from` a PPO checkpoint) is the plain
+    /// fine-tune plus κ·R: it starts from the source's weights, with κ = 0 it trains the
+    /// plain fine-tune's weights bit for bit and with κ = 1 other ones, and it resumes like a
+    /// fresh SA-PPO run, its source still recorded.
+    #[test]
+    fn robust_fine_tuning_is_the_plain_fine_tune_plus_kappa_r() {
+        let dir = std::env::temp_dir().join(format!("feint-sappo-rft-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let source = dir.join("victim");
+        let mut victim = Ppo::new("pendulum", small(), 4, 2 * 128, false).unwrap();
+        victim.iterate().unwrap();
+        victim.save(&source, None).unwrap();
+        let total = 4 * 128;
+        let mut plain = crate::run::fine_tune(&source, 2, total, false).unwrap();
+        let mut zero = robust_fine_tune(&source, sa(0.0), 2, total).unwrap();
+        let mut one = robust_fine_tune(&source, sa(1.0), 2, total).unwrap();
+        assert_eq!(one.algo(), crate::Algo::SaPpo);
+        assert_eq!(weights(&one), weights(&victim));
+        let sha = |p: &Ppo| p.init_from().unwrap().weights_sha256.clone();
+        assert_eq!(sha(&one), sha(&plain));
+        let mut log = None;
+        for _ in 0..2 {
+            plain.iterate().unwrap();
+            zero.iterate().unwrap();
+            log = Some(one.iterate().unwrap());
+        }
+        assert_eq!(weights(&zero), weights(&plain));
+        assert_ne!(weights(&one), weights(&plain));
+        assert!(metric(&log.unwrap(), "losses/sa_regulariser") > 0.0);
+
+        let run = dir.join("run");
+        one.save(&run, None).unwrap();
+        let mut resumed = crate::run::resume_trainer(&run).unwrap();
+        for _ in 0..2 {
+            resumed.iterate().unwrap();
+            one.iterate().unwrap();
+        }
+        resumed.save(&run, None).unwrap();
+        let resumed = resume(&run).unwrap();
+        assert_eq!(weights(&resumed), weights(&one));
+        assert_eq!(sha(&resumed), sha(&plain));
         let _ = std::fs::remove_dir_all(&dir);
     }
 

@@ -44,7 +44,9 @@ enum Command {
         flip_reward: bool,
         /// Start from this trained PPO/A2C checkpoint (weights, observation normaliser and,
         /// if it kept them, optimiser state) instead of a fresh network: with
-        /// `--flip-reward`, the paper's π⁻, the victim fine-tuned on −r. Same env and algo.
+        /// `--flip-reward`, the paper's π⁻, the victim fine-tuned on −r. Same env and algo
+        /// family; `--algo sa-ppo` from a PPO checkpoint is robust fine-tuning (SA-PPO's
+        /// regulariser, set by `--sa`, smoothing an already trained policy).
         #[arg(long)]
         init_from: Option<PathBuf>,
         /// Continue the interrupted run in `--out` (its env, algo, steps, seed and reward
@@ -75,7 +77,8 @@ enum Command {
         /// clip_vloss=false`; repeatable. meta.json records the config the run used.
         #[arg(long = "ppo", value_name = "KEY=VALUE")]
         ppo_settings: Vec<String>,
-        /// A setting over the smoothness regulariser of a fresh sa-ppo or pa-atla-ppo run,
+        /// A setting over the smoothness regulariser of a fresh sa-ppo or pa-atla-ppo run (or
+        /// a fine-tuned sa-ppo one),
         /// KEY=VALUE with VALUE in JSON: kappa, eps, pgd_steps, ramp_frac, sgld_b or
         /// detach_std, e.g. `--sa kappa=0.3`; repeatable. meta.json records the config used.
         #[arg(long = "sa", value_name = "KEY=VALUE")]
