@@ -258,7 +258,7 @@ fn fine_tuning_starts_from_the_source_checkpoint() {
     let fresh = make_trainer(Algo::Ppo, "pendulum", 1000, 9, true).unwrap();
     assert!(mean_gap(&fresh.policy(), victim.as_ref()) > 1e-2);
 
-    let ft = feint_agents::run::fine_tune(&source, 9, 1000, true).unwrap();
+    let ft = feint_agents::run::fine_tune(&source, 9, 1000, true, &[]).unwrap();
     assert!(mean_gap(&ft.policy(), victim.as_ref()) < 1e-3);
     let from = ft.init_from().unwrap();
     assert!(from.optimizer_state, "the source kept its train_state.json");
@@ -270,7 +270,7 @@ fn fine_tuning_starts_from_the_source_checkpoint() {
     for f in [META_FILE, WEIGHTS_FILE] {
         std::fs::copy(source.join(f), bare.join(f)).unwrap();
     }
-    let ft_bare = feint_agents::run::fine_tune(&bare, 9, 1000, true).unwrap();
+    let ft_bare = feint_agents::run::fine_tune(&bare, 9, 1000, true, &[]).unwrap();
     assert!(!ft_bare.init_from().unwrap().optimizer_state);
     assert!(mean_gap(&ft_bare.policy(), victim.as_ref()) < 1e-3);
 
@@ -324,8 +324,9 @@ fn fine_tuning_starts_from_the_source_checkpoint() {
 
 /// `--algo sa-ppo --init-from` a PPO checkpoint is robust fine-tuning: SA-PPO from the
 /// source's weights, its regulariser set by `--sa` over the env's preset and recorded beside
-/// the source; `--ppo` (a fine-tuned run keeps its source's config) and `--flip-reward` (π⁻
-/// is no defence) are refused, naming the flag, before anything is written.
+/// the source, `--ppo` over the source's PPO config; a `--ppo network` (the weights are the
+/// source's) and `--flip-reward` (π⁻ is no defence) are refused, naming the field, before
+/// anything is written.
 #[test]
 fn robust_fine_tuning_is_sa_ppo_from_a_ppo_checkpoint() {
     let root = tmp("robust-fine-tune");
@@ -343,6 +344,7 @@ fn robust_fine_tuning_is_sa_ppo_from_a_ppo_checkpoint() {
         init_from: Some(source.clone()),
         eval_episodes: 0,
         sa_settings: vec!["kappa=0.25".into()],
+        ppo_settings: vec!["learning_rate=7.5e-5".into()],
         ..TrainOptions::new("hopper", Algo::SaPpo, 1000, 9, root.join("robust"))
     };
     assert_eq!(run::train(&robust).unwrap().global_step, 1000);
@@ -351,13 +353,30 @@ fn robust_fine_tuning_is_sa_ppo_from_a_ppo_checkpoint() {
     assert_eq!(meta.init_from.unwrap().weights_sha256, source_sha);
     assert_eq!(meta.config["sa"]["kappa"], 0.25);
     assert_eq!(meta.config["sa"]["eps"], 0.075, "the rest is hopper's");
+    assert_eq!(
+        meta.config["ppo"]["learning_rate"], 7.5e-5,
+        "--ppo over the source's"
+    );
+    let source_ppo = checkpoint::read_meta(&source).unwrap().config;
+    assert!(source_ppo["learning_rate"].as_f64().unwrap() > 7.5e-5);
+    assert_eq!(meta.config["ppo"]["gae_lambda"], source_ppo["gae_lambda"]);
+    assert!(meta.config["ppo"]["gae_lambda"].is_number());
+    // Its one update used the set rate, the first of its annealed schedule.
+    let curve = std::fs::read_to_string(robust.out.join("curve.csv")).unwrap();
+    let lr: f64 = curve
+        .lines()
+        .find_map(|l| l.strip_prefix("1000,charts/learning_rate,"))
+        .expect("a learning-rate row at step 1000")
+        .parse()
+        .unwrap();
+    assert!((lr - 7.5e-5).abs() < 1e-12, "{lr}");
     for (o, flag) in [
         (
             TrainOptions {
-                ppo_settings: vec!["ent_coef=0.01".into()],
+                ppo_settings: vec!["network={\"hidden\":[8],\"activation\":\"tanh\"}".into()],
                 ..robust.clone()
             },
-            "--ppo",
+            "network",
         ),
         (
             TrainOptions {

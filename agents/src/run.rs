@@ -72,7 +72,8 @@ pub struct TrainOptions {
     /// run keeps its checkpoint's setting.
     pub sa_detach_std: bool,
     /// `KEY=VALUE` settings over the preset [`PpoConfig`] of a fresh PPO, SA-PPO, ATLA-PPO or
-    /// PA-ATLA-PPO run (the victim's, for the ATLA family), VALUE in JSON: `feint train --ppo
+    /// PA-ATLA-PPO run (the victim's, for the ATLA family), or over the source's config of a
+    /// fine-tuned PPO or SA-PPO run ([`fine_tune`]), VALUE in JSON: `feint train --ppo
     /// max_grad_norm=1e9 --ppo clip_vloss=false`. See [`apply_ppo_settings`].
     pub ppo_settings: Vec<String>,
     /// `KEY=VALUE` settings over the preset [`SaConfig`] of a fresh SA-PPO or PA-ATLA-PPO run
@@ -573,7 +574,11 @@ fn fine_tune_trainer(
     if opts.algo == Algo::SaPpo {
         let sa = apply_sa_settings(SaConfig::for_env(&opts.env)?, sa_settings)?;
         return Ok(Box::new(crate::sappo::robust_fine_tune(
-            from, sa, opts.seed, opts.steps,
+            from,
+            sa,
+            opts.seed,
+            opts.steps,
+            &opts.ppo_settings,
         )?));
     }
     Ok(Box::new(fine_tune(
@@ -581,6 +586,7 @@ fn fine_tune_trainer(
         opts.seed,
         opts.steps,
         opts.flip_reward,
+        &opts.ppo_settings,
     )?))
 }
 
@@ -589,15 +595,19 @@ fn fine_tune_trainer(
 /// `Ppo::fine_tuned` for what it keeps): the paper's stage 1 as its code runs it, where π⁻
 /// is the victim fine-tuned on `−r` (`flip_reward`). PPO, A2C, SA-PPO and ATLA-PPO
 /// checkpoints (ATLA's victim) are accepted; this is where what each one holds is known.
+/// `ppo_settings` ([`apply_ppo_settings`], `feint train --init-from … --ppo KEY=VALUE`) go
+/// over the source's PPO config, e.g. a smaller `learning_rate` for a fine-tune that should
+/// stay near its source; the network is the source's and cannot be set.
 ///
 /// # Errors
-/// A checkpoint error, a DQN checkpoint (its Q-network is not an actor-critic), or an
-/// env error.
+/// A checkpoint error, a DQN checkpoint (its Q-network is not an actor-critic), a bad or
+/// network-changing setting, or an env error.
 pub fn fine_tune(
     from: &Path,
     seed: u64,
     total_steps: u64,
     flip_reward: bool,
+    ppo_settings: &[String],
 ) -> Result<Ppo, AgentError> {
     let (meta, policy) = checkpoint::load(from)?;
     let Net::ActorCritic(net) = policy.net else {
@@ -648,6 +658,7 @@ pub fn fine_tune(
             Trained::Config { config, optim }
         }
     };
+    let trained = over_source_config(trained, ppo_settings)?;
     let source = FineTuneSource {
         meta,
         net,
@@ -656,6 +667,34 @@ pub fn fine_tune(
         init_from,
     };
     Ppo::fine_tuned(source, seed, total_steps, flip_reward)
+}
+
+/// `trained` with `settings` ([`apply_ppo_settings`]) over its PPO config, refusing a change
+/// of network (the weights are the source's).
+fn over_source_config(trained: Trained, settings: &[String]) -> Result<Trained, AgentError> {
+    let over = |config: PpoConfig| -> Result<PpoConfig, AgentError> {
+        let network = config.network.clone();
+        let out = apply_ppo_settings(config, settings)?;
+        if out.network != network {
+            return Err(AgentError::Config {
+                field: "ppo",
+                reason: "`network` is the fine-tuned checkpoint's (its weights are); drop \
+                         --ppo network=…"
+                    .into(),
+            });
+        }
+        Ok(out)
+    };
+    Ok(match trained {
+        Trained::State(mut st) => {
+            *st.config_mut() = over(st.config().clone())?;
+            Trained::State(st)
+        }
+        Trained::Config { config, optim } => Trained::Config {
+            config: over(config)?,
+            optim,
+        },
+    })
 }
 
 /// The trainer saved in checkpoint `dir`.
@@ -782,7 +821,7 @@ fn check_resume(opts: &TrainOptions, trainer: &dyn Trainer) -> Result<(), AgentE
 /// whether the flag was passed, `field_flag` is the error's field and the flag's name, `algos`
 /// the algorithms it applies to. A resumed run keeps its checkpoint's config, a fine-tuned
 /// one its source's, except what `fine_tune_sets` (a fine-tuned SA-PPO run's regulariser
-/// is its own: its source has none).
+/// is its own: its source has none; `--ppo` goes over the source's PPO config).
 fn refuse_misplaced(
     opts: &TrainOptions,
     given: bool,
@@ -881,7 +920,7 @@ pub fn train(opts: &TrainOptions) -> Result<TrainSummary, AgentError> {
         !opts.ppo_settings.is_empty(),
         ("ppo", "ppo"),
         &[Algo::Ppo, Algo::SaPpo, Algo::AtlaPpo, Algo::PaAtlaPpo],
-        false,
+        true,
     )?;
     let mut trainer = if opts.resume {
         let t = resume_trainer(&opts.out)?;

@@ -189,8 +189,8 @@ pub fn sa_ppo(
 /// (`feint train --algo sa-ppo --init-from DIR`): robust fine-tuning, where the regulariser
 /// smooths a policy that already solves the task rather than one still learning it. The
 /// weights, PPO config and (if kept) optimiser state come from `from` as for
-/// [`crate::run::fine_tune`]; the regulariser is `sa`, its ε ramped over this run's own
-/// iterations as in a fresh run.
+/// [`crate::run::fine_tune`], `ppo_settings` over that config; the regulariser is `sa`, its
+/// ε ramped over this run's own iterations as in a fresh run.
 ///
 /// # Errors
 /// As [`crate::run::fine_tune`], a bad `sa`, or a policy the regulariser is not defined for.
@@ -199,8 +199,12 @@ pub fn robust_fine_tune(
     sa: SaConfig,
     seed: u64,
     total_steps: u64,
+    ppo_settings: &[String],
 ) -> Result<Ppo, AgentError> {
-    with_sa(crate::run::fine_tune(from, seed, total_steps, false)?, sa)
+    with_sa(
+        crate::run::fine_tune(from, seed, total_steps, false, ppo_settings)?,
+        sa,
+    )
 }
 
 /// `ppo` with the regulariser `sa` (an SA-PPO run), after checking the policy is one it is
@@ -838,9 +842,9 @@ mod tests {
         victim.iterate().unwrap();
         victim.save(&source, None).unwrap();
         let total = 4 * 128;
-        let mut plain = crate::run::fine_tune(&source, 2, total, false).unwrap();
-        let mut zero = robust_fine_tune(&source, sa(0.0), 2, total).unwrap();
-        let mut one = robust_fine_tune(&source, sa(1.0), 2, total).unwrap();
+        let mut plain = crate::run::fine_tune(&source, 2, total, false, &[]).unwrap();
+        let mut zero = robust_fine_tune(&source, sa(0.0), 2, total, &[]).unwrap();
+        let mut one = robust_fine_tune(&source, sa(1.0), 2, total, &[]).unwrap();
         assert_eq!(one.algo(), crate::Algo::SaPpo);
         assert_eq!(weights(&one), weights(&victim));
         let sha = |p: &Ppo| p.init_from().unwrap().weights_sha256.clone();
@@ -883,7 +887,7 @@ mod tests {
             if !keep_state {
                 std::fs::remove_file(dir.join(checkpoint::STATE_FILE)).unwrap();
             }
-            let ft = crate::run::fine_tune(&dir, 1, 100, true).unwrap();
+            let ft = crate::run::fine_tune(&dir, 1, 100, true, &[]).unwrap();
             assert_eq!(ft.algo(), crate::Algo::Ppo);
             assert_eq!(ft.cfg.learning_rate, small().learning_rate);
             assert_eq!(weights(&ft), weights(&victim));

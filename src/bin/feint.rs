@@ -73,8 +73,10 @@ enum Command {
         #[arg(long)]
         sa_detach_std: bool,
         /// A setting over the PPO preset of a fresh ppo, sa-ppo, atla-ppo or pa-atla-ppo run
-        /// (the victim's), KEY=VALUE with VALUE in JSON, e.g. `--ppo max_grad_norm=1e9 --ppo
-        /// clip_vloss=false`; repeatable. meta.json records the config the run used.
+        /// (the victim's), or over the source's config of a fine-tuned ppo or sa-ppo one
+        /// (--init-from; not its network), KEY=VALUE with VALUE in JSON, e.g. `--ppo
+        /// max_grad_norm=1e9 --ppo clip_vloss=false`; repeatable. meta.json records the
+        /// config the run used.
         #[arg(long = "ppo", value_name = "KEY=VALUE")]
         ppo_settings: Vec<String>,
         /// A setting over the smoothness regulariser of a fresh sa-ppo or pa-atla-ppo run (or

@@ -82,6 +82,12 @@ impl PpoState {
         &self.config
     }
 
+    /// The saved run's config, to be changed by a run that starts from it
+    /// ([`crate::run::fine_tune`]'s settings).
+    pub(crate) fn config_mut(&mut self) -> &mut PpoConfig {
+        &mut self.config
+    }
+
     /// Env steps of the saved run.
     pub(crate) fn global_step(&self) -> u64 {
         self.global_step
@@ -380,7 +386,10 @@ impl Ppo {
         };
         fit_rollout_to_budget(&mut cfg, total_steps);
         cfg.validate()?;
-        let optim = optim.unwrap_or_else(|kind| Optim::new(kind, cfg.learning_rate));
+        let mut optim = optim.unwrap_or_else(|kind| Optim::new(kind, cfg.learning_rate));
+        // A kept optimiser's rate is where its own run left it (annealed toward 0); this run
+        // starts its schedule at its config's rate, as a fresh optimiser does.
+        optim.lr = cfg.learning_rate;
         let pool = EnvPool::new(&meta.env, cfg.num_envs, seed)?;
         let space = pool.action_space().clone();
         let mut obs_norm = obs_norm;
