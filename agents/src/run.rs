@@ -486,13 +486,7 @@ fn fresh_trainer(
             flip_reward,
         )?)),
         Algo::SaPpo | Algo::AtlaPpo | Algo::PaAtlaPpo if flip_reward => {
-            Err(AgentError::Unsupported {
-                algo: algo.to_string(),
-                env: env.into(),
-                reason: "a robust trainer of a deceptive policy (--flip-reward) is not a defence; \
-                     train the deceptive policy with ppo"
-                    .into(),
-            })
+            Err(deceptive_defence(algo, env, "train"))
         }
         Algo::SaPpo => Ok(Box::new(crate::sappo::sa_ppo(
             env,
@@ -516,6 +510,19 @@ fn fresh_trainer(
             seed,
             steps,
         )?)),
+    }
+}
+
+/// The refusal of a robust trainer (`algo`) asked for a deceptive policy (`--flip-reward`),
+/// whose fix is to `verb` it with PPO instead.
+fn deceptive_defence(algo: Algo, env: &str, verb: &str) -> AgentError {
+    AgentError::Unsupported {
+        algo: algo.to_string(),
+        env: env.into(),
+        reason: format!(
+            "a robust trainer of a deceptive policy (--flip-reward) is not a defence; {verb} \
+             the deceptive policy with ppo"
+        ),
     }
 }
 
@@ -545,10 +552,7 @@ fn fine_tune_trainer(
         ));
     }
     if opts.algo == Algo::SaPpo && opts.flip_reward {
-        return Err(unsupported(
-            "a robust trainer of a deceptive policy (--flip-reward) is not a defence; \
-             fine-tune the deceptive policy with ppo",
-        ));
+        return Err(deceptive_defence(opts.algo, &opts.env, "fine-tune"));
     }
     let meta = checkpoint::read_meta(from)?;
     if meta.env != opts.env {
